@@ -1,0 +1,749 @@
+//! Kernelized Movement Primitives (Huang et al. 2019; paper, section 5.2–5.3).
+//!
+//! Reference points $\{\xi_t, \mu_t, \Sigma_t\}_{t=1}^N$ (outputs in $\mathbb R^n$) with the
+//! kernel blocks $k(\xi_i,\xi_j) I_n$, $k = \sigma_f^2\exp(-r\|\xi_i-\xi_j\|^2)$ (eq. 14):
+//!
+//! * mean (eq. 11): $\mathbb E[\xi^O(\xi^*)] = k^*(K + \lambda\Sigma)^{-1}\mu$;
+//! * covariance: $\frac{N}{\lambda_c}\bigl(k^{**} - k^*(K+\lambda_c\Sigma)^{-1}k^{*\top}\bigr)$,
+//!   $N$ counting the inserted points.
+//!
+//! Desired start/via/end points are appended to the reference (eq. 15). The stored factor
+//! $L L^\top = K + \lambda\Sigma$ of the prior is extended by a block instead of refactored:
+//! with $B$ the cross-kernel block and $C$ the new points' block,
+//! $X = L^{-1}B$ and $L_{22}L_{22}^\top = C - X^\top X$ give the exact factor
+//! $\begin{bmatrix}L&0\\X^\top&L_{22}\end{bmatrix}$ of the extended system. Clearing the
+//! inserted points drops $X, L_{22}$.
+//!
+//! The dense factorisation and triangular solves use faer (blocked, multithreaded):
+//! nalgebra's unblocked Cholesky is ~20× slower than OpenBLAS at $nN = 6000$.
+
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::reborrow::{Reborrow, ReborrowMut};
+use faer::{Accum, Mat, Par, Side};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_finite, Error, Result};
+
+/// The kernel variance $\sigma_f^2$.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum KernelVariance {
+    /// A fixed value (the paper uses 1).
+    Fixed(f64),
+    /// The mean squared reference output, floored at 1e-12: keeps $\sigma_f^2$ on the scale of
+    /// the data so that $\lambda\Sigma$ does not dominate and shrink the mean towards 0.
+    MeanSquaredOutput,
+}
+
+/// The kernel precision $r$ of $\exp(-r\|\Delta\xi\|^2)$.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum KernelScale {
+    /// A fixed value.
+    Fixed(f64),
+    /// $r = 1/(2\ell^2)$ with length scale $\ell = 5\times$ the mean distance between
+    /// consecutive reference inputs.
+    FromSpacing,
+}
+
+/// Where inserted points go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum InsertMode {
+    /// Append to the reference (eq. 15); block-extends the factor.
+    Append,
+    /// Replace the reference point whose input is nearest (refactors the system).
+    ReplaceNearest,
+}
+
+/// Validated KMP hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct KmpParams {
+    pub sigma_f2: KernelVariance,
+    pub r: KernelScale,
+    pub lambda: f64,
+    pub lambda_c: f64,
+    pub insert_mode: InsertMode,
+}
+
+impl Default for KmpParams {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl KmpParams {
+    /// Safe defaults: data-scaled $\sigma_f^2$, spacing-scaled $r$, $\lambda = \lambda_c = 1$, append.
+    pub fn new() -> Self {
+        Self {
+            sigma_f2: KernelVariance::MeanSquaredOutput,
+            r: KernelScale::FromSpacing,
+            lambda: 1.0,
+            lambda_c: 1.0,
+            insert_mode: InsertMode::Append,
+        }
+    }
+    /// The paper's settings: $\sigma_f^2 = 1$, the given $r$, $\lambda = 1$.
+    pub fn paper(r: f64) -> Self {
+        Self::new()
+            .sigma_f2(KernelVariance::Fixed(1.0))
+            .r(KernelScale::Fixed(r))
+    }
+    pub fn sigma_f2(mut self, v: KernelVariance) -> Self {
+        self.sigma_f2 = v;
+        self
+    }
+    pub fn r(mut self, v: KernelScale) -> Self {
+        self.r = v;
+        self
+    }
+    pub fn lambda(mut self, v: f64) -> Self {
+        self.lambda = v;
+        self
+    }
+    pub fn lambda_c(mut self, v: f64) -> Self {
+        self.lambda_c = v;
+        self
+    }
+    pub fn insert_mode(mut self, v: InsertMode) -> Self {
+        self.insert_mode = v;
+        self
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::param(
+                    name,
+                    format!("must be positive and finite, got {v}"),
+                ))
+            }
+        };
+        if let KernelVariance::Fixed(v) = self.sigma_f2 {
+            positive("sigma_f2", v)?;
+        }
+        if let KernelScale::Fixed(v) = self.r {
+            positive("r", v)?;
+        }
+        positive("lambda", self.lambda)?;
+        positive("lambda_c", self.lambda_c)
+    }
+}
+
+/// Reference points: inputs `[N, b]`, means `[N, n]`, covariances `N × (n×n)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefPoints {
+    pub inputs: DMatrix<f64>,
+    pub means: DMatrix<f64>,
+    pub covariances: Vec<DMatrix<f64>>,
+}
+
+impl RefPoints {
+    pub fn len(&self) -> usize {
+        self.inputs.nrows()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn empty(b: usize, n: usize) -> Self {
+        Self {
+            inputs: DMatrix::zeros(0, b),
+            means: DMatrix::zeros(0, n),
+            covariances: Vec::new(),
+        }
+    }
+
+    /// Checks shapes against `(b, n)`, finiteness and symmetric PSD covariances.
+    pub fn validate(&self, what: &str, b: Option<usize>, n: Option<usize>) -> Result<()> {
+        let k = self.inputs.nrows();
+        let (bb, nn) = (self.inputs.ncols(), self.means.ncols());
+        if b.is_some_and(|b| b != bb) || n.is_some_and(|n| n != nn) || self.means.nrows() != k {
+            return Err(Error::shape(
+                format!("{what} inputs/means"),
+                format!(
+                    "inputs (k, {}) and means (k, {})",
+                    b.map_or("b".into(), |v| v.to_string()),
+                    n.map_or("n".into(), |v| v.to_string())
+                ),
+                format!(
+                    "inputs {:?} and means {:?}",
+                    self.inputs.shape(),
+                    self.means.shape()
+                ),
+            ));
+        }
+        if self.covariances.len() != k {
+            return Err(Error::shape(
+                format!("{what} covariances"),
+                format!("({k}, {nn}, {nn})"),
+                format!("{} matrices", self.covariances.len()),
+            ));
+        }
+        check_finite(&format!("{what} inputs"), self.inputs.iter())?;
+        check_finite(&format!("{what} means"), self.means.iter())?;
+        for (i, c) in self.covariances.iter().enumerate() {
+            if c.shape() != (nn, nn) {
+                return Err(Error::shape(
+                    format!("{what} covariance {i}"),
+                    format!("({nn}, {nn})"),
+                    format!("{:?}", c.shape()),
+                ));
+            }
+            crate::spd::check_symmetric(c, i)?;
+            let min = crate::spd::sym_eigenvalues(c)[0];
+            if min < -1e-10 * c.amax().max(1.0) {
+                return Err(Error::NotSpd {
+                    index: i,
+                    min_eigenvalue: min,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A lower factor of $K + \lambda\Sigma$ over prior and inserted points.
+#[derive(Debug, Clone)]
+struct Factor {
+    lambda: f64,
+    prior: Mat<f64>,
+    /// `(X, L22)` for the inserted points.
+    ext: Option<(Mat<f64>, Mat<f64>)>,
+}
+
+/// A fitted KMP.
+#[derive(Debug, Clone)]
+pub struct Kmp {
+    params: KmpParams,
+    sigma_f2: f64,
+    r: f64,
+    prior: RefPoints,
+    added: RefPoints,
+    mean_factor: Factor,
+    cov_factor: Option<Factor>,
+    /// $(K+\lambda\Sigma)^{-1}\mu$ stacked per point, `[N_total, n]`.
+    alpha: DMatrix<f64>,
+}
+
+fn kernel(sigma_f2: f64, r: f64, a: &[f64], b: &[f64]) -> f64 {
+    let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+    sigma_f2 * (-r * d2).exp()
+}
+
+fn row(m: &DMatrix<f64>, i: usize) -> Vec<f64> {
+    m.row(i).iter().copied().collect()
+}
+
+/// Kernel matrix between the rows of `a` and of `b`.
+fn kernel_matrix(sigma_f2: f64, r: f64, a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let ra: Vec<Vec<f64>> = (0..a.nrows()).map(|i| row(a, i)).collect();
+    let rb: Vec<Vec<f64>> = (0..b.nrows()).map(|i| row(b, i)).collect();
+    DMatrix::from_fn(a.nrows(), b.nrows(), |i, j| {
+        kernel(sigma_f2, r, &ra[i], &rb[j])
+    })
+}
+
+/// $K\otimes I_n + \lambda\,\mathrm{blockdiag}(\Sigma)$ for one set of points.
+fn system_block(kmat: &DMatrix<f64>, covs: &[DMatrix<f64>], n: usize, lambda: f64) -> Mat<f64> {
+    let k = kmat.nrows();
+    let mut a = Mat::<f64>::zeros(k * n, k * n);
+    for j in 0..k {
+        for i in 0..k {
+            let v = kmat[(i, j)];
+            for c in 0..n {
+                a[(i * n + c, j * n + c)] = v;
+            }
+        }
+        let s = &covs[j];
+        for c in 0..n {
+            for d in 0..n {
+                a[(j * n + d, j * n + c)] += lambda * 0.5 * (s[(d, c)] + s[(c, d)]);
+            }
+        }
+    }
+    a
+}
+
+/// Cross block $k(\xi_i, \tilde\xi_j) I_n$, `[n·N, n·k]`.
+fn cross_block(kmat: &DMatrix<f64>, n: usize) -> Mat<f64> {
+    let (p, q) = kmat.shape();
+    let mut b = Mat::<f64>::zeros(p * n, q * n);
+    for j in 0..q {
+        for i in 0..p {
+            for c in 0..n {
+                b[(i * n + c, j * n + c)] = kmat[(i, j)];
+            }
+        }
+    }
+    b
+}
+
+fn cholesky(a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
+    match a.llt(Side::Lower) {
+        Ok(llt) => Ok(llt.L().to_owned()),
+        Err(_) => Err(Error::convergence(
+            "KMP",
+            format!(
+                "{what} is not numerically positive definite; raise lambda or the point covariances, \
+                 or remove duplicated inputs"
+            ),
+        )),
+    }
+}
+
+fn par() -> Par {
+    faer::get_global_parallelism()
+}
+
+impl Factor {
+    fn new(kmat: &DMatrix<f64>, prior: &RefPoints, n: usize, lambda: f64) -> Result<Self> {
+        let a = system_block(kmat, &prior.covariances, n, lambda);
+        Ok(Self {
+            lambda,
+            prior: cholesky(a, "K + lambda*Sigma")?,
+            ext: None,
+        })
+    }
+
+    fn extend(
+        &mut self,
+        cross: &Mat<f64>,
+        added_kmat: &DMatrix<f64>,
+        added: &RefPoints,
+        n: usize,
+    ) -> Result<()> {
+        let mut x = cross.clone();
+        solve_lower_triangular_in_place(self.prior.as_ref(), x.as_mut(), par());
+        let mut s = system_block(added_kmat, &added.covariances, n, self.lambda);
+        matmul(
+            s.as_mut(),
+            Accum::Add,
+            x.transpose(),
+            x.as_ref(),
+            -1.0,
+            par(),
+        );
+        let l22 = cholesky(s, "the Schur complement of the inserted points")?;
+        self.ext = Some((x, l22));
+        Ok(())
+    }
+
+    /// Forward solve with the full lower factor, in place on `rhs` (`[n·N_total, cols]`).
+    fn forward(&self, rhs: &mut Mat<f64>) {
+        let np = self.prior.nrows();
+        let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
+        solve_lower_triangular_in_place(self.prior.as_ref(), top.rb_mut(), par());
+        if let Some((x, l22)) = &self.ext {
+            matmul(
+                bottom.rb_mut(),
+                Accum::Add,
+                x.transpose(),
+                top.rb(),
+                -1.0,
+                par(),
+            );
+            solve_lower_triangular_in_place(l22.as_ref(), bottom.rb_mut(), par());
+        }
+    }
+
+    /// Backward solve with the transposed full factor, in place.
+    fn backward(&self, rhs: &mut Mat<f64>) {
+        let np = self.prior.nrows();
+        let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
+        if let Some((x, l22)) = &self.ext {
+            solve_upper_triangular_in_place(l22.transpose(), bottom.rb_mut(), par());
+            matmul(
+                top.rb_mut(),
+                Accum::Add,
+                x.as_ref(),
+                bottom.rb(),
+                -1.0,
+                par(),
+            );
+        }
+        solve_upper_triangular_in_place(self.prior.transpose(), top.rb_mut(), par());
+    }
+}
+
+impl Kmp {
+    /// Fits a KMP to the reference points (typically GMR's output).
+    pub fn fit(params: KmpParams, reference: RefPoints) -> Result<Self> {
+        params.validate()?;
+        if reference.is_empty() || reference.inputs.ncols() == 0 || reference.means.ncols() == 0 {
+            return Err(Error::shape(
+                "reference",
+                "N >= 1 points with b >= 1 inputs and n >= 1 outputs",
+                format!(
+                    "inputs {:?}, means {:?}",
+                    reference.inputs.shape(),
+                    reference.means.shape()
+                ),
+            ));
+        }
+        reference.validate("reference", None, None)?;
+        let sigma_f2 = match params.sigma_f2 {
+            KernelVariance::Fixed(v) => v,
+            KernelVariance::MeanSquaredOutput => {
+                (reference.means.iter().map(|v| v * v).sum::<f64>() / reference.means.len() as f64)
+                    .max(1e-12)
+            }
+        };
+        let r = match params.r {
+            KernelScale::Fixed(v) => v,
+            KernelScale::FromSpacing => {
+                let n = reference.len();
+                let mean_step = if n > 1 {
+                    (1..n)
+                        .map(|i| (reference.inputs.row(i) - reference.inputs.row(i - 1)).norm())
+                        .sum::<f64>()
+                        / (n - 1) as f64
+                } else {
+                    0.0
+                };
+                if !(mean_step > 0.0) {
+                    return Err(Error::param(
+                        "r",
+                        "cannot derive r from the spacing of identical or single reference inputs; give r explicitly",
+                    ));
+                }
+                let ell = 5.0 * mean_step;
+                1.0 / (2.0 * ell * ell)
+            }
+        };
+        let (b, n) = (reference.inputs.ncols(), reference.means.ncols());
+        let mut kmp = Self {
+            params,
+            sigma_f2,
+            r,
+            added: RefPoints::empty(b, n),
+            mean_factor: Factor {
+                lambda: params.lambda,
+                prior: Mat::zeros(0, 0),
+                ext: None,
+            },
+            cov_factor: None,
+            alpha: DMatrix::zeros(0, 0),
+            prior: reference,
+        };
+        kmp.refactor_prior()?;
+        Ok(kmp)
+    }
+
+    fn refactor_prior(&mut self) -> Result<()> {
+        let n = self.output_dim();
+        let kmat = kernel_matrix(
+            self.sigma_f2,
+            self.r,
+            &self.prior.inputs,
+            &self.prior.inputs,
+        );
+        self.mean_factor = Factor::new(&kmat, &self.prior, n, self.params.lambda)?;
+        self.cov_factor = if self.params.lambda_c != self.params.lambda {
+            Some(Factor::new(&kmat, &self.prior, n, self.params.lambda_c)?)
+        } else {
+            None
+        };
+        self.update_alpha();
+        Ok(())
+    }
+
+    fn update_alpha(&mut self) {
+        let n = self.output_dim();
+        let total = self.prior.len() + self.added.len();
+        let mut rhs = Mat::<f64>::zeros(total * n, 1);
+        for (set, offset) in [(&self.prior, 0), (&self.added, self.prior.len())] {
+            for i in 0..set.len() {
+                for c in 0..n {
+                    rhs[((offset + i) * n + c, 0)] = set.means[(i, c)];
+                }
+            }
+        }
+        self.mean_factor.forward(&mut rhs);
+        self.mean_factor.backward(&mut rhs);
+        self.alpha = DMatrix::from_fn(total, n, |i, c| rhs[(i * n + c, 0)]);
+    }
+
+    /// Inserts desired points (start/via/end) with their covariances. In append mode the
+    /// stored factor is extended by a block (the prior is not refactored); points added by
+    /// earlier calls are kept.
+    pub fn add_points(&mut self, points: RefPoints) -> Result<()> {
+        points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
+        if points.is_empty() {
+            return Ok(());
+        }
+        match self.params.insert_mode {
+            InsertMode::Append => {
+                let mut all = self.added.clone();
+                all.inputs = vstack(&all.inputs, &points.inputs);
+                all.means = vstack(&all.means, &points.means);
+                all.covariances.extend(points.covariances);
+                self.extend_with(all)
+            }
+            InsertMode::ReplaceNearest => {
+                let mut prior = self.prior.clone();
+                for i in 0..points.len() {
+                    let target = points.inputs.row(i);
+                    let nearest = (0..prior.len())
+                        .min_by(|&a, &b| {
+                            let da = (prior.inputs.row(a) - target).norm();
+                            let db = (prior.inputs.row(b) - target).norm();
+                            da.total_cmp(&db)
+                        })
+                        .expect("non-empty prior");
+                    prior.inputs.set_row(nearest, &target);
+                    prior.means.set_row(nearest, &points.means.row(i));
+                    prior.covariances[nearest] = points.covariances[i].clone();
+                }
+                let old = std::mem::replace(&mut self.prior, prior);
+                if let Err(e) = self.refactor_prior() {
+                    self.prior = old;
+                    self.refactor_prior()?;
+                    return Err(e);
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn extend_with(&mut self, all: RefPoints) -> Result<()> {
+        let n = self.output_dim();
+        let cross_k = kernel_matrix(self.sigma_f2, self.r, &self.prior.inputs, &all.inputs);
+        let added_k = kernel_matrix(self.sigma_f2, self.r, &all.inputs, &all.inputs);
+        let cross = cross_block(&cross_k, n);
+        let mut mean_factor = self.mean_factor.clone();
+        mean_factor.extend(&cross, &added_k, &all, n)?;
+        let cov_factor = match &self.cov_factor {
+            Some(f) => {
+                let mut f = f.clone();
+                f.extend(&cross, &added_k, &all, n)?;
+                Some(f)
+            }
+            None => None,
+        };
+        self.mean_factor = mean_factor;
+        self.cov_factor = cov_factor;
+        self.added = all;
+        self.update_alpha();
+        Ok(())
+    }
+
+    /// Removes every inserted point; the prior factor is reused as it is (append mode). In
+    /// replace mode the prior itself was modified and stays so.
+    pub fn clear_points(&mut self) {
+        if self.added.is_empty() {
+            return;
+        }
+        self.added = RefPoints::empty(self.input_dim(), self.output_dim());
+        self.mean_factor.ext = None;
+        if let Some(f) = &mut self.cov_factor {
+            f.ext = None;
+        }
+        self.update_alpha();
+    }
+
+    fn all_inputs(&self) -> DMatrix<f64> {
+        vstack(&self.prior.inputs, &self.added.inputs)
+    }
+
+    fn check_queries(&self, queries: &DMatrix<f64>) -> Result<()> {
+        if queries.ncols() != self.input_dim() {
+            return Err(Error::shape(
+                "queries",
+                format!("(Q, {})", self.input_dim()),
+                format!("{:?}", queries.shape()),
+            ));
+        }
+        check_finite("queries", queries.iter())
+    }
+
+    /// Mean prediction (eq. 11) at `queries` (`[Q, b]`), `[Q, n]`.
+    pub fn predict_mean(&self, queries: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        self.check_queries(queries)?;
+        let ks = kernel_matrix(self.sigma_f2, self.r, queries, &self.all_inputs());
+        Ok(ks * &self.alpha)
+    }
+
+    /// Mean and covariance at `queries`: `([Q, n], Q × n×n)`.
+    pub fn predict(&self, queries: &DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<DMatrix<f64>>)> {
+        let mean = self.predict_mean(queries)?;
+        let n = self.output_dim();
+        let inputs = self.all_inputs();
+        let total = inputs.nrows();
+        let q = queries.nrows();
+        let ks = kernel_matrix(self.sigma_f2, self.r, &inputs, queries);
+        let mut y = cross_block(&ks, n);
+        let factor = self.cov_factor.as_ref().unwrap_or(&self.mean_factor);
+        factor.forward(&mut y);
+        let scale = total as f64 / self.params.lambda_c;
+        let covs = (0..q)
+            .map(|t| {
+                let yt = y.as_ref().subcols(t * n, n);
+                let mut g = Mat::<f64>::zeros(n, n);
+                matmul(
+                    g.as_mut(),
+                    Accum::Replace,
+                    yt.transpose(),
+                    yt,
+                    1.0,
+                    Par::Seq,
+                );
+                let c = DMatrix::from_fn(n, n, |i, j| {
+                    let kd = if i == j { self.sigma_f2 } else { 0.0 };
+                    scale * (kd - 0.5 * (g[(i, j)] + g[(j, i)]))
+                });
+                c
+            })
+            .collect();
+        Ok((mean, covs))
+    }
+
+    pub fn input_dim(&self) -> usize {
+        self.prior.inputs.ncols()
+    }
+    pub fn output_dim(&self) -> usize {
+        self.prior.means.ncols()
+    }
+    /// Effective $\sigma_f^2$ (resolved from the data when not fixed).
+    pub fn sigma_f2(&self) -> f64 {
+        self.sigma_f2
+    }
+    /// Effective $r$.
+    pub fn r(&self) -> f64 {
+        self.r
+    }
+    pub fn params(&self) -> &KmpParams {
+        &self.params
+    }
+    /// Replaces the recorded parameters without refitting (used when loading a file whose
+    /// data-derived kernel values were resolved).
+    pub(crate) fn set_params(&mut self, params: KmpParams) {
+        self.params = params;
+    }
+    pub fn reference(&self) -> &RefPoints {
+        &self.prior
+    }
+    pub fn added_points(&self) -> &RefPoints {
+        &self.added
+    }
+    /// Number of reference points, inserted ones included.
+    pub fn len(&self) -> usize {
+        self.prior.len() + self.added.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+fn vstack(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let cols = a.ncols().max(b.ncols());
+    DMatrix::from_fn(a.nrows() + b.nrows(), cols, |i, j| {
+        if i < a.nrows() {
+            a[(i, j)]
+        } else {
+            b[(i - a.nrows(), j)]
+        }
+    })
+}
+
+/// Full refit used by tests and benchmarks: factors $K + \lambda\Sigma$ over all points at once.
+#[doc(hidden)]
+pub fn refit_all(params: KmpParams, kmp: &Kmp) -> Result<Kmp> {
+    let mut all = kmp.prior.clone();
+    all.inputs = vstack(&all.inputs, &kmp.added.inputs);
+    all.means = vstack(&all.means, &kmp.added.means);
+    all.covariances
+        .extend(kmp.added.covariances.iter().cloned());
+    let params = params
+        .sigma_f2(KernelVariance::Fixed(kmp.sigma_f2))
+        .r(KernelScale::Fixed(kmp.r));
+    Kmp::fit(params, all)
+}
+
+/// Column vector helper for callers building single points.
+pub fn point(values: &[f64]) -> DVector<f64> {
+    DVector::from_column_slice(values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(t: usize) -> RefPoints {
+        let inputs = DMatrix::from_fn(t, 1, |i, _| i as f64 / (t - 1) as f64);
+        let means = DMatrix::from_fn(t, 2, |i, c| {
+            let x = i as f64 / (t - 1) as f64;
+            if c == 0 {
+                (3.0 * x).sin()
+            } else {
+                x * x + 1.0
+            }
+        });
+        let covariances = (0..t)
+            .map(|_| DMatrix::from_row_slice(2, 2, &[0.1, 0.02, 0.02, 0.05]))
+            .collect();
+        RefPoints {
+            inputs,
+            means,
+            covariances,
+        }
+    }
+
+    fn via(x: f64, y: [f64; 2]) -> RefPoints {
+        RefPoints {
+            inputs: DMatrix::from_row_slice(1, 1, &[x]),
+            means: DMatrix::from_row_slice(1, 2, &y),
+            covariances: vec![DMatrix::identity(2, 2) * 1e-6],
+        }
+    }
+
+    #[test]
+    fn passes_through_tight_via_point() {
+        let mut kmp = Kmp::fit(KmpParams::paper(20.0), reference(50)).unwrap();
+        kmp.add_points(via(0.37, [2.0, -1.0])).unwrap();
+        let p = kmp
+            .predict_mean(&DMatrix::from_row_slice(1, 1, &[0.37]))
+            .unwrap();
+        assert!(
+            (p[(0, 0)] - 2.0).abs() < 1e-3 && (p[(0, 1)] + 1.0).abs() < 1e-3,
+            "{p}"
+        );
+    }
+
+    #[test]
+    fn extension_matches_refit_and_clear_restores_prior() {
+        let params = KmpParams::paper(20.0).lambda_c(5.0);
+        let mut kmp = Kmp::fit(params, reference(40)).unwrap();
+        let q = DMatrix::from_fn(17, 1, |i, _| i as f64 / 16.0);
+        let (prior_mean, prior_cov) = kmp.predict(&q).unwrap();
+        kmp.add_points(via(0.2, [1.0, 0.0])).unwrap();
+        kmp.add_points(via(0.8, [0.0, 3.0])).unwrap();
+        let refit = refit_all(params, &kmp).unwrap();
+        let (a, ac) = kmp.predict(&q).unwrap();
+        let (b, bc) = refit.predict(&q).unwrap();
+        assert!((&a - &b).norm() <= 1e-8 * b.norm());
+        for (x, y) in ac.iter().zip(&bc) {
+            assert!((x - y).norm() <= 1e-8 * y.norm().max(1e-12));
+        }
+        kmp.clear_points();
+        let (c, cc) = kmp.predict(&q).unwrap();
+        assert!((&c - &prior_mean).norm() < 1e-12);
+        assert!((&cc[3] - &prior_cov[3]).norm() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        assert!(matches!(
+            Kmp::fit(KmpParams::paper(20.0).lambda(0.0), reference(5)),
+            Err(Error::InvalidParameter { .. })
+        ));
+        let mut bad = reference(5);
+        bad.means[(2, 1)] = f64::NAN;
+        assert!(matches!(
+            Kmp::fit(KmpParams::new(), bad),
+            Err(Error::NonFinite { .. })
+        ));
+    }
+}

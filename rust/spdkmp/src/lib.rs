@@ -1,0 +1,30 @@
+//! # spdkmp
+//!
+//! Learning and adaptation of SPD-matrix robot skills (Abu-Dakka, Huang, Silvério, Kyrki,
+//! *A probabilistic framework for learning geometry-based robot manipulation skills*,
+//! Robotics and Autonomous Systems 2021):
+//!
+//! * [`spd`]: geometry of the SPD manifold (Cholesky/Mandel vectors, log/exp maps, Karcher
+//!   mean, distances);
+//! * [`gmm`]: Gaussian mixtures fitted by EM;
+//! * [`gmr`]: Gaussian mixture regression;
+//! * [`kmp`]: Kernelized Movement Primitives with block-extended via-points;
+//! * [`skill`]: the paper's Algorithm 1 ([`skill::SpdSkill`], [`skill::TrajectorySkill`]).
+//!
+//! Every fallible function returns [`Result`] with a typed [`Error`]; nothing panics on bad
+//! input.
+
+pub mod error;
+pub mod gmm;
+pub mod gmr;
+pub mod kmp;
+mod rng;
+pub mod skill;
+pub mod spd;
+
+pub use error::{Error, Result};
+pub use gmm::{Gmm, GmmFit, GmmInit, GmmParams};
+pub use gmr::{gmr, GmrPrediction};
+pub use kmp::{InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
+pub use skill::{SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
+pub use spd::Metric;

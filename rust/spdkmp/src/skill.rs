@@ -1,0 +1,805 @@
+//! The paper's Algorithm 1 as objects: demonstrations → Euclidean data → GMM → GMR at the
+//! reference inputs → KMP → adaptation to desired points → prediction back on the manifold.
+//!
+//! [`TrajectorySkill`] learns plain vector outputs (e.g. positions over time);
+//! [`SpdSkill`] maps SPD outputs to $\mathbb R^{m(m+1)/2}$ by the Cholesky vector or by
+//! $\mathrm{vec}(\mathrm{Log}_M X)$ at the Karcher mean $M$ and back.
+//!
+//! Safe default: the KMP is fitted to the outputs minus their demonstrated mean
+//! (`center_outputs`), so far from the data the prediction decays to the mean of the
+//! demonstrations, not to 0 (which under the Cholesky mapping is a singular matrix).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_finite, Error, Result};
+use crate::gmm::{Gmm, GmmParams};
+use crate::gmr::gmr;
+use crate::kmp::{KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
+use crate::spd;
+
+/// Version of the skill file format written by [`TrajectorySkill::to_json`] / [`SpdSkill::to_json`].
+pub const FORMAT_VERSION: u32 = 1;
+/// Value of the `format` field of a skill file.
+pub const FORMAT_NAME: &str = "kmpgym-skill";
+
+/// How SPD matrices are mapped to Euclidean vectors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpdMapping {
+    /// Cholesky vector (section 4.1).
+    Cholesky,
+    /// Mandel vector of the log map at the Karcher mean (section 4.2).
+    Riemannian,
+}
+
+impl SpdMapping {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "cholesky" => Ok(Self::Cholesky),
+            "riemannian" => Ok(Self::Riemannian),
+            other => Err(Error::param(
+                "mapping",
+                format!("unknown mapping {other:?}; use \"cholesky\" or \"riemannian\""),
+            )),
+        }
+    }
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Cholesky => "cholesky",
+            Self::Riemannian => "riemannian",
+        }
+    }
+}
+
+/// Validated parameters of a skill.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SkillParams {
+    pub gmm: GmmParams,
+    pub kmp: KmpParams,
+    /// Fit the KMP to outputs minus their demonstrated mean (see the module docs).
+    pub center_outputs: bool,
+}
+
+impl SkillParams {
+    /// `n_components` Gaussians, default EM and KMP settings, centred outputs.
+    pub fn new(n_components: usize) -> Self {
+        Self {
+            gmm: GmmParams::new(n_components),
+            kmp: KmpParams::new(),
+            center_outputs: true,
+        }
+    }
+    pub fn gmm(mut self, v: GmmParams) -> Self {
+        self.gmm = v;
+        self
+    }
+    pub fn kmp(mut self, v: KmpParams) -> Self {
+        self.kmp = v;
+        self
+    }
+    pub fn center_outputs(mut self, v: bool) -> Self {
+        self.center_outputs = v;
+        self
+    }
+}
+
+/// A learned skill over vector outputs.
+#[derive(Debug, Clone)]
+pub struct TrajectorySkill {
+    params: SkillParams,
+    gmm: Gmm,
+    offset: DVector<f64>,
+    kmp: Kmp,
+}
+
+/// Demonstrations: `L` inputs of shape `[T, b]` and `L` outputs of shape `[T, n]`.
+fn check_demos(inputs: &[DMatrix<f64>], outputs: &[DMatrix<f64>]) -> Result<(usize, usize, usize)> {
+    if inputs.is_empty() {
+        return Err(Error::shape(
+            "demonstrations",
+            "L >= 1 demonstrations",
+            "L = 0",
+        ));
+    }
+    if inputs.len() != outputs.len() {
+        return Err(Error::shape(
+            "outputs",
+            format!("{} demonstrations like the inputs", inputs.len()),
+            format!("{}", outputs.len()),
+        ));
+    }
+    let (t, b) = inputs[0].shape();
+    let n = outputs[0].ncols();
+    if t == 0 || b == 0 || n == 0 {
+        return Err(Error::shape(
+            "demonstrations",
+            "T >= 1 steps, b >= 1 inputs, n >= 1 outputs",
+            format!("T = {t}, b = {b}, n = {n}"),
+        ));
+    }
+    for (l, (x, y)) in inputs.iter().zip(outputs).enumerate() {
+        if x.shape() != (t, b) || y.shape() != (t, n) {
+            return Err(Error::shape(
+                format!("demonstration {l}"),
+                format!("inputs ({t}, {b}) and outputs ({t}, {n}) like demonstration 0"),
+                format!("inputs {:?} and outputs {:?}", x.shape(), y.shape()),
+            ));
+        }
+        check_finite(&format!("inputs of demonstration {l}"), x.iter())?;
+        check_finite(&format!("outputs of demonstration {l}"), y.iter())?;
+    }
+    Ok((t, b, n))
+}
+
+impl TrajectorySkill {
+    /// Learns from demonstrations. `reference_inputs` (`[T_r, b]`) are where GMR builds the
+    /// reference trajectory; by default the per-step mean of the demonstrated inputs.
+    pub fn learn(
+        params: SkillParams,
+        inputs: &[DMatrix<f64>],
+        outputs: &[DMatrix<f64>],
+        reference_inputs: Option<DMatrix<f64>>,
+    ) -> Result<Self> {
+        let (t, b, n) = check_demos(inputs, outputs)?;
+        params.gmm.validate()?;
+        params.kmp.validate()?;
+        let l = inputs.len();
+        let data = DMatrix::from_fn(l * t, b + n, |row, c| {
+            let (d, s) = (row / t, row % t);
+            if c < b {
+                inputs[d][(s, c)]
+            } else {
+                outputs[d][(s, c - b)]
+            }
+        });
+        let fit = params.gmm.fit(&data)?;
+        let reference_inputs = match reference_inputs {
+            Some(r) => {
+                if r.ncols() != b || r.nrows() == 0 {
+                    return Err(Error::shape(
+                        "reference_inputs",
+                        format!("(T_r, {b}) with T_r >= 1"),
+                        format!("{:?}", r.shape()),
+                    ));
+                }
+                check_finite("reference_inputs", r.iter())?;
+                r
+            }
+            None => DMatrix::from_fn(t, b, |s, c| {
+                inputs.iter().map(|x| x[(s, c)]).sum::<f64>() / l as f64
+            }),
+        };
+        let in_dims: Vec<usize> = (0..b).collect();
+        let out_dims: Vec<usize> = (b..b + n).collect();
+        let pred = gmr(&fit.model, &reference_inputs, &in_dims, &out_dims)?;
+        let offset = if params.center_outputs {
+            DVector::from_fn(n, |c, _| data.column(b + c).mean())
+        } else {
+            DVector::zeros(n)
+        };
+        let mut means = pred.means;
+        for mut row in means.row_iter_mut() {
+            row -= offset.transpose();
+        }
+        let reference = RefPoints {
+            inputs: reference_inputs,
+            means,
+            covariances: pred.covariances,
+        };
+        let kmp = Kmp::fit(params.kmp, reference)?;
+        Ok(Self {
+            params,
+            gmm: fit.model,
+            offset,
+            kmp,
+        })
+    }
+
+    /// Inserts desired points: inputs `[k, b]`, outputs `[k, n]`, covariances `k × n×n`.
+    /// Earlier inserted points are kept; see [`Self::clear_adaptation`].
+    pub fn adapt(
+        &mut self,
+        inputs: DMatrix<f64>,
+        outputs: DMatrix<f64>,
+        covariances: Vec<DMatrix<f64>>,
+    ) -> Result<()> {
+        if outputs.ncols() != self.output_dim() {
+            return Err(Error::shape(
+                "outputs",
+                format!("(k, {})", self.output_dim()),
+                format!("{:?}", outputs.shape()),
+            ));
+        }
+        let mut means = outputs;
+        for mut row in means.row_iter_mut() {
+            row -= self.offset.transpose();
+        }
+        for (i, c) in covariances.iter().enumerate() {
+            if c.nrows() == c.ncols() && c.nrows() == self.output_dim() {
+                spd::check_spd(c, i)?;
+            }
+        }
+        self.kmp.add_points(RefPoints {
+            inputs,
+            means,
+            covariances,
+        })
+    }
+
+    /// Drops every inserted point and returns to the prior (no refit).
+    pub fn clear_adaptation(&mut self) {
+        self.kmp.clear_points();
+    }
+
+    /// Mean prediction `[Q, n]` at `queries` (`[Q, b]`).
+    pub fn predict(&self, queries: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let mut m = self.kmp.predict_mean(queries)?;
+        for mut row in m.row_iter_mut() {
+            row += self.offset.transpose();
+        }
+        Ok(m)
+    }
+
+    /// Mean `[Q, n]` and covariance `Q × n×n` at `queries`.
+    pub fn predict_with_covariance(
+        &self,
+        queries: &DMatrix<f64>,
+    ) -> Result<(DMatrix<f64>, Vec<DMatrix<f64>>)> {
+        let (mut m, c) = self.kmp.predict(queries)?;
+        for mut row in m.row_iter_mut() {
+            row += self.offset.transpose();
+        }
+        Ok((m, c))
+    }
+
+    pub fn input_dim(&self) -> usize {
+        self.kmp.input_dim()
+    }
+    pub fn output_dim(&self) -> usize {
+        self.kmp.output_dim()
+    }
+    pub fn gmm(&self) -> &Gmm {
+        &self.gmm
+    }
+    pub fn kmp(&self) -> &Kmp {
+        &self.kmp
+    }
+    pub fn params(&self) -> &SkillParams {
+        &self.params
+    }
+    /// The demonstrated output mean subtracted before the KMP (zeros when not centred).
+    pub fn offset(&self) -> &DVector<f64> {
+        &self.offset
+    }
+    /// GMR reference trajectory as `(inputs, means, covariances)` in the skill's output space.
+    pub fn reference(&self) -> RefPoints {
+        let mut r = self.kmp.reference().clone();
+        for mut row in r.means.row_iter_mut() {
+            row += self.offset.transpose();
+        }
+        r
+    }
+    /// Inserted points in the skill's output space.
+    pub fn added_points(&self) -> RefPoints {
+        let mut r = self.kmp.added_points().clone();
+        for mut row in r.means.row_iter_mut() {
+            row += self.offset.transpose();
+        }
+        r
+    }
+
+    fn to_file(&self) -> SkillFile {
+        let reference = self.kmp.reference();
+        let added = self.kmp.added_points();
+        SkillFile {
+            format: FORMAT_NAME.into(),
+            version: FORMAT_VERSION,
+            kind: "trajectory".into(),
+            params: self.params.clone(),
+            kernel: ResolvedKernel {
+                sigma_f2: self.kmp.sigma_f2(),
+                r: self.kmp.r(),
+            },
+            gmm: GmmFile::from(&self.gmm),
+            offset: self.offset.iter().copied().collect(),
+            reference: PointsFile::from(reference),
+            added: PointsFile::from(added),
+            spd: None,
+        }
+    }
+
+    fn from_file(file: SkillFile) -> Result<Self> {
+        let gmm = file.gmm.to_gmm()?;
+        let reference = file.reference.to_points("reference")?;
+        let added = file.added.to_points("added")?;
+        let n = reference.means.ncols();
+        if file.offset.len() != n {
+            return Err(Error::Format(format!(
+                "offset has {} entries, the outputs have {n}",
+                file.offset.len()
+            )));
+        }
+        gmm.validate(reference.inputs.ncols() + n)
+            .map_err(|e| Error::Format(format!("gmm: {e}")))?;
+        let resolved = file
+            .params
+            .kmp
+            .sigma_f2(KernelVariance::Fixed(file.kernel.sigma_f2))
+            .r(KernelScale::Fixed(file.kernel.r));
+        let mut kmp =
+            Kmp::fit(resolved, reference).map_err(|e| Error::Format(format!("reference: {e}")))?;
+        if !added.is_empty() {
+            kmp.add_points(added)
+                .map_err(|e| Error::Format(format!("added points: {e}")))?;
+        }
+        kmp.set_params(file.params.kmp);
+        Ok(Self {
+            params: file.params,
+            gmm,
+            offset: DVector::from_vec(file.offset),
+            kmp,
+        })
+    }
+
+    /// Serialises the skill (format documented in `docs/skill-format.md`).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(&self.to_file()).expect("skill files serialise")
+    }
+
+    /// Reads a skill written by [`Self::to_json`].
+    pub fn from_json(text: &str) -> Result<Self> {
+        let file = parse_file(text, "trajectory")?;
+        Self::from_file(file)
+    }
+}
+
+/// A learned skill over SPD outputs.
+#[derive(Debug, Clone)]
+pub struct SpdSkill {
+    mapping: SpdMapping,
+    /// Karcher mean of the demonstrations (the base of the log map; Riemannian only).
+    base: Option<DMatrix<f64>>,
+    m: usize,
+    inner: TrajectorySkill,
+}
+
+impl SpdSkill {
+    /// Learns from `L` demonstrations: inputs `[T, b]` and `T` SPD matrices `m×m` each.
+    pub fn learn(
+        params: SkillParams,
+        mapping: SpdMapping,
+        inputs: &[DMatrix<f64>],
+        spd: &[Vec<DMatrix<f64>>],
+        reference_inputs: Option<DMatrix<f64>>,
+    ) -> Result<Self> {
+        if spd.is_empty() || spd[0].is_empty() {
+            return Err(Error::shape("spd", "(L, T, m, m) with L, T >= 1", "empty"));
+        }
+        let m = spd[0][0].nrows();
+        let mut flat = Vec::new();
+        for (l, demo) in spd.iter().enumerate() {
+            for (t, x) in demo.iter().enumerate() {
+                if x.shape() != (m, m) {
+                    return Err(Error::shape(
+                        format!("spd[{l}][{t}]"),
+                        format!("({m}, {m})"),
+                        format!("{:?}", x.shape()),
+                    ));
+                }
+                spd::check_spd(x, flat.len())?;
+                flat.push(x.clone());
+            }
+        }
+        let base = match mapping {
+            SpdMapping::Cholesky => None,
+            SpdMapping::Riemannian => Some(spd::karcher_mean(&flat, 1e-10, 200)?.mean),
+        };
+        let outputs = spd
+            .iter()
+            .map(|demo| euclidean_rows(mapping, base.as_ref(), m, demo))
+            .collect::<Result<Vec<_>>>()?;
+        let inner = TrajectorySkill::learn(params, inputs, &outputs, reference_inputs)?;
+        Ok(Self {
+            mapping,
+            base,
+            m,
+            inner,
+        })
+    }
+
+    /// Euclidean vector of one SPD matrix under the skill's mapping.
+    pub fn to_euclidean(&self, x: &DMatrix<f64>) -> Result<DVector<f64>> {
+        to_euclidean(self.mapping, self.base.as_ref(), self.m, x)
+    }
+
+    /// SPD matrix of one Euclidean vector under the skill's mapping.
+    pub fn from_euclidean(&self, v: &DVector<f64>) -> Result<DMatrix<f64>> {
+        match (&self.mapping, &self.base) {
+            (SpdMapping::Riemannian, Some(base)) => spd::exp_map(base, &spd::unmandel(v)?),
+            _ => spd::chol_unvec(v),
+        }
+    }
+
+    /// Inserts desired SPD points at `inputs` (`[k, b]`) with Euclidean covariances `k × n×n`.
+    pub fn adapt(
+        &mut self,
+        inputs: DMatrix<f64>,
+        spd: &[DMatrix<f64>],
+        covariances: Vec<DMatrix<f64>>,
+    ) -> Result<()> {
+        if spd.len() != inputs.nrows() {
+            return Err(Error::shape(
+                "spd",
+                format!("({}, m, m), one per input", inputs.nrows()),
+                format!("{} matrices", spd.len()),
+            ));
+        }
+        let outputs = euclidean_rows(self.mapping, self.base.as_ref(), self.m, spd)?;
+        self.inner.adapt(inputs, outputs, covariances)
+    }
+
+    pub fn clear_adaptation(&mut self) {
+        self.inner.clear_adaptation();
+    }
+
+    /// SPD predictions at `queries` (`[Q, b]`): `Q` matrices `m×m`.
+    pub fn predict(&self, queries: &DMatrix<f64>) -> Result<Vec<DMatrix<f64>>> {
+        let e = self.inner.predict(queries)?;
+        self.rows_to_spd(&e)
+    }
+
+    fn rows_to_spd(&self, e: &DMatrix<f64>) -> Result<Vec<DMatrix<f64>>> {
+        (0..e.nrows())
+            .map(|i| {
+                let x = self.from_euclidean(&e.row(i).transpose())?;
+                // A singular Cholesky prediction is reported, never returned.
+                spd::check_spd(&x, i)?;
+                Ok(x)
+            })
+            .collect()
+    }
+
+    /// Euclidean mean `[Q, n]` and covariance `Q × n×n` at `queries`.
+    pub fn predict_euclidean(
+        &self,
+        queries: &DMatrix<f64>,
+    ) -> Result<(DMatrix<f64>, Vec<DMatrix<f64>>)> {
+        self.inner.predict_with_covariance(queries)
+    }
+
+    pub fn mapping(&self) -> SpdMapping {
+        self.mapping
+    }
+    pub fn base(&self) -> Option<&DMatrix<f64>> {
+        self.base.as_ref()
+    }
+    pub fn matrix_dim(&self) -> usize {
+        self.m
+    }
+    pub fn euclidean(&self) -> &TrajectorySkill {
+        &self.inner
+    }
+
+    pub fn to_json(&self) -> String {
+        let mut file = self.inner.to_file();
+        file.kind = "spd".into();
+        file.spd = Some(SpdFile {
+            mapping: self.mapping,
+            m: self.m,
+            base: self.base.as_ref().map(matrix_rows),
+        });
+        serde_json::to_string(&file).expect("skill files serialise")
+    }
+
+    pub fn from_json(text: &str) -> Result<Self> {
+        let mut file = parse_file(text, "spd")?;
+        let spd_part = file
+            .spd
+            .take()
+            .ok_or_else(|| Error::Format("an spd skill needs the `spd` section".into()))?;
+        if spd::vec_dim(spd_part.m) != file.offset.len() {
+            return Err(Error::Format(format!(
+                "m = {} does not match {} Euclidean outputs",
+                spd_part.m,
+                file.offset.len()
+            )));
+        }
+        let base = match (spd_part.mapping, spd_part.base) {
+            (SpdMapping::Riemannian, Some(rows)) => {
+                let b = rows_matrix(&rows, "spd.base")?;
+                spd::check_spd(&b, 0).map_err(|e| Error::Format(format!("spd.base: {e}")))?;
+                Some(b)
+            }
+            (SpdMapping::Riemannian, None) => {
+                return Err(Error::Format("a riemannian skill needs spd.base".into()))
+            }
+            (SpdMapping::Cholesky, _) => None,
+        };
+        Ok(Self {
+            mapping: spd_part.mapping,
+            base,
+            m: spd_part.m,
+            inner: TrajectorySkill::from_file(file)?,
+        })
+    }
+}
+
+fn to_euclidean(
+    mapping: SpdMapping,
+    base: Option<&DMatrix<f64>>,
+    m: usize,
+    x: &DMatrix<f64>,
+) -> Result<DVector<f64>> {
+    if x.shape() != (m, m) {
+        return Err(Error::shape(
+            "spd",
+            format!("({m}, {m})"),
+            format!("{:?}", x.shape()),
+        ));
+    }
+    match (mapping, base) {
+        (SpdMapping::Riemannian, Some(base)) => {
+            spd::mandel(&spd::log_map(base, x).map_err(reindex(1, 0))?)
+        }
+        _ => spd::chol_vec(x),
+    }
+}
+
+fn euclidean_rows(
+    mapping: SpdMapping,
+    base: Option<&DMatrix<f64>>,
+    m: usize,
+    xs: &[DMatrix<f64>],
+) -> Result<DMatrix<f64>> {
+    let mut out = DMatrix::zeros(xs.len(), spd::vec_dim(m));
+    for (i, x) in xs.iter().enumerate() {
+        let v = to_euclidean(mapping, base, m, x).map_err(reindex(0, i))?;
+        out.set_row(i, &v.transpose());
+    }
+    Ok(out)
+}
+
+/// Renames the matrix index of an SPD error to the caller's index.
+fn reindex(from: usize, to: usize) -> impl Fn(Error) -> Error {
+    move |e| match e {
+        Error::NotSpd {
+            index,
+            min_eigenvalue,
+        } if index == from => Error::NotSpd {
+            index: to,
+            min_eigenvalue,
+        },
+        Error::NotSymmetric { index, asymmetry } if index == from => Error::NotSymmetric {
+            index: to,
+            asymmetry,
+        },
+        Error::NotSpd { min_eigenvalue, .. } => Error::NotSpd {
+            index: to,
+            min_eigenvalue,
+        },
+        other => other,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// File format (version 1). Matrices are lists of rows.
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ResolvedKernel {
+    sigma_f2: f64,
+    r: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct GmmFile {
+    weights: Vec<f64>,
+    means: Vec<Vec<f64>>,
+    covariances: Vec<Vec<Vec<f64>>>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct PointsFile {
+    inputs: Vec<Vec<f64>>,
+    means: Vec<Vec<f64>>,
+    covariances: Vec<Vec<Vec<f64>>>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct SpdFile {
+    mapping: SpdMapping,
+    m: usize,
+    base: Option<Vec<Vec<f64>>>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct SkillFile {
+    format: String,
+    version: u32,
+    kind: String,
+    params: SkillParams,
+    kernel: ResolvedKernel,
+    gmm: GmmFile,
+    offset: Vec<f64>,
+    reference: PointsFile,
+    added: PointsFile,
+    spd: Option<SpdFile>,
+}
+
+#[derive(Deserialize)]
+struct Header {
+    format: Option<String>,
+    version: Option<u32>,
+    kind: Option<String>,
+}
+
+fn parse_file(text: &str, kind: &str) -> Result<SkillFile> {
+    let header: Header = serde_json::from_str(text)
+        .map_err(|e| Error::Format(format!("not a JSON skill file: {e}")))?;
+    if header.format.as_deref() != Some(FORMAT_NAME) {
+        return Err(Error::Format(format!(
+            "`format` must be {FORMAT_NAME:?}, got {:?}",
+            header.format
+        )));
+    }
+    match header.version {
+        Some(FORMAT_VERSION) => {}
+        v => {
+            return Err(Error::Format(format!(
+                "unsupported version {v:?}; this build reads version {FORMAT_VERSION}"
+            )))
+        }
+    }
+    if header.kind.as_deref() != Some(kind) {
+        return Err(Error::Format(format!(
+            "this file holds a {:?} skill, not a {kind:?} skill",
+            header.kind
+        )));
+    }
+    serde_json::from_str(text).map_err(|e| Error::Format(format!("corrupt skill file: {e}")))
+}
+
+fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    m.row_iter().map(|r| r.iter().copied().collect()).collect()
+}
+
+fn rows_matrix(rows: &[Vec<f64>], what: &str) -> Result<DMatrix<f64>> {
+    let nrows = rows.len();
+    let ncols = rows.first().map_or(0, |r| r.len());
+    if rows.iter().any(|r| r.len() != ncols) {
+        return Err(Error::Format(format!("{what}: rows of unequal length")));
+    }
+    let m = DMatrix::from_fn(nrows, ncols, |i, j| rows[i][j]);
+    check_finite(what, m.iter()).map_err(|e| Error::Format(e.to_string()))?;
+    Ok(m)
+}
+
+impl From<&Gmm> for GmmFile {
+    fn from(g: &Gmm) -> Self {
+        Self {
+            weights: g.weights.clone(),
+            means: g
+                .means
+                .iter()
+                .map(|m| m.iter().copied().collect())
+                .collect(),
+            covariances: g.covariances.iter().map(matrix_rows).collect(),
+        }
+    }
+}
+
+impl GmmFile {
+    fn to_gmm(&self) -> Result<Gmm> {
+        Ok(Gmm {
+            weights: self.weights.clone(),
+            means: self
+                .means
+                .iter()
+                .map(|m| DVector::from_vec(m.clone()))
+                .collect(),
+            covariances: self
+                .covariances
+                .iter()
+                .map(|c| rows_matrix(c, "gmm.covariances"))
+                .collect::<Result<_>>()?,
+        })
+    }
+}
+
+impl From<&RefPoints> for PointsFile {
+    fn from(p: &RefPoints) -> Self {
+        Self {
+            inputs: matrix_rows(&p.inputs),
+            means: matrix_rows(&p.means),
+            covariances: p.covariances.iter().map(matrix_rows).collect(),
+        }
+    }
+}
+
+impl PointsFile {
+    fn to_points(&self, what: &str) -> Result<RefPoints> {
+        let inputs = rows_matrix(&self.inputs, &format!("{what}.inputs"))?;
+        let means = rows_matrix(&self.means, &format!("{what}.means"))?;
+        let covariances = self
+            .covariances
+            .iter()
+            .map(|c| rows_matrix(c, &format!("{what}.covariances")))
+            .collect::<Result<Vec<_>>>()?;
+        let k = inputs.nrows();
+        let inputs = if k == 0 { DMatrix::zeros(0, 0) } else { inputs };
+        Ok(RefPoints {
+            inputs,
+            means,
+            covariances,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rot(theta: f64) -> DMatrix<f64> {
+        DMatrix::from_row_slice(2, 2, &[theta.cos(), -theta.sin(), theta.sin(), theta.cos()])
+    }
+
+    fn demos() -> (Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>) {
+        let t = 50;
+        let mut rng = crate::rng::SplitMix64::new(1);
+        let mut inputs = vec![];
+        let mut spds = vec![];
+        for _ in 0..4 {
+            inputs.push(DMatrix::from_fn(t, 1, |i, _| i as f64 / (t - 1) as f64));
+            spds.push(
+                (0..t)
+                    .map(|i| {
+                        let th = std::f64::consts::FRAC_PI_2 * i as f64 / (t - 1) as f64
+                            + 0.05 * (rng.next_f64() - 0.5);
+                        let r = rot(th);
+                        &r * DMatrix::from_diagonal(&DVector::from_vec(vec![500.0, 100.0]))
+                            * r.transpose()
+                    })
+                    .collect(),
+            );
+        }
+        (inputs, spds)
+    }
+
+    #[test]
+    fn learns_and_round_trips_both_mappings() {
+        let (inputs, spds) = demos();
+        for mapping in [SpdMapping::Cholesky, SpdMapping::Riemannian] {
+            let mut skill =
+                SpdSkill::learn(SkillParams::new(4), mapping, &inputs, &spds, None).unwrap();
+            let q = DMatrix::from_fn(11, 1, |i, _| i as f64 / 10.0);
+            let target = DMatrix::from_row_slice(2, 2, &[300.0, 0.0, 0.0, 300.0]);
+            skill
+                .adapt(
+                    DMatrix::from_row_slice(1, 1, &[0.5]),
+                    &[target.clone()],
+                    vec![DMatrix::identity(3, 3) * 1e-10],
+                )
+                .unwrap();
+            let p = skill
+                .predict(&DMatrix::from_row_slice(1, 1, &[0.5]))
+                .unwrap();
+            let d = spd::distance(&p[0], &target, spd::Metric::AffineInvariant).unwrap();
+            assert!(d < 1e-3, "{mapping:?}: {d} {}", p[0]);
+            let back = SpdSkill::from_json(&skill.to_json()).unwrap();
+            let a = skill.predict(&q).unwrap();
+            let b = back.predict(&q).unwrap();
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).norm() < 1e-8 * x.norm(), "{mapping:?} {x} {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_bad_files() {
+        assert!(matches!(SpdSkill::from_json("{"), Err(Error::Format(_))));
+        assert!(matches!(
+            SpdSkill::from_json(r#"{"format":"kmpgym-skill","version":99,"kind":"spd"}"#),
+            Err(Error::Format(_))
+        ));
+    }
+}

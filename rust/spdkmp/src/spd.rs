@@ -1,0 +1,712 @@
+//! Geometry of the SPD manifold $\mathcal S^m_{++}$ (paper, section 4).
+//!
+//! * Cholesky vector (eq. 1): $X = A^\top A$ with $A$ upper-triangular, vectorised row by row.
+//! * Mandel vector (eq. 5): diagonal first, then $\sqrt2\times$ the off-diagonals by offset,
+//!   so that $\|\mathrm{vec}(S)\|_2 = \|S\|_F$.
+//! * $\mathrm{Log}_P(Q) = P^{1/2}\,\mathrm{logm}(P^{-1/2} Q P^{-1/2})\,P^{1/2}$ and
+//!   $\mathrm{Exp}_P(H) = P^{1/2}\,\mathrm{expm}(P^{-1/2} H P^{-1/2})\,P^{1/2}$ (eqs. 2–3),
+//!   base point first.
+//!
+//! Symmetric eigen-decompositions of 2×2 and 3×3 matrices use an allocation-free cyclic
+//! Jacobi method (exact to rounding); larger matrices use nalgebra's `SymmetricEigen`.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+use crate::error::{Error, Result};
+
+/// Relative tolerance on `max|A - Aᵀ| / max|A|` below which a matrix counts as symmetric.
+pub const SYMMETRY_TOLERANCE: f64 = 1e-8;
+
+/// Distances between SPD matrices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    /// $\|\mathrm{logm} A - \mathrm{logm} B\|_F$.
+    LogEuclidean,
+    /// $\sqrt{\sum_i \log^2 \lambda_i(A^{-1}B)}$.
+    AffineInvariant,
+    /// Jensen–Bregman log-det divergence $\sqrt{\log\det\frac{A+B}{2} - \frac12\log\det(AB)}$.
+    Jbld,
+    /// The squared JBLD, the manipulability cost of eq. 19.
+    JbldSquared,
+}
+
+impl Metric {
+    /// Parses `"log_euclidean"`, `"affine_invariant"`, `"jbld"`, `"jbld_squared"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "log_euclidean" => Ok(Metric::LogEuclidean),
+            "affine_invariant" => Ok(Metric::AffineInvariant),
+            "jbld" => Ok(Metric::Jbld),
+            "jbld_squared" => Ok(Metric::JbldSquared),
+            other => Err(Error::param(
+                "metric",
+                format!("unknown metric {other:?}; use \"log_euclidean\", \"affine_invariant\", \"jbld\" or \"jbld_squared\""),
+            )),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Small fixed-size symmetric eigen-solver.
+
+type Small<const M: usize> = [[f64; M]; M];
+
+/// Cyclic Jacobi eigen-decomposition of a symmetric `M×M` matrix: returns the eigenvalues and
+/// the eigenvectors as columns of `V`, so that $A = V \mathrm{diag}(\lambda) V^\top$.
+pub(crate) fn jacobi_eig<const M: usize>(mut a: Small<M>) -> ([f64; M], Small<M>) {
+    let mut v = [[0.0; M]; M];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..32 {
+        let mut off = 0.0;
+        let mut diag = 0.0;
+        for i in 0..M {
+            diag += a[i][i] * a[i][i];
+            for j in (i + 1)..M {
+                off += a[i][j] * a[i][j];
+            }
+        }
+        if off <= 1e-32 * diag || off == 0.0 {
+            break;
+        }
+        for p in 0..M {
+            for q in (p + 1)..M {
+                let apq = a[p][q];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..M {
+                    let akp = a[k][p];
+                    let akq = a[k][q];
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..M {
+                    let apk = a[p][k];
+                    let aqk = a[q][k];
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for row in v.iter_mut() {
+                    let vkp = row[p];
+                    let vkq = row[q];
+                    row[p] = c * vkp - s * vkq;
+                    row[q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let mut w = [0.0; M];
+    for i in 0..M {
+        w[i] = a[i][i];
+    }
+    (w, v)
+}
+
+/// $V \mathrm{diag}(f(\lambda)) V^\top$ for fixed-size matrices.
+pub(crate) fn small_from_eig<const M: usize>(
+    w: &[f64; M],
+    v: &Small<M>,
+    f: impl Fn(f64) -> f64,
+) -> Small<M> {
+    let fw: [f64; M] = std::array::from_fn(|i| f(w[i]));
+    let mut out = [[0.0; M]; M];
+    for i in 0..M {
+        for j in i..M {
+            let mut s = 0.0;
+            for k in 0..M {
+                s += v[i][k] * fw[k] * v[j][k];
+            }
+            out[i][j] = s;
+            out[j][i] = s;
+        }
+    }
+    out
+}
+
+pub(crate) fn small_mul<const M: usize>(a: &Small<M>, b: &Small<M>) -> Small<M> {
+    let mut out = [[0.0; M]; M];
+    for i in 0..M {
+        for j in 0..M {
+            let mut s = 0.0;
+            for k in 0..M {
+                s += a[i][k] * b[k][j];
+            }
+            out[i][j] = s;
+        }
+    }
+    out
+}
+
+/// $S A S$ for symmetric `S` and `A`, symmetrised.
+pub(crate) fn small_congruence<const M: usize>(s: &Small<M>, a: &Small<M>) -> Small<M> {
+    let sa = small_mul(s, a);
+    let mut out = small_mul(&sa, s);
+    for i in 0..M {
+        for j in (i + 1)..M {
+            let m = 0.5 * (out[i][j] + out[j][i]);
+            out[i][j] = m;
+            out[j][i] = m;
+        }
+    }
+    out
+}
+
+pub(crate) fn to_small<const M: usize>(a: &DMatrix<f64>) -> Small<M> {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[(i, j)]))
+}
+
+pub(crate) fn from_small<const M: usize>(a: &Small<M>) -> DMatrix<f64> {
+    DMatrix::from_fn(M, M, |i, j| a[i][j])
+}
+
+// ---------------------------------------------------------------------------------------------
+// Dynamic-size helpers.
+
+/// Symmetric eigen-decomposition `(λ, V)` with `A = V diag(λ) Vᵀ`; fast paths for m = 1, 2, 3.
+pub fn sym_eig(a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    match a.nrows() {
+        1 => (DVector::from_element(1, a[(0, 0)]), DMatrix::identity(1, 1)),
+        2 => {
+            let (w, v) = jacobi_eig::<2>(to_small(a));
+            (DVector::from_column_slice(&w), from_small(&v))
+        }
+        3 => {
+            let (w, v) = jacobi_eig::<3>(to_small(a));
+            (DVector::from_column_slice(&w), from_small(&v))
+        }
+        _ => {
+            let e = SymmetricEigen::new(symmetrize(a));
+            (e.eigenvalues, e.eigenvectors)
+        }
+    }
+}
+
+/// Eigenvalues of a symmetric matrix, ascending.
+pub fn sym_eigenvalues(a: &DMatrix<f64>) -> Vec<f64> {
+    let (w, _) = sym_eig(a);
+    let mut w: Vec<f64> = w.iter().copied().collect();
+    w.sort_by(f64::total_cmp);
+    w
+}
+
+/// $V \mathrm{diag}(f(\lambda)) V^\top$ for a symmetric matrix.
+pub fn sym_apply(a: &DMatrix<f64>, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
+    let (w, v) = sym_eig(a);
+    let m = a.nrows();
+    let fw: Vec<f64> = w.iter().map(|&x| f(x)).collect();
+    DMatrix::from_fn(m, m, |i, j| {
+        (0..m).map(|k| v[(i, k)] * fw[k] * v[(j, k)]).sum()
+    })
+}
+
+/// $(A + A^\top)/2$.
+pub fn symmetrize(a: &DMatrix<f64>) -> DMatrix<f64> {
+    (a + a.transpose()) * 0.5
+}
+
+fn congruence(s: &DMatrix<f64>, a: &DMatrix<f64>) -> DMatrix<f64> {
+    symmetrize(&(s * a * s))
+}
+
+/// Checks `a` is square, finite and symmetric; `index` names it in errors.
+pub fn check_symmetric(a: &DMatrix<f64>, index: usize) -> Result<()> {
+    if a.nrows() != a.ncols() || a.nrows() == 0 {
+        return Err(Error::shape(
+            format!("matrix {index}"),
+            "(m, m) with m >= 1",
+            format!("({}, {})", a.nrows(), a.ncols()),
+        ));
+    }
+    if let Some(pos) = a.iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            what: format!("matrix {index}"),
+            index: pos,
+        });
+    }
+    let scale = a.amax().max(f64::MIN_POSITIVE);
+    let asym = (a - a.transpose()).amax();
+    if asym > SYMMETRY_TOLERANCE * scale {
+        return Err(Error::NotSymmetric {
+            index,
+            asymmetry: asym,
+        });
+    }
+    Ok(())
+}
+
+/// Checks `a` is symmetric positive definite; `index` names it in errors.
+pub fn check_spd(a: &DMatrix<f64>, index: usize) -> Result<()> {
+    check_symmetric(a, index)?;
+    let min = sym_eigenvalues(a)[0];
+    // Relative threshold: eigenvalues at rounding level of the largest count as zero.
+    let max = a.amax();
+    if !(min > 1e-14 * max) {
+        return Err(Error::NotSpd {
+            index,
+            min_eigenvalue: min,
+        });
+    }
+    Ok(())
+}
+
+/// `true` when `a` is square, finite, symmetric and positive definite.
+pub fn is_spd(a: &DMatrix<f64>) -> bool {
+    check_spd(a, 0).is_ok()
+}
+
+/// Nearest SPD matrix in the Frobenius norm with eigenvalues at least `min_eigenvalue`
+/// (symmetrise, then clip the eigenvalues; Higham 1988 for the symmetric case).
+/// An explicit, opt-in projection: no other function calls it.
+pub fn nearest_spd(a: &DMatrix<f64>, min_eigenvalue: f64) -> Result<DMatrix<f64>> {
+    if !(min_eigenvalue > 0.0 && min_eigenvalue.is_finite()) {
+        return Err(Error::param(
+            "min_eigenvalue",
+            format!("must be a positive finite number, got {min_eigenvalue}"),
+        ));
+    }
+    if a.nrows() != a.ncols() || a.nrows() == 0 {
+        return Err(Error::shape(
+            "matrix",
+            "(m, m) with m >= 1",
+            format!("({}, {})", a.nrows(), a.ncols()),
+        ));
+    }
+    crate::error::check_finite("matrix", a.iter())?;
+    Ok(symmetrize(&sym_apply(&symmetrize(a), |w| {
+        w.max(min_eigenvalue)
+    })))
+}
+
+/// Matrix square root and inverse square root of an SPD matrix.
+pub fn sqrtm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_spd(a, 0)?;
+    Ok(sym_apply(a, f64::sqrt))
+}
+
+/// Principal matrix logarithm of an SPD matrix.
+pub fn logm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_spd(a, 0)?;
+    Ok(sym_apply(a, f64::ln))
+}
+
+/// Matrix exponential of a symmetric matrix (always SPD).
+pub fn expm_sym(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_symmetric(a, 0)?;
+    Ok(sym_apply(a, f64::exp))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Vectorisations.
+
+/// Dimension $n = m(m+1)/2$ of the vectorised form of an `m×m` symmetric matrix.
+pub fn vec_dim(m: usize) -> usize {
+    m * (m + 1) / 2
+}
+
+/// Inverse of [`vec_dim`]; `None` when `n` is not triangular.
+pub fn matrix_dim(n: usize) -> Option<usize> {
+    let m = (((8 * n + 1) as f64).sqrt() as usize).saturating_sub(1) / 2;
+    (m >= 1 && vec_dim(m) == n).then_some(m)
+}
+
+/// Cholesky vector (eq. 1): the upper triangle of $A$ (with $X = A^\top A$) row by row.
+pub fn chol_vec(x: &DMatrix<f64>) -> Result<DVector<f64>> {
+    check_spd(x, 0)?;
+    let chol = nalgebra::Cholesky::new(symmetrize(x)).ok_or(Error::NotSpd {
+        index: 0,
+        min_eigenvalue: sym_eigenvalues(x)[0],
+    })?;
+    let l = chol.l();
+    let m = x.nrows();
+    let mut v = Vec::with_capacity(vec_dim(m));
+    // A = Lᵀ, so A[i][j] (j >= i) = L[j][i].
+    for i in 0..m {
+        for j in i..m {
+            v.push(l[(j, i)]);
+        }
+    }
+    Ok(DVector::from_vec(v))
+}
+
+fn dim_of_vector(v: &DVector<f64>) -> Result<usize> {
+    matrix_dim(v.len()).ok_or_else(|| {
+        Error::shape(
+            "vector",
+            "length m(m+1)/2 (1, 3, 6, 10, ...)",
+            format!("length {}", v.len()),
+        )
+    })
+}
+
+/// Inverse of [`chol_vec`]: $A^\top A$ from the row-wise upper triangle.
+/// Any vector gives a symmetric positive semi-definite matrix; it is SPD when the diagonal
+/// entries of $A$ are non-zero.
+pub fn chol_unvec(v: &DVector<f64>) -> Result<DMatrix<f64>> {
+    let m = dim_of_vector(v)?;
+    crate::error::check_finite("vector", v.iter())?;
+    let mut a = DMatrix::zeros(m, m);
+    let mut k = 0;
+    for i in 0..m {
+        for j in i..m {
+            a[(i, j)] = v[k];
+            k += 1;
+        }
+    }
+    Ok(symmetrize(&(a.transpose() * &a)))
+}
+
+/// Order of the Mandel entries: diagonal, then off-diagonals by offset.
+fn mandel_order(m: usize) -> Vec<(usize, usize)> {
+    let mut idx: Vec<(usize, usize)> = (0..m).map(|i| (i, i)).collect();
+    for off in 1..m {
+        for i in 0..(m - off) {
+            idx.push((i, i + off));
+        }
+    }
+    idx
+}
+
+/// Mandel vector (eq. 5) of a symmetric matrix.
+pub fn mandel(s: &DMatrix<f64>) -> Result<DVector<f64>> {
+    check_symmetric(s, 0)?;
+    let m = s.nrows();
+    Ok(DVector::from_iterator(
+        vec_dim(m),
+        mandel_order(m).into_iter().map(|(i, j)| {
+            if i == j {
+                s[(i, i)]
+            } else {
+                std::f64::consts::SQRT_2 * 0.5 * (s[(i, j)] + s[(j, i)])
+            }
+        }),
+    ))
+}
+
+/// Inverse of [`mandel`].
+pub fn unmandel(v: &DVector<f64>) -> Result<DMatrix<f64>> {
+    let m = dim_of_vector(v)?;
+    crate::error::check_finite("vector", v.iter())?;
+    let mut s = DMatrix::zeros(m, m);
+    for (k, (i, j)) in mandel_order(m).into_iter().enumerate() {
+        if i == j {
+            s[(i, i)] = v[k];
+        } else {
+            s[(i, j)] = v[k] / std::f64::consts::SQRT_2;
+            s[(j, i)] = s[(i, j)];
+        }
+    }
+    Ok(s)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Riemannian maps.
+
+/// $P^{1/2}$ and $P^{-1/2}$ of an SPD matrix from one eigen-decomposition.
+fn sqrt_and_inv_sqrt(p: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (w, v) = sym_eig(p);
+    let m = p.nrows();
+    let build = |f: &dyn Fn(f64) -> f64| {
+        DMatrix::from_fn(m, m, |i, j| {
+            (0..m).map(|k| v[(i, k)] * f(w[k]) * v[(j, k)]).sum()
+        })
+    };
+    (build(&f64::sqrt), build(&|x: f64| 1.0 / x.sqrt()))
+}
+
+/// Logarithmic map (eq. 3), base point first: the tangent vector at `p` pointing to `q`.
+pub fn log_map(p: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_spd(p, 0)?;
+    check_spd(q, 1)?;
+    same_dims(p, q)?;
+    let (s, si) = sqrt_and_inv_sqrt(p);
+    let inner = sym_apply(&congruence(&si, q), f64::ln);
+    Ok(congruence(&s, &inner))
+}
+
+/// Exponential map (eq. 2), base point first; the result is SPD for any symmetric `h`.
+pub fn exp_map(p: &DMatrix<f64>, h: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_spd(p, 0)?;
+    check_symmetric(h, 1)?;
+    same_dims(p, h)?;
+    let (s, si) = sqrt_and_inv_sqrt(p);
+    let inner = sym_apply(&congruence(&si, h), f64::exp);
+    Ok(congruence(&s, &inner))
+}
+
+fn same_dims(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<()> {
+    if a.shape() != b.shape() {
+        return Err(Error::shape(
+            "second matrix",
+            format!("{:?} like the first", a.shape()),
+            format!("{:?}", b.shape()),
+        ));
+    }
+    Ok(())
+}
+
+/// Result of [`karcher_mean`].
+#[derive(Debug, Clone)]
+pub struct KarcherMean {
+    /// The affine-invariant mean.
+    pub mean: DMatrix<f64>,
+    /// Fixed-point iterations used.
+    pub iterations: usize,
+    /// Frobenius norm of the last mean tangent step (below the tolerance).
+    pub step_norm: f64,
+}
+
+/// Affine-invariant (Karcher) mean: iterate
+/// $M \leftarrow \mathrm{Exp}_M(\frac1N\sum_i \mathrm{Log}_M X_i)$ until
+/// $\|\frac1N\sum_i \mathrm{logm}(M^{-1/2} X_i M^{-1/2})\|_F <$ `tol`, starting from the
+/// log-Euclidean mean. Fails with [`Error::Convergence`] after `max_iter` iterations.
+pub fn karcher_mean(xs: &[DMatrix<f64>], tol: f64, max_iter: usize) -> Result<KarcherMean> {
+    if xs.is_empty() {
+        return Err(Error::shape("matrices", "(N, m, m) with N >= 1", "N = 0"));
+    }
+    if !(tol > 0.0 && tol.is_finite()) {
+        return Err(Error::param(
+            "tol",
+            format!("must be positive and finite, got {tol}"),
+        ));
+    }
+    if max_iter == 0 {
+        return Err(Error::param("max_iter", "must be at least 1"));
+    }
+    let m = xs[0].nrows();
+    for (i, x) in xs.iter().enumerate() {
+        if x.shape() != (m, m) {
+            return Err(Error::shape(
+                format!("matrix {i}"),
+                format!("({m}, {m}) like matrix 0"),
+                format!("{:?}", x.shape()),
+            ));
+        }
+        check_spd(x, i)?;
+    }
+    match m {
+        2 => karcher_small::<2>(xs, tol, max_iter),
+        3 => karcher_small::<3>(xs, tol, max_iter),
+        _ => karcher_dyn(xs, tol, max_iter),
+    }
+}
+
+fn karcher_failed(max_iter: usize, step: f64, tol: f64) -> Error {
+    Error::convergence(
+        "karcher_mean",
+        format!("step norm {step:.3e} still above tol {tol:.1e} after {max_iter} iterations; raise max_iter or tol"),
+    )
+}
+
+fn karcher_small<const M: usize>(
+    xs: &[DMatrix<f64>],
+    tol: f64,
+    max_iter: usize,
+) -> Result<KarcherMean> {
+    let xs: Vec<Small<M>> = xs.iter().map(to_small::<M>).collect();
+    let n = xs.len() as f64;
+    // Log-Euclidean mean as the starting point.
+    let mut acc = [[0.0; M]; M];
+    for x in &xs {
+        let (w, v) = jacobi_eig(*x);
+        let l = small_from_eig(&w, &v, f64::ln);
+        for i in 0..M {
+            for j in 0..M {
+                acc[i][j] += l[i][j] / n;
+            }
+        }
+    }
+    let (w, v) = jacobi_eig(acc);
+    let mut mean = small_from_eig(&w, &v, f64::exp);
+    let mut step = f64::INFINITY;
+    for it in 1..=max_iter {
+        let (w, v) = jacobi_eig(mean);
+        let s = small_from_eig(&w, &v, f64::sqrt);
+        let si = small_from_eig(&w, &v, |x| 1.0 / x.sqrt());
+        let mut h = [[0.0; M]; M];
+        for x in &xs {
+            let (w, v) = jacobi_eig(small_congruence(&si, x));
+            let l = small_from_eig(&w, &v, f64::ln);
+            for i in 0..M {
+                for j in 0..M {
+                    h[i][j] += l[i][j] / n;
+                }
+            }
+        }
+        step = h.iter().flatten().map(|x| x * x).sum::<f64>().sqrt();
+        let (w, v) = jacobi_eig(h);
+        mean = small_congruence(&s, &small_from_eig(&w, &v, f64::exp));
+        if step < tol {
+            return Ok(KarcherMean {
+                mean: from_small(&mean),
+                iterations: it,
+                step_norm: step,
+            });
+        }
+    }
+    Err(karcher_failed(max_iter, step, tol))
+}
+
+fn karcher_dyn(xs: &[DMatrix<f64>], tol: f64, max_iter: usize) -> Result<KarcherMean> {
+    let n = xs.len() as f64;
+    let m = xs[0].nrows();
+    let mut acc = DMatrix::zeros(m, m);
+    for x in xs {
+        acc += sym_apply(x, f64::ln) / n;
+    }
+    let mut mean = sym_apply(&acc, f64::exp);
+    let mut step = f64::INFINITY;
+    for it in 1..=max_iter {
+        let (s, si) = sqrt_and_inv_sqrt(&mean);
+        let mut h = DMatrix::zeros(m, m);
+        for x in xs {
+            h += sym_apply(&congruence(&si, x), f64::ln) / n;
+        }
+        step = h.norm();
+        mean = congruence(&s, &sym_apply(&h, f64::exp));
+        if step < tol {
+            return Ok(KarcherMean {
+                mean,
+                iterations: it,
+                step_norm: step,
+            });
+        }
+    }
+    Err(karcher_failed(max_iter, step, tol))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Distances.
+
+fn log_det_spd(a: &DMatrix<f64>) -> Option<f64> {
+    let c = nalgebra::Cholesky::new(a.clone())?;
+    Some(2.0 * c.l().diagonal().iter().map(|d| d.ln()).sum::<f64>())
+}
+
+/// Distance between two SPD matrices under `metric`.
+pub fn distance(a: &DMatrix<f64>, b: &DMatrix<f64>, metric: Metric) -> Result<f64> {
+    check_spd(a, 0)?;
+    check_spd(b, 1)?;
+    same_dims(a, b)?;
+    Ok(match metric {
+        Metric::LogEuclidean => (sym_apply(a, f64::ln) - sym_apply(b, f64::ln)).norm(),
+        Metric::AffineInvariant => {
+            let (_, si) = sqrt_and_inv_sqrt(a);
+            let (w, _) = sym_eig(&congruence(&si, b));
+            w.iter().map(|l| l.ln().powi(2)).sum::<f64>().sqrt()
+        }
+        Metric::Jbld | Metric::JbldSquared => {
+            let mid = symmetrize(&((a + b) * 0.5));
+            let ld = |x: &DMatrix<f64>, i| {
+                log_det_spd(x).ok_or(Error::NotSpd {
+                    index: i,
+                    min_eigenvalue: sym_eigenvalues(x)[0],
+                })
+            };
+            let d2 = (ld(&mid, 0)? - 0.5 * (ld(a, 0)? + ld(b, 1)?)).max(0.0);
+            if metric == Metric::Jbld {
+                d2.sqrt()
+            } else {
+                d2
+            }
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rot2(theta: f64) -> DMatrix<f64> {
+        DMatrix::from_row_slice(2, 2, &[theta.cos(), -theta.sin(), theta.sin(), theta.cos()])
+    }
+
+    #[test]
+    fn cholesky_vector_convention() {
+        // X = AᵀA with A = [[2, 1], [0, 3]] → [a11, a12, a22] = [2, 1, 3].
+        let a = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 3.0]);
+        let x = a.transpose() * &a;
+        let v = chol_vec(&x).unwrap();
+        assert!((v - DVector::from_vec(vec![2.0, 1.0, 3.0])).norm() < 1e-12);
+    }
+
+    #[test]
+    fn mandel_convention() {
+        let s = DMatrix::from_row_slice(3, 3, &[1.0, 4.0, 6.0, 4.0, 2.0, 5.0, 6.0, 5.0, 3.0]);
+        let v = mandel(&s).unwrap();
+        let r = std::f64::consts::SQRT_2;
+        let want = [1.0, 2.0, 3.0, r * 4.0, r * 5.0, r * 6.0];
+        for (a, b) in v.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12);
+        }
+        assert!((v.norm() - s.norm()).abs() < 1e-12);
+        assert_eq!(unmandel(&v).unwrap(), s);
+    }
+
+    #[test]
+    fn jacobi_matches_nalgebra() {
+        let a = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
+        let mut ours = sym_eigenvalues(&a);
+        let mut theirs: Vec<f64> = SymmetricEigen::new(a.clone())
+            .eigenvalues
+            .iter()
+            .copied()
+            .collect();
+        ours.sort_by(f64::total_cmp);
+        theirs.sort_by(f64::total_cmp);
+        for (x, y) in ours.iter().zip(&theirs) {
+            assert!((x - y).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn karcher_of_commuting_matrices_is_geometric_mean() {
+        let r = rot2(0.3);
+        let xs: Vec<DMatrix<f64>> = [1.0, 4.0, 16.0]
+            .iter()
+            .map(|&s| {
+                &r * DMatrix::from_diagonal(&DVector::from_vec(vec![s, 2.0 * s])) * r.transpose()
+            })
+            .collect();
+        let km = karcher_mean(&xs, 1e-12, 100).unwrap();
+        let want = &r * DMatrix::from_diagonal(&DVector::from_vec(vec![4.0, 8.0])) * r.transpose();
+        assert!((km.mean - want).norm() < 1e-9);
+    }
+
+    #[test]
+    fn rejects_bad_input() {
+        let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+        assert!(matches!(
+            check_spd(&asym, 3),
+            Err(Error::NotSymmetric { index: 3, .. })
+        ));
+        let indef = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        match check_spd(&indef, 1) {
+            Err(Error::NotSpd {
+                index,
+                min_eigenvalue,
+            }) => {
+                assert_eq!(index, 1);
+                assert!((min_eigenvalue + 1.0).abs() < 1e-12);
+            }
+            other => panic!("{other:?}"),
+        }
+        let nan = DMatrix::from_row_slice(2, 2, &[1.0, f64::NAN, f64::NAN, 1.0]);
+        assert!(matches!(check_spd(&nan, 0), Err(Error::NonFinite { .. })));
+        assert!(unmandel(&DVector::from_vec(vec![1.0, 2.0])).is_err());
+    }
+
+    #[test]
+    fn nearest_spd_clips() {
+        let indef = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let p = nearest_spd(&indef, 1e-3).unwrap();
+        assert!(is_spd(&p));
+        assert!((sym_eigenvalues(&p)[0] - 1e-3).abs() < 1e-12);
+    }
+}
