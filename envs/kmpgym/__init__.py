@@ -1,0 +1,42 @@
+"""kmpgym: geometry-aware SPD skills (Abu-Dakka et al., RAS 2021) as RL action structures.
+
+The numerical core (SPD geometry, GMM/EM, GMR, KMP) is written in Rust; this package
+re-exports it and adds the MuJoCo push-button task and Gymnasium environments.
+"""
+
+from kmpgym import spd
+from kmpgym._spdkmp import SKILL_FORMAT_VERSION, Gmm, Kmp, SpdSkill, TrajectorySkill, gmr
+from kmpgym._spdkmp import __version__ as _core_version
+from kmpgym.errors import (
+    ConvergenceError,
+    InvalidContextError,
+    InvalidParameterError,
+    KmpgymError,
+    NonFiniteError,
+    NotSpdError,
+    NotSymmetricError,
+    ShapeError,
+    SkillFormatError,
+)
+
+__version__ = _core_version
+
+__all__ = [
+    "SKILL_FORMAT_VERSION",
+    "ConvergenceError",
+    "Gmm",
+    "InvalidContextError",
+    "InvalidParameterError",
+    "Kmp",
+    "KmpgymError",
+    "NonFiniteError",
+    "NotSpdError",
+    "NotSymmetricError",
+    "ShapeError",
+    "SkillFormatError",
+    "SpdSkill",
+    "TrajectorySkill",
+    "__version__",
+    "gmr",
+    "spd",
+]

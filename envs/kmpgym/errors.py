@@ -1,0 +1,76 @@
+"""Exceptions raised by kmpgym: one class per error kind of the Rust core.
+
+Every class derives from :class:`KmpgymError`; those caused by bad input also derive from
+:class:`ValueError`, so ``except ValueError`` keeps working.
+"""
+
+from __future__ import annotations
+
+
+class KmpgymError(Exception):
+    """Base class of every kmpgym error."""
+
+
+class NotSpdError(KmpgymError, ValueError):
+    """A matrix that must be symmetric positive definite is not.
+
+    Attributes ``index`` (position in the batch) and ``min_eigenvalue``.
+    """
+
+    index: int
+    min_eigenvalue: float
+
+
+class NotSymmetricError(KmpgymError, ValueError):
+    """A matrix that must be symmetric is not. Attributes ``index`` and ``asymmetry``."""
+
+    index: int
+    asymmetry: float
+
+
+class ShapeError(KmpgymError, ValueError):
+    """An array has the wrong shape. Attributes ``what``, ``expected`` and ``got``."""
+
+    what: str
+    expected: str
+    got: str
+
+
+class NonFiniteError(KmpgymError, ValueError):
+    """NaN or infinity in an input. Attributes ``what`` and ``index`` (flat index)."""
+
+    what: str
+    index: int
+
+
+class InvalidParameterError(KmpgymError, ValueError):
+    """A parameter outside its valid range. Attribute ``name``."""
+
+    name: str
+
+
+class ConvergenceError(KmpgymError, RuntimeError):
+    """An iterative method did not converge or a model degenerated. Attribute ``what``."""
+
+    what: str
+
+
+class SkillFormatError(KmpgymError, ValueError):
+    """A saved skill file is corrupt or of an incompatible version."""
+
+
+class InvalidContextError(KmpgymError, ValueError):
+    """A task context (button position, spring, thresholds) is out of its valid range."""
+
+
+__all__ = [
+    "ConvergenceError",
+    "InvalidContextError",
+    "InvalidParameterError",
+    "KmpgymError",
+    "NonFiniteError",
+    "NotSpdError",
+    "NotSymmetricError",
+    "ShapeError",
+    "SkillFormatError",
+]

@@ -1,0 +1,75 @@
+//! One Python exception class per core error kind. The classes are defined in
+//! `kmpgym/errors.py` (so that they can subclass both `KmpgymError` and `ValueError`).
+
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use spdkmp::Error;
+
+/// Converts a core error into the matching `kmpgym.errors` exception, with its fields as
+/// attributes.
+pub fn to_py(err: Error) -> PyErr {
+    Python::attach(|py| match build(py, &err) {
+        Ok(e) => e,
+        Err(e) => e,
+    })
+}
+
+fn build(py: Python<'_>, err: &Error) -> PyResult<PyErr> {
+    let module = py.import("kmpgym.errors")?;
+    let attrs = PyDict::new(py);
+    let class = match err {
+        Error::NotSpd {
+            index,
+            min_eigenvalue,
+        } => {
+            attrs.set_item("index", index)?;
+            attrs.set_item("min_eigenvalue", min_eigenvalue)?;
+            "NotSpdError"
+        }
+        Error::NotSymmetric { index, asymmetry } => {
+            attrs.set_item("index", index)?;
+            attrs.set_item("asymmetry", asymmetry)?;
+            "NotSymmetricError"
+        }
+        Error::Shape {
+            what,
+            expected,
+            got,
+        } => {
+            attrs.set_item("what", what)?;
+            attrs.set_item("expected", expected)?;
+            attrs.set_item("got", got)?;
+            "ShapeError"
+        }
+        Error::NonFinite { what, index } => {
+            attrs.set_item("what", what)?;
+            attrs.set_item("index", index)?;
+            "NonFiniteError"
+        }
+        Error::InvalidParameter { name, .. } => {
+            attrs.set_item("name", name)?;
+            "InvalidParameterError"
+        }
+        Error::Convergence { what, .. } => {
+            attrs.set_item("what", what)?;
+            "ConvergenceError"
+        }
+        Error::Format(_) => "SkillFormatError",
+    };
+    let exc = module.getattr(class)?.call1((err.to_string(),))?;
+    for (k, v) in attrs.iter() {
+        exc.setattr(k.cast_into::<pyo3::types::PyString>()?, v)?;
+    }
+    Ok(PyErr::from_value(exc))
+}
+
+/// `Result` of the core into `PyResult`.
+pub trait IntoPy<T> {
+    fn py(self) -> PyResult<T>;
+}
+
+impl<T> IntoPy<T> for spdkmp::Result<T> {
+    fn py(self) -> PyResult<T> {
+        self.map_err(to_py)
+    }
+}

@@ -1,0 +1,471 @@
+//! `kmpgym.SpdSkill` and `kmpgym.TrajectorySkill` (Algorithm 1).
+
+use nalgebra::DMatrix;
+use pyo3::exceptions::PyOSError;
+use pyo3::prelude::*;
+use spdkmp::{GmmParams, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
+
+use crate::convert::{
+    array, covariances, matrix, matrix_or_column, out_matrix, out_square, out_stack,
+    square_matrices, stacked_matrices, stacked_square,
+};
+use crate::errors::IntoPy;
+use crate::gmm::{init_name, parse_init};
+use crate::kmp::{insert_mode_name, kmp_params};
+
+#[allow(clippy::too_many_arguments)]
+fn skill_params(
+    n_components: usize,
+    sigma_f2: Option<f64>,
+    r: Option<f64>,
+    lam: f64,
+    lambda_c: Option<f64>,
+    insert_mode: &str,
+    reg_covar: f64,
+    init: &str,
+    seed: u64,
+    max_iter: usize,
+    tol: f64,
+    center_outputs: bool,
+) -> PyResult<SkillParams> {
+    let gmm = GmmParams::new(n_components)
+        .reg_covar(reg_covar)
+        .init(parse_init(init)?)
+        .seed(seed)
+        .max_iter(max_iter)
+        .tol(tol);
+    gmm.validate().py()?;
+    Ok(SkillParams::new(n_components)
+        .gmm(gmm)
+        .kmp(kmp_params(sigma_f2, r, lam, lambda_c, insert_mode)?)
+        .center_outputs(center_outputs))
+}
+
+fn read_reference_inputs(
+    obj: Option<&Bound<'_, PyAny>>,
+    b: usize,
+) -> PyResult<Option<DMatrix<f64>>> {
+    obj.map(|o| matrix_or_column(&array(o, "reference_inputs")?, "reference_inputs", b))
+        .transpose()
+}
+
+fn read_text(path: &str) -> PyResult<String> {
+    std::fs::read_to_string(path)
+        .map_err(|e| PyOSError::new_err(format!("cannot read skill file {path:?}: {e}")))
+}
+
+fn write_text(path: &str, text: &str) -> PyResult<()> {
+    std::fs::write(path, text)
+        .map_err(|e| PyOSError::new_err(format!("cannot write skill file {path:?}: {e}")))
+}
+
+fn describe(p: &SkillParams) -> String {
+    format!(
+        "n_components={}, init={:?}, seed={}, lam={}, insert_mode={:?}",
+        p.gmm.n_components,
+        init_name(p.gmm.init),
+        p.gmm.seed,
+        p.kmp.lambda,
+        insert_mode_name(p.kmp.insert_mode)
+    )
+}
+
+/// A skill over SPD outputs.
+#[pyclass(name = "SpdSkill", module = "kmpgym._spdkmp")]
+pub struct PySpdSkill {
+    inner: SpdSkill,
+}
+
+#[pymethods]
+impl PySpdSkill {
+    /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`.
+    #[staticmethod]
+    #[pyo3(signature = (inputs, spd, *, mapping = "riemannian", n_components = 5, sigma_f2 = None, r = None,
+        lam = 1.0, lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
+        max_iter = 100, tol = 1e-6, center_outputs = true, reference_inputs = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn learn(
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        spd: &Bound<'_, PyAny>,
+        mapping: &str,
+        n_components: usize,
+        sigma_f2: Option<f64>,
+        r: Option<f64>,
+        lam: f64,
+        lambda_c: Option<f64>,
+        insert_mode: &str,
+        reg_covar: f64,
+        init: &str,
+        seed: u64,
+        max_iter: usize,
+        tol: f64,
+        center_outputs: bool,
+        reference_inputs: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let mapping = SpdMapping::parse(mapping).py()?;
+        let params = skill_params(
+            n_components,
+            sigma_f2,
+            r,
+            lam,
+            lambda_c,
+            insert_mode,
+            reg_covar,
+            init,
+            seed,
+            max_iter,
+            tol,
+            center_outputs,
+        )?;
+        let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
+        let s = stacked_square(&array(spd, "spd")?, "spd")?;
+        let b = x.first().map_or(1, |m| m.ncols());
+        let refs = reference_inputs_for(reference_inputs, b)?;
+        let inner = py
+            .detach(|| SpdSkill::learn(params, mapping, &x, &s, refs))
+            .py()?;
+        Ok(Self { inner })
+    }
+
+    /// Inserts desired SPD points: `inputs [k, b]`, `spd [k, m, m]` (or one `[m, m]`),
+    /// Euclidean covariances as a scalar, `[n, n]` or `[k, n, n]`.
+    #[pyo3(signature = (inputs, spd, covariances = None))]
+    fn adapt(
+        &mut self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        spd: &Bound<'_, PyAny>,
+        covariances: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let b = self.inner.euclidean().input_dim();
+        let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", b)?;
+        let (s, _) = square_matrices(&array(spd, "spd")?, "spd")?;
+        let n = self.inner.euclidean().output_dim();
+        let c = covariances_or_default(py, covariances, x.nrows(), n)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.adapt(x, &s, c)).py()
+    }
+
+    fn clear_adaptation(&mut self) {
+        self.inner.clear_adaptation();
+    }
+
+    /// SPD predictions `[Q, m, m]` at `inputs [Q, b]`.
+    fn predict(&self, py: Python<'_>, inputs: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        let q = matrix_or_column(
+            &array(inputs, "inputs")?,
+            "inputs",
+            self.inner.euclidean().input_dim(),
+        )?;
+        let inner = &self.inner;
+        let out = py.detach(|| inner.predict(&q)).py()?;
+        let m = self.inner.matrix_dim();
+        Ok(out_stack(py, &out, m, m).into_any().unbind())
+    }
+
+    /// Euclidean mean `[Q, n]` and covariance `[Q, n, n]` at `inputs [Q, b]`.
+    fn predict_euclidean(
+        &self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+    ) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
+        let q = matrix_or_column(
+            &array(inputs, "inputs")?,
+            "inputs",
+            self.inner.euclidean().input_dim(),
+        )?;
+        let inner = &self.inner;
+        let (m, c) = py.detach(|| inner.predict_euclidean(&q)).py()?;
+        let n = self.inner.euclidean().output_dim();
+        Ok((
+            out_matrix(py, &m).into_any().unbind(),
+            out_stack(py, &c, n, n).into_any().unbind(),
+        ))
+    }
+
+    /// Euclidean vectors `[N, n]` of SPD matrices `[N, m, m]` under the skill's mapping.
+    fn to_euclidean(&self, py: Python<'_>, spd: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        let (s, _) = square_matrices(&array(spd, "spd")?, "spd")?;
+        let n = self.inner.euclidean().output_dim();
+        let mut out = DMatrix::zeros(s.len(), n);
+        for (i, x) in s.iter().enumerate() {
+            let v = self
+                .inner
+                .to_euclidean(x)
+                .map_err(|e| crate::spd::reindex(e, i))
+                .py()?;
+            out.set_row(i, &v.transpose());
+        }
+        Ok(out_matrix(py, &out).into_any().unbind())
+    }
+
+    /// SPD matrices `[N, m, m]` of Euclidean vectors `[N, n]`.
+    fn from_euclidean(&self, py: Python<'_>, vectors: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        let n = self.inner.euclidean().output_dim();
+        let v = matrix_or_column(&array(vectors, "vectors")?, "vectors", n)?;
+        let out = (0..v.nrows())
+            .map(|i| self.inner.from_euclidean(&v.row(i).transpose()))
+            .collect::<spdkmp::Result<Vec<_>>>()
+            .py()?;
+        let m = self.inner.matrix_dim();
+        Ok(out_stack(py, &out, m, m).into_any().unbind())
+    }
+
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        Ok(Self {
+            inner: SpdSkill::from_json(text).py()?,
+        })
+    }
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        write_text(&path.to_string_lossy(), &self.inner.to_json())
+    }
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        Self::from_json(&read_text(&path.to_string_lossy())?)
+    }
+
+    #[getter]
+    fn mapping(&self) -> &'static str {
+        self.inner.mapping().name()
+    }
+    /// Karcher mean of the demonstrations (base of the log map), `None` under Cholesky.
+    #[getter]
+    fn base(&self, py: Python<'_>) -> Option<Py<PyAny>> {
+        self.inner
+            .base()
+            .map(|b| out_square(py, std::slice::from_ref(b), false, b.nrows()).unbind())
+    }
+    #[getter]
+    fn matrix_dim(&self) -> usize {
+        self.inner.matrix_dim()
+    }
+    #[getter]
+    fn input_dim(&self) -> usize {
+        self.inner.euclidean().input_dim()
+    }
+    #[getter]
+    fn n_added(&self) -> usize {
+        self.inner.euclidean().kmp().added_points().len()
+    }
+    #[getter]
+    fn sigma_f2(&self) -> f64 {
+        self.inner.euclidean().kmp().sigma_f2()
+    }
+    #[getter]
+    fn r(&self) -> f64 {
+        self.inner.euclidean().kmp().r()
+    }
+    /// GMR reference in Euclidean space: `(inputs [T, b], means [T, n], covariances [T, n, n])`.
+    #[getter]
+    fn reference(&self, py: Python<'_>) -> (Py<PyAny>, Py<PyAny>, Py<PyAny>) {
+        reference_tuple(py, &self.inner.euclidean().reference())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "SpdSkill(mapping={:?}, m={}, input_dim={}, n_added={}, {})",
+            self.inner.mapping().name(),
+            self.inner.matrix_dim(),
+            self.inner.euclidean().input_dim(),
+            self.inner.euclidean().kmp().added_points().len(),
+            describe(self.inner.euclidean().params())
+        )
+    }
+}
+
+fn reference_tuple(py: Python<'_>, r: &spdkmp::RefPoints) -> (Py<PyAny>, Py<PyAny>, Py<PyAny>) {
+    let n = r.means.ncols();
+    (
+        out_matrix(py, &r.inputs).into_any().unbind(),
+        out_matrix(py, &r.means).into_any().unbind(),
+        out_stack(py, &r.covariances, n, n).into_any().unbind(),
+    )
+}
+
+fn reference_inputs_for(
+    obj: Option<&Bound<'_, PyAny>>,
+    b: usize,
+) -> PyResult<Option<DMatrix<f64>>> {
+    read_reference_inputs(obj, b)
+}
+
+fn covariances_or_default(
+    py: Python<'_>,
+    obj: Option<&Bound<'_, PyAny>>,
+    k: usize,
+    n: usize,
+) -> PyResult<Vec<DMatrix<f64>>> {
+    match obj {
+        Some(o) => covariances(o, k, n, "covariances"),
+        None => covariances(&1e-8f64.into_pyobject(py)?.into_any(), k, n, "covariances"),
+    }
+}
+
+/// A skill over vector outputs (e.g. positions over time).
+#[pyclass(name = "TrajectorySkill", module = "kmpgym._spdkmp")]
+pub struct PyTrajectorySkill {
+    inner: TrajectorySkill,
+}
+
+#[pymethods]
+impl PyTrajectorySkill {
+    /// Learns from demonstrations: `inputs [L, T, b]`, `outputs [L, T, n]`.
+    #[staticmethod]
+    #[pyo3(signature = (inputs, outputs, *, n_components = 5, sigma_f2 = None, r = None, lam = 1.0,
+        lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
+        max_iter = 100, tol = 1e-6, center_outputs = true, reference_inputs = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn learn(
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        outputs: &Bound<'_, PyAny>,
+        n_components: usize,
+        sigma_f2: Option<f64>,
+        r: Option<f64>,
+        lam: f64,
+        lambda_c: Option<f64>,
+        insert_mode: &str,
+        reg_covar: f64,
+        init: &str,
+        seed: u64,
+        max_iter: usize,
+        tol: f64,
+        center_outputs: bool,
+        reference_inputs: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let params = skill_params(
+            n_components,
+            sigma_f2,
+            r,
+            lam,
+            lambda_c,
+            insert_mode,
+            reg_covar,
+            init,
+            seed,
+            max_iter,
+            tol,
+            center_outputs,
+        )?;
+        let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
+        let y = stacked_matrices(&array(outputs, "outputs")?, "outputs")?;
+        let b = x.first().map_or(1, |m| m.ncols());
+        let refs = read_reference_inputs(reference_inputs, b)?;
+        let inner = py
+            .detach(|| TrajectorySkill::learn(params, &x, &y, refs))
+            .py()?;
+        Ok(Self { inner })
+    }
+
+    /// Inserts desired points: `inputs [k, b]`, `outputs [k, n]`, covariances as for `SpdSkill.adapt`.
+    #[pyo3(signature = (inputs, outputs, covariances = None))]
+    fn adapt(
+        &mut self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        outputs: &Bound<'_, PyAny>,
+        covariances: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", self.inner.input_dim())?;
+        let oa = array(outputs, "outputs")?;
+        let n = self.inner.output_dim();
+        let y = if oa.ndim() == 1 && oa.shape()[0] == n {
+            DMatrix::from_iterator(1, n, oa.data.iter().copied())
+        } else {
+            matrix(&oa, "outputs", Some(n))?
+        };
+        let c = covariances_or_default(py, covariances, x.nrows(), n)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.adapt(x, y, c)).py()
+    }
+
+    fn clear_adaptation(&mut self) {
+        self.inner.clear_adaptation();
+    }
+
+    /// Mean prediction `[Q, n]` at `inputs [Q, b]`.
+    fn predict(&self, py: Python<'_>, inputs: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        let q = matrix_or_column(&array(inputs, "inputs")?, "inputs", self.inner.input_dim())?;
+        let inner = &self.inner;
+        let m = py.detach(|| inner.predict(&q)).py()?;
+        Ok(out_matrix(py, &m).into_any().unbind())
+    }
+
+    /// Mean `[Q, n]` and covariance `[Q, n, n]`.
+    fn predict_with_covariance(
+        &self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+    ) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
+        let q = matrix_or_column(&array(inputs, "inputs")?, "inputs", self.inner.input_dim())?;
+        let inner = &self.inner;
+        let (m, c) = py.detach(|| inner.predict_with_covariance(&q)).py()?;
+        let n = self.inner.output_dim();
+        Ok((
+            out_matrix(py, &m).into_any().unbind(),
+            out_stack(py, &c, n, n).into_any().unbind(),
+        ))
+    }
+
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        Ok(Self {
+            inner: TrajectorySkill::from_json(text).py()?,
+        })
+    }
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        write_text(&path.to_string_lossy(), &self.inner.to_json())
+    }
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        Self::from_json(&read_text(&path.to_string_lossy())?)
+    }
+
+    #[getter]
+    fn input_dim(&self) -> usize {
+        self.inner.input_dim()
+    }
+    #[getter]
+    fn output_dim(&self) -> usize {
+        self.inner.output_dim()
+    }
+    #[getter]
+    fn n_added(&self) -> usize {
+        self.inner.kmp().added_points().len()
+    }
+    #[getter]
+    fn sigma_f2(&self) -> f64 {
+        self.inner.kmp().sigma_f2()
+    }
+    #[getter]
+    fn r(&self) -> f64 {
+        self.inner.kmp().r()
+    }
+    #[getter]
+    fn reference(&self, py: Python<'_>) -> (Py<PyAny>, Py<PyAny>, Py<PyAny>) {
+        reference_tuple(py, &self.inner.reference())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "TrajectorySkill(input_dim={}, output_dim={}, n_added={}, {})",
+            self.inner.input_dim(),
+            self.inner.output_dim(),
+            self.inner.kmp().added_points().len(),
+            describe(self.inner.params())
+        )
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PySpdSkill>()?;
+    m.add_class::<PyTrajectorySkill>()
+}
