@@ -92,13 +92,13 @@ pub fn square_matrices(a: &Array, what: &str) -> PyResult<(Vec<DMatrix<f64>>, bo
     let s = a.shape();
     match s.len() {
         2 if s[0] == s[1] && s[0] > 0 => Ok((vec![view_to_matrix(a.data.view())], false)),
-        3 if s[1] == s[2] && s[1] > 0 => Ok((
+        3 if s[0] > 0 && s[1] == s[2] && s[1] > 0 => Ok((
             (0..s[0])
                 .map(|i| view_to_matrix(a.data.index_axis(numpy::ndarray::Axis(0), i)))
                 .collect(),
             true,
         )),
-        _ => Err(shape_err(what, "(m, m) or (N, m, m) with m >= 1", s)),
+        _ => Err(shape_err(what, "(m, m) or (N, m, m) with N, m >= 1", s)),
     }
 }
 
@@ -110,11 +110,11 @@ pub fn vectors(a: &Array, what: &str) -> PyResult<(Vec<DVector<f64>>, bool)> {
             vec![DVector::from_iterator(s[0], a.data.iter().copied())],
             false,
         )),
-        2 => {
+        2 if s[0] > 0 => {
             let m = view_to_matrix(a.data.view());
             Ok(((0..s[0]).map(|i| m.row(i).transpose()).collect(), true))
         }
-        _ => Err(shape_err(what, "(n,) or (N, n)", s)),
+        _ => Err(shape_err(what, "(n,) or (N, n) with N >= 1", s)),
     }
 }
 
