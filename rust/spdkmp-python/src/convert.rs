@@ -25,6 +25,11 @@ pub fn shape_err(what: &str, expected: &str, got: &[usize]) -> PyErr {
 
 /// `numpy.asarray(obj, dtype=float64)` copied into an owned array.
 pub fn array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Array> {
+    if let Ok(arr) = obj.cast::<PyArrayDyn<f64>>() {
+        return Ok(Array {
+            data: arr.readonly().as_array().to_owned(),
+        });
+    }
     let py = obj.py();
     let np = py.import("numpy")?;
     let kwargs = pyo3::types::PyDict::new(py);

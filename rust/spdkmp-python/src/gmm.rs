@@ -228,9 +228,13 @@ fn run_gmr(
         .detach(|| spdkmp::gmr(&model, &x, &in_dims, &out_dims))
         .py()?;
     let o = out_dims.len();
+    let covs = numpy::ndarray::Array3::from_shape_vec((p.means.nrows(), o, o), p.covariances)
+        .expect("GMR returns Q·O·O covariance entries");
     Ok((
         out_matrix(py, &p.means).into_any().unbind(),
-        out_stack(py, &p.covariances, o, o).into_any().unbind(),
+        numpy::IntoPyArray::into_pyarray(covs, py)
+            .into_any()
+            .unbind(),
     ))
 }
 

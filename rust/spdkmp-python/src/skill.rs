@@ -201,6 +201,7 @@ impl PySpdSkill {
     }
 
     /// SPD matrices `[N, m, m]` of Euclidean vectors `[N, n]`.
+    #[allow(clippy::wrong_self_convention)] // mirrors `to_euclidean`; the skill holds the mapping
     fn from_euclidean(&self, py: Python<'_>, vectors: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
         let n = self.inner.euclidean().output_dim();
         let v = matrix_or_column(&array(vectors, "vectors")?, "vectors", n)?;

@@ -167,11 +167,12 @@ impl GmmParams {
     }
 }
 
-/// Per-component quantities reused across samples.
+/// Per-component quantities reused across samples: with $\Sigma = LL^\top$, the
+/// whitening $y = L^{-1}x - L^{-1}\mu$ (row-major lower triangle of $L^{-1}$).
 struct Factored {
     log_weight: f64,
-    mean: DVector<f64>,
-    chol_l: DMatrix<f64>,
+    inv_l: Vec<f64>,
+    inv_l_mean: Vec<f64>,
     log_norm: f64,
 }
 
@@ -182,7 +183,7 @@ fn factor_components(model: &Gmm) -> Result<Vec<Factored>> {
         .iter()
         .enumerate()
         .map(|(g, cov)| {
-            let chol = Cholesky::new(cov.clone()).ok_or_else(|| {
+            let collapsed = || {
                 Error::convergence(
                     "GMM",
                     format!(
@@ -190,107 +191,297 @@ fn factor_components(model: &Gmm) -> Result<Vec<Factored>> {
                          raise reg_covar or use fewer components"
                     ),
                 )
-            })?;
+            };
+            let chol = Cholesky::new(cov.clone()).ok_or_else(collapsed)?;
             let l = chol.l();
             let log_det: f64 = 2.0 * l.diagonal().iter().map(|x| x.ln()).sum::<f64>();
+            let inv = l
+                .solve_lower_triangular(&DMatrix::identity(d, d))
+                .ok_or_else(collapsed)?;
+            let inv_mean = &inv * &model.means[g];
+            if !log_det.is_finite() || inv.iter().any(|v| !v.is_finite()) {
+                return Err(collapsed());
+            }
             Ok(Factored {
                 log_weight: model.weights[g].ln(),
-                mean: model.means[g].clone(),
-                chol_l: l,
+                inv_l: (0..d * d).map(|k| inv[(k / d, k % d)]).collect(),
+                inv_l_mean: inv_mean.iter().copied().collect(),
                 log_norm: -0.5 * (d as f64 * LN_2PI + log_det),
             })
         })
         .collect()
 }
 
-/// Log-density of `x` under one factored component (forward substitution, no inverse).
-fn log_gauss(c: &Factored, x: &[f64], work: &mut [f64]) -> f64 {
-    let d = work.len();
-    let l = &c.chol_l;
+/// Log-density of `x` under one factored component.
+#[inline]
+fn log_gauss(c: &Factored, x: &[f64]) -> f64 {
+    let d = x.len();
     let mut q = 0.0;
-    for i in 0..d {
-        let mut s = x[i] - c.mean[i];
-        for (j, wj) in work.iter().enumerate().take(i) {
-            s -= l[(i, j)] * wj;
-        }
-        let y = s / l[(i, i)];
-        work[i] = y;
+    for a in 0..d {
+        let row = &c.inv_l[a * d..a * d + a + 1];
+        let y = row.iter().zip(x).map(|(p, xi)| p * xi).sum::<f64>() - c.inv_l_mean[a];
         q += y * y;
     }
     c.log_norm - 0.5 * q
 }
 
-/// E-step: log-responsibilities (`G×N`) and the mean log-likelihood.
-fn e_step(xt: &DMatrix<f64>, comps: &[Factored]) -> (DMatrix<f64>, f64) {
+/// E-step: responsibilities (`G×N`, column per sample) and the mean log-likelihood.
+/// With `exponentiate`, the result holds probabilities instead of their logarithms.
+fn e_step_dyn(xt: &DMatrix<f64>, comps: &[Factored], exponentiate: bool) -> (DMatrix<f64>, f64) {
     let (d, n) = xt.shape();
     let g = comps.len();
-    let mut log_resp = DMatrix::zeros(g, n);
-    let mut work = vec![0.0; d];
+    let mut resp = DMatrix::zeros(g, n);
     let mut total = 0.0;
-    for i in 0..n {
-        let x = xt.column(i);
-        let xs = x.as_slice();
+    for (x, col) in xt
+        .as_slice()
+        .chunks_exact(d)
+        .zip(resp.as_mut_slice().chunks_exact_mut(g))
+    {
         let mut max = f64::NEG_INFINITY;
-        for (k, c) in comps.iter().enumerate() {
-            let v = c.log_weight + log_gauss(c, xs, &mut work);
-            log_resp[(k, i)] = v;
-            max = max.max(v);
+        for (v, c) in col.iter_mut().zip(comps) {
+            *v = c.log_weight + log_gauss(c, x);
+            max = max.max(*v);
         }
-        let lse = max
-            + (0..g)
-                .map(|k| (log_resp[(k, i)] - max).exp())
-                .sum::<f64>()
-                .ln();
-        for k in 0..g {
-            log_resp[(k, i)] -= lse;
+        let mut sum = 0.0;
+        for v in col.iter_mut() {
+            *v = crate::gmr::exp_or_zero(*v - max);
+            sum += *v;
+        }
+        let lse = max + sum.ln();
+        let inv = 1.0 / sum;
+        for v in col.iter_mut() {
+            *v = if exponentiate {
+                *v * inv
+            } else {
+                (*v * inv).ln()
+            };
         }
         total += lse;
     }
-    (log_resp, total / n as f64)
+    (resp, total / n as f64)
 }
 
-/// M-step from responsibilities `G×N` (not logs).
-fn m_step(xt: &DMatrix<f64>, resp: &DMatrix<f64>, reg: f64) -> Gmm {
-    let (d, n) = xt.shape();
+/// M-step from responsibilities `G×N` (not logs): two passes over the data, all components
+/// at once (means first, then centred second moments, as scikit-learn computes them).
+fn m_step_dyn(xt: &DMatrix<f64>, resp: &DMatrix<f64>, reg: f64) -> Gmm {
+    let d = xt.nrows();
     let g = resp.nrows();
-    let mut weights = Vec::with_capacity(g);
-    let mut means = Vec::with_capacity(g);
-    let mut covariances = Vec::with_capacity(g);
-    for k in 0..g {
-        // scikit-learn adds 10·eps so that empty components stay finite.
-        let nk: f64 = resp.row(k).iter().sum::<f64>() + 10.0 * f64::EPSILON;
-        let mut mu = DVector::zeros(d);
-        for i in 0..n {
-            mu.axpy(resp[(k, i)], &xt.column(i), 1.0);
+    let mut nk = vec![0.0; g];
+    let mut sums = vec![0.0; g * d];
+    let samples = || {
+        xt.as_slice()
+            .chunks_exact(d)
+            .zip(resp.as_slice().chunks_exact(g))
+    };
+    for (x, r) in samples() {
+        for k in 0..g {
+            nk[k] += r[k];
+            for (s, xi) in sums[k * d..(k + 1) * d].iter_mut().zip(x) {
+                *s += r[k] * xi;
+            }
         }
-        mu /= nk;
-        let mut cov = DMatrix::zeros(d, d);
-        let mut diff = DVector::zeros(d);
-        for i in 0..n {
-            let r = resp[(k, i)];
-            if r == 0.0 {
+    }
+    // scikit-learn adds 10·eps so that empty components stay finite.
+    for v in nk.iter_mut() {
+        *v += 10.0 * f64::EPSILON;
+    }
+    let means: Vec<f64> = (0..g * d).map(|i| sums[i] / nk[i / d]).collect();
+    let mut second = vec![0.0; g * d * d];
+    let mut diff = vec![0.0; d];
+    for (x, r) in samples() {
+        for k in 0..g {
+            let rk = r[k];
+            if rk == 0.0 {
                 continue;
             }
-            diff.copy_from(&xt.column(i));
-            diff -= &mu;
-            cov.ger(r, &diff, &diff, 1.0);
+            for ((df, xi), m) in diff.iter_mut().zip(x).zip(&means[k * d..(k + 1) * d]) {
+                *df = xi - m;
+            }
+            let acc = &mut second[k * d * d..(k + 1) * d * d];
+            for a in 0..d {
+                let ra = rk * diff[a];
+                for (v, db) in acc[a * d + a..(a + 1) * d].iter_mut().zip(&diff[a..]) {
+                    *v += ra * db;
+                }
+            }
         }
-        cov /= nk;
-        for j in 0..d {
-            cov[(j, j)] += reg;
-        }
-        weights.push(nk / n as f64);
-        means.push(mu);
-        covariances.push(crate::spd::symmetrize(&cov));
     }
-    let total: f64 = weights.iter().sum();
-    for w in &mut weights {
-        *w /= total;
-    }
+    let total: f64 = nk.iter().sum();
     Gmm {
-        weights,
-        means,
-        covariances,
+        weights: nk.iter().map(|v| v / total).collect(),
+        means: (0..g)
+            .map(|k| DVector::from_column_slice(&means[k * d..(k + 1) * d]))
+            .collect(),
+        covariances: (0..g)
+            .map(|k| {
+                let acc = &second[k * d * d..(k + 1) * d * d];
+                DMatrix::from_fn(d, d, |a, b| {
+                    let v = if a <= b {
+                        acc[a * d + b]
+                    } else {
+                        acc[b * d + a]
+                    } / nk[k];
+                    if a == b {
+                        v + reg
+                    } else {
+                        v
+                    }
+                })
+            })
+            .collect(),
+    }
+}
+
+/// Dispatches to a fully unrolled kernel for D <= 8 (the loops over D are tiny; their
+/// overhead dominates the dynamic version).
+macro_rules! dispatch {
+    ($d:expr, $fixed:ident, $dynamic:expr, ($($arg:expr),*)) => {
+        match $d {
+            1 => $fixed::<1>($($arg),*),
+            2 => $fixed::<2>($($arg),*),
+            3 => $fixed::<3>($($arg),*),
+            4 => $fixed::<4>($($arg),*),
+            5 => $fixed::<5>($($arg),*),
+            6 => $fixed::<6>($($arg),*),
+            7 => $fixed::<7>($($arg),*),
+            8 => $fixed::<8>($($arg),*),
+            _ => $dynamic,
+        }
+    };
+}
+
+fn e_step(xt: &DMatrix<f64>, comps: &[Factored], exponentiate: bool) -> (DMatrix<f64>, f64) {
+    dispatch!(
+        xt.nrows(),
+        e_step_fixed,
+        e_step_dyn(xt, comps, exponentiate),
+        (xt, comps, exponentiate)
+    )
+}
+
+fn m_step(xt: &DMatrix<f64>, resp: &DMatrix<f64>, reg: f64) -> Gmm {
+    dispatch!(
+        xt.nrows(),
+        m_step_fixed,
+        m_step_dyn(xt, resp, reg),
+        (xt, resp, reg)
+    )
+}
+
+fn e_step_fixed<const D: usize>(
+    xt: &DMatrix<f64>,
+    comps: &[Factored],
+    exponentiate: bool,
+) -> (DMatrix<f64>, f64) {
+    let n = xt.ncols();
+    let g = comps.len();
+    let fixed: Vec<([[f64; D]; D], [f64; D], f64)> = comps
+        .iter()
+        .map(|c| {
+            (
+                std::array::from_fn(|a| std::array::from_fn(|b| c.inv_l[a * D + b])),
+                std::array::from_fn(|a| c.inv_l_mean[a]),
+                c.log_weight + c.log_norm,
+            )
+        })
+        .collect();
+    let mut resp = DMatrix::zeros(g, n);
+    let mut total = 0.0;
+    for (x, col) in xt
+        .as_slice()
+        .chunks_exact(D)
+        .zip(resp.as_mut_slice().chunks_exact_mut(g))
+    {
+        let mut max = f64::NEG_INFINITY;
+        for (v, (inv_l, inv_mean, offset)) in col.iter_mut().zip(&fixed) {
+            let mut q = 0.0;
+            for a in 0..D {
+                let mut y = -inv_mean[a];
+                for b in 0..=a {
+                    y += inv_l[a][b] * x[b];
+                }
+                q += y * y;
+            }
+            *v = offset - 0.5 * q;
+            max = max.max(*v);
+        }
+        let mut sum = 0.0;
+        for v in col.iter_mut() {
+            *v = crate::gmr::exp_or_zero(*v - max);
+            sum += *v;
+        }
+        total += max + sum.ln();
+        let inv = 1.0 / sum;
+        for v in col.iter_mut() {
+            *v = if exponentiate {
+                *v * inv
+            } else {
+                (*v * inv).ln()
+            };
+        }
+    }
+    (resp, total / n as f64)
+}
+
+fn m_step_fixed<const D: usize>(xt: &DMatrix<f64>, resp: &DMatrix<f64>, reg: f64) -> Gmm {
+    let g = resp.nrows();
+    let mut nk = vec![0.0; g];
+    let mut sums = vec![[0.0; D]; g];
+    let samples = || {
+        xt.as_slice()
+            .chunks_exact(D)
+            .zip(resp.as_slice().chunks_exact(g))
+    };
+    for (x, r) in samples() {
+        for k in 0..g {
+            nk[k] += r[k];
+            for a in 0..D {
+                sums[k][a] += r[k] * x[a];
+            }
+        }
+    }
+    for v in nk.iter_mut() {
+        *v += 10.0 * f64::EPSILON;
+    }
+    let means: Vec<[f64; D]> = (0..g)
+        .map(|k| std::array::from_fn(|a| sums[k][a] / nk[k]))
+        .collect();
+    let mut second = vec![[[0.0; D]; D]; g];
+    for (x, r) in samples() {
+        for k in 0..g {
+            let rk = r[k];
+            let diff: [f64; D] = std::array::from_fn(|a| x[a] - means[k][a]);
+            for a in 0..D {
+                let ra = rk * diff[a];
+                for b in a..D {
+                    second[k][a][b] += ra * diff[b];
+                }
+            }
+        }
+    }
+    let total: f64 = nk.iter().sum();
+    Gmm {
+        weights: nk.iter().map(|v| v / total).collect(),
+        means: means
+            .iter()
+            .map(|m| DVector::from_column_slice(m))
+            .collect(),
+        covariances: (0..g)
+            .map(|k| {
+                DMatrix::from_fn(D, D, |a, b| {
+                    let v = if a <= b {
+                        second[k][a][b]
+                    } else {
+                        second[k][b][a]
+                    } / nk[k];
+                    if a == b {
+                        v + reg
+                    } else {
+                        v
+                    }
+                })
+            })
+            .collect(),
     }
 }
 
@@ -302,7 +493,7 @@ fn em(xt: &DMatrix<f64>, mut model: Gmm, params: &GmmParams) -> Result<GmmFit> {
     for _ in 0..params.max_iter {
         n_iter += 1;
         let comps = factor_components(&model)?;
-        let (mut log_resp, ll) = e_step(xt, &comps);
+        let (resp, ll) = e_step(xt, &comps, true);
         if !ll.is_finite() {
             return Err(Error::convergence(
                 "GMM",
@@ -310,8 +501,7 @@ fn em(xt: &DMatrix<f64>, mut model: Gmm, params: &GmmParams) -> Result<GmmFit> {
             ));
         }
         history.push(ll);
-        log_resp.apply(|v| *v = v.exp());
-        model = m_step(xt, &log_resp, params.reg_covar);
+        model = m_step(xt, &resp, params.reg_covar);
         if (ll - prev).abs() < params.tol {
             converged = true;
             break;
@@ -464,16 +654,14 @@ impl Gmm {
     pub fn score(&self, data: &DMatrix<f64>) -> Result<f64> {
         self.check_input(data)?;
         let comps = factor_components(self)?;
-        Ok(e_step(&data.transpose(), &comps).1)
+        Ok(e_step(&data.transpose(), &comps, false).1)
     }
 
     /// Posterior responsibilities `[N, G]`.
     pub fn predict_proba(&self, data: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         self.check_input(data)?;
         let comps = factor_components(self)?;
-        let (mut lr, _) = e_step(&data.transpose(), &comps);
-        lr.apply(|v| *v = v.exp());
-        Ok(lr.transpose())
+        Ok(e_step(&data.transpose(), &comps, true).0.transpose())
     }
 
     fn check_input(&self, data: &DMatrix<f64>) -> Result<()> {

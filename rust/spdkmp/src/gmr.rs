@@ -9,7 +9,7 @@
 //! $\hat\mu = \sum_g h_g\hat\mu_g$,
 //! $\hat\Sigma = \sum_g h_g(\hat\Sigma_g + \hat\mu_g\hat\mu_g^\top) - \hat\mu\hat\mu^\top$.
 
-use nalgebra::{Cholesky, DMatrix, DVector};
+use nalgebra::{Cholesky, DMatrix};
 
 use crate::error::{check_finite, Error, Result};
 use crate::gmm::Gmm;
@@ -19,17 +19,37 @@ use crate::gmm::Gmm;
 pub struct GmrPrediction {
     /// Conditional means, `[Q, O]`.
     pub means: DMatrix<f64>,
-    /// Conditional covariances, `Q` matrices `O×O`.
-    pub covariances: Vec<DMatrix<f64>>,
+    /// Conditional covariances, flat row-major `[Q, O, O]` (one buffer: no allocation per query).
+    pub covariances: Vec<f64>,
 }
 
+impl GmrPrediction {
+    /// Output dimension `O`.
+    pub fn output_dim(&self) -> usize {
+        self.means.ncols()
+    }
+    /// Covariance at query `t` as a matrix.
+    pub fn covariance(&self, t: usize) -> DMatrix<f64> {
+        let o = self.output_dim();
+        DMatrix::from_row_slice(o, o, &self.covariances[t * o * o..(t + 1) * o * o])
+    }
+    /// All covariances as matrices.
+    pub fn covariance_matrices(&self) -> Vec<DMatrix<f64>> {
+        (0..self.means.nrows())
+            .map(|t| self.covariance(t))
+            .collect()
+    }
+}
+
+/// One component conditioned on the inputs, in flat row-major buffers.
 struct Conditioned {
     log_weight_norm: f64,
-    mean_in: DVector<f64>,
-    chol_in: DMatrix<f64>,
-    mean_out: DVector<f64>,
-    gain: DMatrix<f64>,
-    cov: DMatrix<f64>,
+    mean_in: Vec<f64>,
+    chol_in: Vec<f64>,
+    inv_diag: Vec<f64>,
+    mean_out: Vec<f64>,
+    gain: Vec<f64>,
+    cov: Vec<f64>,
 }
 
 fn check_dims(model: &Gmm, in_dims: &[usize], out_dims: &[usize]) -> Result<()> {
@@ -61,18 +81,17 @@ fn check_dims(model: &Gmm, in_dims: &[usize], out_dims: &[usize]) -> Result<()> 
 
 fn condition(model: &Gmm, in_dims: &[usize], out_dims: &[usize]) -> Result<Vec<Conditioned>> {
     let b = in_dims.len();
+    let o = out_dims.len();
     (0..model.n_components())
         .map(|g| {
             let mu = &model.means[g];
             let s = &model.covariances[g];
             let s_ii = DMatrix::from_fn(b, b, |i, j| s[(in_dims[i], in_dims[j])]);
-            let s_oi = DMatrix::from_fn(out_dims.len(), b, |i, j| s[(out_dims[i], in_dims[j])]);
-            let s_oo = DMatrix::from_fn(out_dims.len(), out_dims.len(), |i, j| {
-                s[(out_dims[i], out_dims[j])]
-            });
-            let chol = Cholesky::new(s_ii).ok_or(Error::NotSpd {
+            let s_oi = DMatrix::from_fn(o, b, |i, j| s[(out_dims[i], in_dims[j])]);
+            let s_oo = DMatrix::from_fn(o, o, |i, j| s[(out_dims[i], out_dims[j])]);
+            let chol = Cholesky::new(s_ii.clone()).ok_or_else(|| Error::NotSpd {
                 index: g,
-                min_eigenvalue: f64::NAN,
+                min_eigenvalue: crate::spd::sym_eigenvalues(&s_ii)[0],
             })?;
             // gain = Σ_OI Σ_I⁻¹ = (Σ_I⁻¹ Σ_IO)ᵀ, by two triangular solves.
             let gain = chol.solve(&s_oi.transpose()).transpose();
@@ -80,16 +99,28 @@ fn condition(model: &Gmm, in_dims: &[usize], out_dims: &[usize]) -> Result<Vec<C
             let l = chol.l();
             let log_det: f64 = 2.0 * l.diagonal().iter().map(|x| x.ln()).sum::<f64>();
             Ok(Conditioned {
-                log_weight_norm: model.weights[g].ln()
-                    - 0.5 * (b as f64 * 1.837_877_066_409_345_5 + log_det),
-                mean_in: DVector::from_fn(b, |i, _| mu[in_dims[i]]),
-                chol_in: l,
-                mean_out: DVector::from_fn(out_dims.len(), |i, _| mu[out_dims[i]]),
-                gain,
-                cov,
+                log_weight_norm: model.weights[g].ln() - 0.5 * (b as f64 * LN_2PI + log_det),
+                mean_in: in_dims.iter().map(|&i| mu[i]).collect(),
+                chol_in: (0..b * b).map(|k| l[(k / b, k % b)]).collect(),
+                inv_diag: (0..b).map(|i| 1.0 / l[(i, i)]).collect(),
+                mean_out: out_dims.iter().map(|&i| mu[i]).collect(),
+                gain: (0..o * b).map(|k| gain[(k / b, k % b)]).collect(),
+                cov: (0..o * o).map(|k| cov[(k / o, k % o)]).collect(),
             })
         })
         .collect()
+}
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// `exp(x)` for `x <= 0`, flushing what would underflow to 0 without libm's slow error path.
+#[inline]
+pub(crate) fn exp_or_zero(x: f64) -> f64 {
+    if x < -708.0 {
+        0.0
+    } else {
+        x.exp()
+    }
 }
 
 /// Conditions `model` on `inputs` (`[Q, len(in_dims)]`) and returns the moment-matched
@@ -112,43 +143,88 @@ pub fn gmr(
     let comps = condition(model, in_dims, out_dims)?;
     let (q, b) = inputs.shape();
     let o = out_dims.len();
-    let g = comps.len();
-    let mut means = DMatrix::zeros(q, o);
-    let mut covariances = Vec::with_capacity(q);
-    let mut logh = vec![0.0; g];
-    let mut diff = vec![0.0; b];
-    for t in 0..q {
-        for (k, c) in comps.iter().enumerate() {
-            // Forward substitution for the Mahalanobis term.
-            let mut quad = 0.0;
-            for i in 0..b {
-                let mut s = inputs[(t, i)] - c.mean_in[i];
-                for (j, dj) in diff.iter().enumerate().take(i) {
-                    s -= c.chol_in[(i, j)] * dj;
+    if q == 0 {
+        return Ok(GmrPrediction {
+            means: DMatrix::zeros(0, o),
+            covariances: Vec::new(),
+        });
+    }
+    // Structure of arrays: every inner loop runs over the Q queries (contiguous, vectorisable).
+    let x: Vec<&[f64]> = inputs.as_slice().chunks_exact(q.max(1)).take(b).collect();
+    let mut logh: Vec<Vec<f64>> = Vec::with_capacity(comps.len());
+    let mut white = vec![vec![0.0; q]; b];
+    for c in &comps {
+        let mut quad = vec![0.0; q];
+        for i in 0..b {
+            let (done, rest) = white.split_at_mut(i);
+            let wi = &mut rest[0];
+            for t in 0..q {
+                let mut s = x[i][t] - c.mean_in[i];
+                for (j, wj) in done.iter().enumerate() {
+                    s -= c.chol_in[i * b + j] * wj[t];
                 }
-                diff[i] = s / c.chol_in[(i, i)];
-                quad += diff[i] * diff[i];
+                wi[t] = s * c.inv_diag[i];
             }
-            logh[k] = c.log_weight_norm - 0.5 * quad;
+            for (qt, w) in quad.iter_mut().zip(wi.iter()) {
+                *qt += w * w;
+            }
         }
-        let max = logh.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let mut sum = 0.0;
-        for v in logh.iter_mut() {
-            *v = (*v - max).exp();
-            sum += *v;
+        logh.push(quad.iter().map(|qt| c.log_weight_norm - 0.5 * qt).collect());
+    }
+    let mut max = vec![f64::NEG_INFINITY; q];
+    for lh in &logh {
+        for (m, v) in max.iter_mut().zip(lh) {
+            *m = m.max(*v);
         }
-        let mut mean = DVector::zeros(o);
-        let mut cov = DMatrix::zeros(o, o);
-        for (k, c) in comps.iter().enumerate() {
-            let h = logh[k] / sum;
-            let x = DVector::from_fn(b, |i, _| inputs[(t, i)] - c.mean_in[i]);
-            let mu_k = &c.mean_out + &c.gain * x;
-            mean.axpy(h, &mu_k, 1.0);
-            cov += (&c.cov + &mu_k * mu_k.transpose()) * h;
+    }
+    let mut sum = vec![0.0; q];
+    for lh in logh.iter_mut() {
+        for ((v, m), s) in lh.iter_mut().zip(&max).zip(sum.iter_mut()) {
+            *v = exp_or_zero(*v - m);
+            *s += *v;
         }
-        cov -= &mean * mean.transpose();
-        means.set_row(t, &mean.transpose());
-        covariances.push(crate::spd::symmetrize(&cov));
+    }
+    let mut mean = vec![vec![0.0; q]; o];
+    let mut second = vec![vec![0.0; q]; o * o];
+    let mut mu = vec![vec![0.0; q]; o];
+    for (c, h) in comps.iter().zip(logh.iter_mut()) {
+        for (v, s) in h.iter_mut().zip(&sum) {
+            *v /= s;
+        }
+        for a in 0..o {
+            let mua = &mut mu[a];
+            mua.iter_mut().for_each(|v| *v = c.mean_out[a]);
+            for i in 0..b {
+                let g = c.gain[a * b + i];
+                let mi = c.mean_in[i];
+                for (v, xi) in mua.iter_mut().zip(x[i]) {
+                    *v += g * (xi - mi);
+                }
+            }
+            for ((m, hv), v) in mean[a].iter_mut().zip(h.iter()).zip(mua.iter()) {
+                *m += hv * v;
+            }
+        }
+        for a in 0..o {
+            for bb in a..o {
+                let cab = c.cov[a * o + bb];
+                let acc = &mut second[a * o + bb];
+                for t in 0..q {
+                    acc[t] += h[t] * (cab + mu[a][t] * mu[bb][t]);
+                }
+            }
+        }
+    }
+    let means = DMatrix::from_fn(q, o, |t, a| mean[a][t]);
+    let mut covariances = vec![0.0; q * o * o];
+    for (t, cov) in covariances.chunks_exact_mut(o * o).enumerate() {
+        for a in 0..o {
+            for bb in a..o {
+                let v = second[a * o + bb][t] - mean[a][t] * mean[bb][t];
+                cov[a * o + bb] = v;
+                cov[bb * o + a] = v;
+            }
+        }
     }
     Ok(GmrPrediction { means, covariances })
 }
@@ -156,6 +232,7 @@ pub fn gmr(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::DVector;
 
     #[test]
     fn single_gaussian_is_linear_regression() {
@@ -166,6 +243,6 @@ mod tests {
         };
         let p = gmr(&model, &DMatrix::from_row_slice(1, 1, &[3.0]), &[0], &[1]).unwrap();
         assert!((p.means[(0, 0)] - (2.0 + 0.5 * 2.0)).abs() < 1e-12);
-        assert!((p.covariances[0][(0, 0)] - (3.0 - 0.5)).abs() < 1e-12);
+        assert!((p.covariance(0)[(0, 0)] - (3.0 - 0.5)).abs() < 1e-12);
     }
 }

@@ -403,7 +403,7 @@ impl Kmp {
                 } else {
                     0.0
                 };
-                if !(mean_step > 0.0) {
+                if mean_step.is_nan() || mean_step <= 0.0 {
                     return Err(Error::param(
                         "r",
                         "cannot derive r from the spacing of identical or single reference inputs; give r explicitly",
@@ -590,11 +590,10 @@ impl Kmp {
                     1.0,
                     Par::Seq,
                 );
-                let c = DMatrix::from_fn(n, n, |i, j| {
+                DMatrix::from_fn(n, n, |i, j| {
                     let kd = if i == j { self.sigma_f2 } else { 0.0 };
                     scale * (kd - 0.5 * (g[(i, j)] + g[(j, i)]))
-                });
-                c
+                })
             })
             .collect();
         Ok((mean, covs))

@@ -14,6 +14,9 @@
 //! Every fallible function returns [`Result`] with a typed [`Error`]; nothing panics on bad
 //! input.
 
+// Index loops mirror the matrix formulas in the docs; iterator chains would hide them.
+#![allow(clippy::needless_range_loop)]
+
 pub mod error;
 pub mod gmm;
 pub mod gmr;

@@ -178,6 +178,7 @@ impl TrajectorySkill {
         } else {
             DVector::zeros(n)
         };
+        let covariances = pred.covariance_matrices();
         let mut means = pred.means;
         for mut row in means.row_iter_mut() {
             row -= offset.transpose();
@@ -185,7 +186,7 @@ impl TrajectorySkill {
         let reference = RefPoints {
             inputs: reference_inputs,
             means,
-            covariances: pred.covariances,
+            covariances,
         };
         let kmp = Kmp::fit(params.kmp, reference)?;
         Ok(Self {
@@ -776,7 +777,7 @@ mod tests {
             skill
                 .adapt(
                     DMatrix::from_row_slice(1, 1, &[0.5]),
-                    &[target.clone()],
+                    std::slice::from_ref(&target),
                     vec![DMatrix::identity(3, 3) * 1e-10],
                 )
                 .unwrap();

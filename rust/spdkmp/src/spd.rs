@@ -247,7 +247,7 @@ pub fn check_spd(a: &DMatrix<f64>, index: usize) -> Result<()> {
     let min = sym_eigenvalues(a)[0];
     // Relative threshold: eigenvalues at rounding level of the largest count as zero.
     let max = a.amax();
-    if !(min > 1e-14 * max) {
+    if min.is_nan() || min <= 1e-14 * max {
         return Err(Error::NotSpd {
             index,
             min_eigenvalue: min,

@@ -131,8 +131,10 @@ proptest! {
         let (a, ac) = kmp.predict(&q).unwrap();
         let (b, bc) = refit.predict(&q).unwrap();
         prop_assert!((&a - &b).norm() <= 1e-8 * b.norm());
+        // Covariances cancel (k** - k* A⁻¹ k*ᵀ) near tight points: compare on the prior's scale.
+        let scale = kmp.len() as f64 / params.lambda_c * kmp.sigma_f2();
         for (x, y) in ac.iter().zip(&bc) {
-            prop_assert!((x - y).norm() <= 1e-8 * y.norm().max(1e-9));
+            prop_assert!((x - y).norm() <= 1e-8 * y.norm().max(scale));
         }
     }
 }
