@@ -21,12 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from numpy_reference import NumpyKmp  # noqa: E402
-from numpy_reference import gmr as numpy_gmr  # noqa: E402
-from numpy_reference import karcher_mean as numpy_karcher  # noqa: E402
+import kmpgym
+from kmpgym import Gmm, Kmp, spd
 
-import kmpgym  # noqa: E402
-from kmpgym import Gmm, Kmp, spd  # noqa: E402
+from numpy_reference import NumpyKmp
+from numpy_reference import gmr as numpy_gmr
+from numpy_reference import karcher_mean as numpy_karcher
 
 
 def median_time(fn: Callable[[], object], repeats: int) -> float:
@@ -48,8 +48,57 @@ def reference(t: int, n: int, rng: np.random.Generator):
 
 
 def vias(k: int, n: int, rng: np.random.Generator):
-    x = np.linspace(0.05, 0.95, k)[:, None] if k else np.zeros((0, 1))
-    return x, rng.normal(size=(k, n)), np.stack([np.eye(n) * 1e-6] * k) if k else np.zeros((0, n, n))
+    if k == 0:
+        return np.zeros((0, 1)), np.zeros((0, n)), np.zeros((0, n, n))
+    return (
+        np.linspace(0.05, 0.95, k)[:, None],
+        rng.normal(size=(k, n)),
+        np.stack([np.eye(n) * 1e-6] * k),
+    )
+
+
+R, LAM, SF2 = 30.0, 1.0, 1.0
+
+
+def kmp_fit_predict(ref, via, q) -> tuple[Callable[[], object], Callable[[], object]]:
+    """Fit on the reference, insert the via-points, predict at q: kmpgym vs NumPy."""
+    s, means, covs = ref
+    vx, vy, vc = via
+
+    def ours():
+        kmp = Kmp(s, means, covs, sigma_f2=SF2, r=R, lam=LAM)
+        if len(vx):
+            kmp.add_points(vx, vy, vc)
+        return kmp.predict(q)
+
+    def theirs():
+        all_in, all_mu, all_cov = (
+            np.vstack([s, vx]),
+            np.vstack([means, vy]),
+            np.concatenate([covs, vc]),
+        )
+        return NumpyKmp(all_in, all_mu, all_cov, SF2, R, LAM).predict(q)
+
+    return ours, theirs
+
+
+def via_insertion(ref, via, q) -> tuple[Callable[[], object], Callable[[], object]]:
+    """Add via-points to an already fitted prior and predict: block extension vs full refit."""
+    s, means, covs = ref
+    vx, vy, vc = via
+    kmp = Kmp(s, means, covs, sigma_f2=SF2, r=R, lam=LAM)
+
+    def ours():
+        kmp.clear_points()
+        kmp.add_points(vx, vy, vc)
+        return kmp.predict(q)
+
+    def theirs():
+        # One factorisation of the extended system: the cost of a full refit.
+        all_in, all_mu = np.vstack([s, vx]), np.vstack([means, vy])
+        return NumpyKmp(all_in, all_mu, np.concatenate([covs, vc]), SF2, R, LAM).predict(q)
+
+    return ours, theirs
 
 
 def main() -> None:
@@ -59,60 +108,19 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     rows: list[tuple[str, float, float, str]] = []
-    r, lam, sf2 = 30.0, 1.0, 1.0
 
     sizes = [(200, 3)] + ([] if args.quick else [(1000, 6)])
     for t, n in sizes:
-        s, means, covs = reference(t, n, rng)
+        ref = reference(t, n, rng)
         q = np.linspace(0, 1, t)[:, None]
-        for k in (0, 2, 10):
-            vx, vy, vc = vias(k, n, rng)
-
-            def ours(s=s, means=means, covs=covs, vx=vx, vy=vy, vc=vc, k=k):
-                kmp = Kmp(s, means, covs, sigma_f2=sf2, r=r, lam=lam)
-                if k:
-                    kmp.add_points(vx, vy, vc)
-                return kmp.predict(q)
-
-            def theirs(s=s, means=means, covs=covs, vx=vx, vy=vy, vc=vc, k=k):
-                all_in = np.vstack([s, vx]) if k else s
-                all_mu = np.vstack([means, vy]) if k else means
-                all_cov = np.concatenate([covs, vc]) if k else covs
-                return NumpyKmp(all_in, all_mu, all_cov, sf2, r, lam).predict(q)
-
-            reps = args.repeats if t <= 200 else max(3, args.repeats // 2)
-            rows.append(
-                (
-                    f"KMP fit+predict T={t} n={n}, {k} via",
-                    median_time(ours, reps),
-                    median_time(theirs, reps),
-                    "NumPy",
-                )
-            )
-        # Adding 2 via-points to a fitted prior and predicting the profile.
-        vx, vy, vc = vias(2, n, rng)
-        kmp = Kmp(s, means, covs, sigma_f2=sf2, r=r, lam=lam)
-        prior = NumpyKmp(s, means, covs, sf2, r, lam)
-
-        def insert_ours(kmp=kmp, vx=vx, vy=vy, vc=vc):
-            kmp.clear_points()
-            kmp.add_points(vx, vy, vc)
-            return kmp.predict(q)
-
-        def insert_theirs(prior=prior, vx=vx, vy=vy, vc=vc):
-            m = NumpyKmp(prior.inputs, prior.means, prior.covs, sf2, r, lam)
-            m.add_points(vx, vy, vc)
-            return m.predict(q)
-
         reps = args.repeats if t <= 200 else max(3, args.repeats // 2)
-        rows.append(
-            (
-                f"add 2 via + predict T={t} n={n} (vs full refit)",
-                median_time(insert_ours, reps),
-                median_time(insert_theirs, reps),
-                "NumPy",
-            )
-        )
+        for k in (0, 2, 10):
+            ours, theirs = kmp_fit_predict(ref, vias(k, n, rng), q)
+            name = f"KMP fit+predict T={t} n={n}, {k} via"
+            rows.append((name, median_time(ours, reps), median_time(theirs, reps), "NumPy"))
+        ours, theirs = via_insertion(ref, vias(2, n, rng), q)
+        name = f"add 2 via + predict T={t} n={n} (vs full refit)"
+        rows.append((name, median_time(ours, reps), median_time(theirs, reps), "NumPy"))
 
     # EM: 1000 × 4, 4 components, 100 iterations from the same start.
     from sklearn.exceptions import ConvergenceWarning
@@ -151,14 +159,12 @@ def main() -> None:
 
     model = em_ours()
     gq = rng.normal(size=(200, 1))
+    w, mu, cov = model.weights, model.means, model.covariances
     rows.append(
         (
             "GMR 200 queries (1 in, 3 out)",
             median_time(lambda: model.regress(gq, [0], [1, 2, 3]), args.repeats * 5),
-            median_time(
-                lambda: numpy_gmr(model.weights, model.means, model.covariances, gq, [0], [1, 2, 3]),
-                args.repeats * 5,
-            ),
+            median_time(lambda: numpy_gmr(w, mu, cov, gq, [0], [1, 2, 3]), args.repeats * 5),
             "NumPy",
         )
     )
@@ -175,8 +181,10 @@ def main() -> None:
     )
 
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
-    print(f"kmpgym {kmpgym.__version__}, numpy {np.__version__}, {os.cpu_count()} cores, "
-          f"OpenBLAS threads: {threads}; median of repeated runs")
+    print(
+        f"kmpgym {kmpgym.__version__}, numpy {np.__version__}, {os.cpu_count()} cores, "
+        f"OpenBLAS threads: {threads}; median of repeated runs"
+    )
     print()
     print(f"| {'workload':<46} | {'kmpgym':>10} | {'reference':>10} | {'speed-up':>8} | vs |")
     print(f"|{'-' * 48}|{'-' * 12}|{'-' * 12}|{'-' * 10}|----|")
