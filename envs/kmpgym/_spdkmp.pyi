@@ -161,6 +161,7 @@ class SpdSkill:
         max_iter: int = 100,
         tol: float = 1e-6,
         center_outputs: bool = True,
+        output_noise: float = 0.0,
         reference_inputs: _Array | None = None,
     ) -> SpdSkill: ...
     def adapt(self, inputs: _Array, spd: _Array, covariances: _Array | None = None) -> None: ...
@@ -211,6 +212,7 @@ class TrajectorySkill:
         max_iter: int = 100,
         tol: float = 1e-6,
         center_outputs: bool = True,
+        output_noise: float = 0.0,
         reference_inputs: _Array | None = None,
     ) -> TrajectorySkill: ...
     def adapt(self, inputs: _Array, outputs: _Array, covariances: _Array | None = None) -> None: ...

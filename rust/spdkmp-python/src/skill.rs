@@ -27,6 +27,7 @@ fn skill_params(
     max_iter: usize,
     tol: f64,
     center_outputs: bool,
+    output_noise: f64,
 ) -> PyResult<SkillParams> {
     let gmm = GmmParams::new(n_components)
         .reg_covar(reg_covar)
@@ -35,10 +36,13 @@ fn skill_params(
         .max_iter(max_iter)
         .tol(tol);
     gmm.validate().py()?;
-    Ok(SkillParams::new(n_components)
+    let params = SkillParams::new(n_components)
         .gmm(gmm)
         .kmp(kmp_params(sigma_f2, r, lam, lambda_c, insert_mode)?)
-        .center_outputs(center_outputs))
+        .center_outputs(center_outputs)
+        .output_noise(output_noise);
+    params.validate().py()?;
+    Ok(params)
 }
 
 fn read_reference_inputs(
@@ -82,7 +86,7 @@ impl PySpdSkill {
     #[staticmethod]
     #[pyo3(signature = (inputs, spd, *, mapping = "riemannian", n_components = 5, sigma_f2 = None, r = None,
         lam = 1.0, lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
-        max_iter = 100, tol = 1e-6, center_outputs = true, reference_inputs = None))]
+        max_iter = 100, tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None))]
     #[allow(clippy::too_many_arguments)]
     fn learn(
         py: Python<'_>,
@@ -101,6 +105,7 @@ impl PySpdSkill {
         max_iter: usize,
         tol: f64,
         center_outputs: bool,
+        output_noise: f64,
         reference_inputs: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mapping = SpdMapping::parse(mapping).py()?;
@@ -117,6 +122,7 @@ impl PySpdSkill {
             max_iter,
             tol,
             center_outputs,
+            output_noise,
         )?;
         let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
         let s = stacked_square(&array(spd, "spd")?, "spd")?;
@@ -319,7 +325,7 @@ impl PyTrajectorySkill {
     #[staticmethod]
     #[pyo3(signature = (inputs, outputs, *, n_components = 5, sigma_f2 = None, r = None, lam = 1.0,
         lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
-        max_iter = 100, tol = 1e-6, center_outputs = true, reference_inputs = None))]
+        max_iter = 100, tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None))]
     #[allow(clippy::too_many_arguments)]
     fn learn(
         py: Python<'_>,
@@ -337,6 +343,7 @@ impl PyTrajectorySkill {
         max_iter: usize,
         tol: f64,
         center_outputs: bool,
+        output_noise: f64,
         reference_inputs: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let params = skill_params(
@@ -352,6 +359,7 @@ impl PyTrajectorySkill {
             max_iter,
             tol,
             center_outputs,
+            output_noise,
         )?;
         let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
         let y = stacked_matrices(&array(outputs, "outputs")?, "outputs")?;

@@ -57,8 +57,15 @@ impl SpdMapping {
 pub struct SkillParams {
     pub gmm: GmmParams,
     pub kmp: KmpParams,
-    /// Fit the KMP to outputs minus their demonstrated mean (see the module docs).
+    /// Fit the KMP to outputs minus their demonstrated mean (see the module docs). A
+    /// data-scaled σf² is then the mean squared *uncentred* reference output.
     pub center_outputs: bool,
+    /// Variance added to the diagonal of every GMR output covariance. GMR's covariance is
+    /// only the regularisation where the demonstrations agree exactly (a constant stiffness):
+    /// the KMP then trusts the prior so much that a via-point moves only its immediate
+    /// neighbourhood. A positive value says how far the demonstrated outputs may be left.
+    #[serde(default)]
+    pub output_noise: f64,
 }
 
 impl SkillParams {
@@ -68,6 +75,7 @@ impl SkillParams {
             gmm: GmmParams::new(n_components),
             kmp: KmpParams::new(),
             center_outputs: true,
+            output_noise: 0.0,
         }
     }
     pub fn gmm(mut self, v: GmmParams) -> Self {
@@ -81,6 +89,21 @@ impl SkillParams {
     pub fn center_outputs(mut self, v: bool) -> Self {
         self.center_outputs = v;
         self
+    }
+    pub fn output_noise(mut self, v: f64) -> Self {
+        self.output_noise = v;
+        self
+    }
+    pub fn validate(&self) -> Result<()> {
+        self.gmm.validate()?;
+        self.kmp.validate()?;
+        if !(self.output_noise >= 0.0 && self.output_noise.is_finite()) {
+            return Err(Error::param(
+                "output_noise",
+                format!("must be >= 0 and finite, got {}", self.output_noise),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -142,8 +165,7 @@ impl TrajectorySkill {
         reference_inputs: Option<DMatrix<f64>>,
     ) -> Result<Self> {
         let (t, b, n) = check_demos(inputs, outputs)?;
-        params.gmm.validate()?;
-        params.kmp.validate()?;
+        params.validate()?;
         let l = inputs.len();
         let data = DMatrix::from_fn(l * t, b + n, |row, c| {
             let (d, s) = (row / t, row % t);
@@ -178,7 +200,13 @@ impl TrajectorySkill {
         } else {
             DVector::zeros(n)
         };
-        let covariances = pred.covariance_matrices();
+        let mut covariances = pred.covariance_matrices();
+        for c in covariances.iter_mut() {
+            for i in 0..n {
+                c[(i, i)] += params.output_noise;
+            }
+        }
+        let uncentred_sq = (pred.means.iter().map(|v| v * v).sum::<f64>(), pred.means.len());
         let mut means = pred.means;
         for mut row in means.row_iter_mut() {
             row -= offset.transpose();
@@ -188,7 +216,15 @@ impl TrajectorySkill {
             means,
             covariances,
         };
-        let kmp = Kmp::fit(params.kmp, reference)?;
+        // A data-scaled σf² must see the outputs' own scale, not the centred residuals (which
+        // are all 0 for a constant demonstration and would freeze every adaptation).
+        let mut kmp_params = params.kmp;
+        if kmp_params.sigma_f2 == KernelVariance::MeanSquaredOutput {
+            let n_values = (uncentred_sq.1).max(1) as f64;
+            kmp_params.sigma_f2 = KernelVariance::Fixed((uncentred_sq.0 / n_values).max(1e-12));
+        }
+        let mut kmp = Kmp::fit(kmp_params, reference)?;
+        kmp.set_params(params.kmp);
         Ok(Self {
             params,
             gmm: fit.model,

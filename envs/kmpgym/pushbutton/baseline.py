@@ -1,0 +1,41 @@
+"""Reproduction (the bare prior) and the hand-set via-point baseline of section 6.4."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kmpgym.pushbutton.prior import ViaPoint
+from kmpgym.pushbutton.task import PushButtonTask
+from kmpgym.sim.episode import Outcome
+
+SAFETY_FORCE_LIMIT = 40.0
+"""Peak tip force (N) above which a press counts as unsafe: three times the nominal 12 N
+press force, well inside what the Panda's tcp tolerates in contact."""
+
+
+def _stiffness(kzz: float) -> np.ndarray:
+    # The demonstrated x–z coupling and y stiffness, with a hand-set stiffness along z.
+    return np.array([[200.0, 0.0, 50.0], [0.0, 200.0, 0.0], [50.0, 0.0, kzz]])
+
+
+BASELINE_VIA_POINTS = (
+    # Stiffer along z (the direction of task evolution) just before contact, at t = 2.0 s.
+    ViaPoint(phase=0.5, stiffness=_stiffness(1500.0)),
+    # More compliant again at the end of the task, yet stiff enough to hold the press.
+    ViaPoint(phase=1.0, stiffness=_stiffness(900.0)),
+)
+
+
+def run_reproduction(task: PushButtonTask, record: bool = False) -> Outcome:
+    """The prior as learned: no via-points."""
+    return task.execute((), record=record)
+
+
+def run_baseline(task: PushButtonTask, record: bool = False) -> Outcome:
+    """The prior adapted to the two hand-set via-SPD points."""
+    return task.execute(BASELINE_VIA_POINTS, record=record)
+
+
+def is_success(outcome: Outcome) -> bool:
+    """Pressed (threshold held for the hold time) with the peak force within the limit."""
+    return outcome.pressed and outcome.peak_force <= SAFETY_FORCE_LIMIT

@@ -1,0 +1,146 @@
+"""The learned prior of the push-button task and its adaptation (paper, section 6.4).
+
+* a trajectory skill, time → tcp position, adapted with via/end-points when the context
+  moves the button, so that the path still reaches it;
+* a stiffness skill, tcp position → 3×3 stiffness (Cholesky mapping as in the paper, the
+  Riemannian one selectable), queried at the desired position p_d(t) of every control step
+  and adapted with via-SPD points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kmpgym import SpdSkill, TrajectorySkill
+from kmpgym.pushbutton.demos import (
+    DURATION,
+    PHASE_TIMES,
+    Demonstrations,
+    load_demos,
+)
+from kmpgym.sim.scene import TIMESTEP, TaskContext
+
+F64 = NDArray[np.float64]
+
+PATH_POINT_COVARIANCE = 1e-8
+"""Covariance (m²) of the points that move the path to a new button: tight."""
+PATH_POINT_SPACING = 0.1
+"""Seconds between those points."""
+PATH_LENGTH_SCALE = 0.25
+"""Kernel length scale (s) of the trajectory skill: adaptations bend the path smoothly."""
+PATH_OUTPUT_NOISE = 1e-4
+"""Variance (m²) added to the trajectory GMR, for the same reason as for the stiffness."""
+STIFFNESS_LENGTH_SCALE = 0.025
+"""Kernel length scale (m) of the stiffness skill over positions: a via-SPD point shapes the
+profile over a few centimetres of path, not just at its own input."""
+STIFFNESS_OUTPUT_NOISE = 30.0
+"""Variance added to the stiffness GMR (Cholesky units, √(N/m)²): the demonstrated stiffness
+is constant, so GMR alone would leave the prior no freedom to follow a via-point."""
+
+
+@dataclass(frozen=True)
+class ViaPoint:
+    """A desired stiffness at a phase of the execution.
+
+    ``phase`` ∈ [0, 1] is the fraction of the episode; the via-point sits at the desired
+    position p_d(phase · duration), the stiffness skill's input. ``covariance`` is the
+    Euclidean (Cholesky- or tangent-space) covariance of the point, a scalar times identity.
+    """
+
+    phase: float
+    stiffness: F64
+    covariance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.phase <= 1.0:
+            raise ValueError(f"phase must be in [0, 1], got {self.phase}")
+        if not self.covariance > 0:
+            raise ValueError(f"covariance must be positive, got {self.covariance}")
+
+
+class PushButtonPrior:
+    """Trajectory and stiffness skills learned from the demonstrations.
+
+    Parameters
+    ----------
+    demos
+        Demonstrations; the shipped set by default.
+    mapping
+        ``"cholesky"`` (the paper's choice for this task) or ``"riemannian"``.
+    n_components
+        Gaussians of both GMMs (the paper uses five).
+    seed
+        Seed of the GMM initialisation.
+    """
+
+    def __init__(
+        self,
+        demos: Demonstrations | None = None,
+        mapping: str = "cholesky",
+        n_components: int = 5,
+        seed: int = 0,
+        timestep: float = TIMESTEP,
+    ) -> None:
+        self.demos = demos if demos is not None else load_demos()
+        self.mapping = mapping
+        self.timestep = timestep
+        self.time = (np.arange(int(round(DURATION / timestep))) + 1) * timestep
+        t = self.demos.time[..., None]
+        self.trajectory = TrajectorySkill.learn(
+            t,
+            self.demos.position,
+            n_components=n_components,
+            seed=seed,
+            r=1.0 / (2.0 * PATH_LENGTH_SCALE**2),
+            output_noise=PATH_OUTPUT_NOISE,
+        )
+        self.stiffness = SpdSkill.learn(
+            self.demos.position,
+            self.demos.stiffness,
+            mapping=mapping,
+            n_components=n_components,
+            seed=seed,
+            r=1.0 / (2.0 * STIFFNESS_LENGTH_SCALE**2),
+            output_noise=STIFFNESS_OUTPUT_NOISE,
+        )
+        self.nominal_button = np.asarray(self.demos.button_pos, float)
+
+    @property
+    def steps(self) -> int:
+        return len(self.time)
+
+    def desired_path(self, context: TaskContext) -> F64:
+        """p_d(t) at every control step, [S, 3], adapted to the context's button."""
+        self.trajectory.clear_adaptation()
+        shift = np.asarray(context.button_pos) - self.nominal_button
+        if np.any(np.abs(shift) > 1e-9):
+            # The pressing part of the path (from the approach point on) moves rigidly with
+            # the button; the approach before it deforms smoothly towards it.
+            times = np.arange(PHASE_TIMES[0], DURATION + 1e-9, PATH_POINT_SPACING)
+            points = self.trajectory.predict(times[:, None]) + shift
+            self.trajectory.adapt(times[:, None], points, covariances=PATH_POINT_COVARIANCE)
+        p_d = self.trajectory.predict(self.time[:, None])
+        self.trajectory.clear_adaptation()
+        return p_d
+
+    def input_at(self, phase: float, p_d: F64) -> F64:
+        """The stiffness skill's input (a position) at ``phase`` of the path ``p_d``."""
+        i = int(round(np.clip(phase, 0.0, 1.0) * (len(p_d) - 1)))
+        return np.asarray(p_d[i])
+
+    def stiffness_profile(self, p_d: F64, via_points: list[ViaPoint] | tuple[ViaPoint, ...] = ()) -> F64:
+        """K(t) = stiffness skill at p_d(t), [S, 3, 3], adapted to ``via_points``."""
+        self.stiffness.clear_adaptation()
+        try:
+            if via_points:
+                inputs = np.stack([self.input_at(v.phase, p_d) for v in via_points])
+                spd = np.stack([np.asarray(v.stiffness, float) for v in via_points])
+                n = 6
+                covs = np.stack([np.eye(n) * v.covariance for v in via_points])
+                self.stiffness.adapt(inputs, spd, covariances=covs)
+            return self.stiffness.predict(p_d)
+        finally:
+            self.stiffness.clear_adaptation()

@@ -1,0 +1,171 @@
+"""Cartesian variable-impedance control of the Panda's ``tcp`` site (mjctrl style).
+
+    τ = Jᵀ [F; M] + N τ_posture + qfrc_bias,
+    F = −K (p − p_d) − D (v − v_d),      M = −K_r e_R − D_r ω,
+
+with ``K`` the 3×3 translational stiffness of the skill (SPD, checked), a fixed rotational
+stiffness holding the home orientation, and a posture torque in the dynamically consistent
+nullspace ``N = I − Jᵀ J̄ᵀ``. The damping accounts for the arm's translational task-space
+inertia Λ = (J_p M⁻¹ J_pᵀ)⁻¹: D = 2ζ Λ^½ (Λ^-½ K Λ^-½)^½ Λ^½ gives every mode of the
+mass–spring pair (Λ, K) the damping ratio ζ. (D = 2ζ√K would assume unit mass; the Panda's
+effective mass along z is ~8 kg.) Λ and the nullspace projector change slowly and are
+refreshed (with D) every ``inertia_every`` steps. Torques are clipped to the actuator limits.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from kmpgym.errors import NotSpdError
+from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
+
+F64 = NDArray[np.float64]
+
+
+def _sym_sqrt(a: F64) -> tuple[F64, F64]:
+    w, v = np.linalg.eigh(a)
+    w = np.maximum(w, 1e-12)
+    return (v * np.sqrt(w)) @ v.T, (v / np.sqrt(w)) @ v.T
+
+
+def damping_from_inertia(stiffness: F64, inertia: F64, ratio: float) -> F64:
+    """D = 2ζ Λ^½ (Λ^-½ K Λ^-½)^½ Λ^½ (modal damping ratio ζ for mass Λ, stiffness K)."""
+    s, si = _sym_sqrt(inertia)
+    inner, _ = _sym_sqrt(si @ stiffness @ si)
+    d = 2.0 * ratio * s @ inner @ s
+    return 0.5 * (d + d.T)
+
+
+class CartesianImpedanceController:
+    """Torque controller for the ``tcp`` site with a time-varying stiffness.
+
+    Parameters
+    ----------
+    model
+        A compiled scene with the Panda's ``joint1..7``, ``actuator1..7`` and site ``tcp``.
+    damping_ratio
+        Modal damping ratio ζ of the translational impedance.
+    rotational_stiffness
+        Fixed orientation stiffness in N·m/rad (critically damped with unit inertia).
+    posture_stiffness
+        Nullspace joint stiffness towards the home posture, N·m/rad.
+    inertia_every
+        Steps between refreshes of Λ and the nullspace projector.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        damping_ratio: float = 1.0,
+        rotational_stiffness: float = 40.0,
+        posture_stiffness: float = 5.0,
+        inertia_every: int = 5,
+    ) -> None:
+        if damping_ratio <= 0 or rotational_stiffness <= 0 or posture_stiffness < 0:
+            raise ValueError("damping_ratio and rotational_stiffness must be > 0, posture >= 0")
+        self.model = model
+        self.damping_ratio = damping_ratio
+        self.rot_k = rotational_stiffness
+        self.rot_d = 2.0 * np.sqrt(rotational_stiffness)
+        self.null_k = posture_stiffness
+        self.null_d = 2.0 * np.sqrt(posture_stiffness)
+        self.inertia_every = max(1, int(inertia_every))
+        self.site = model.site("tcp").id
+        dofs = [model.joint(n).dofadr[0] for n in JOINT_NAMES]
+        qadr = [model.joint(n).qposadr[0] for n in JOINT_NAMES]
+        if dofs != list(range(dofs[0], dofs[0] + 7)) or qadr != list(range(qadr[0], qadr[0] + 7)):
+            raise ValueError("the Panda's joints must be consecutive in qpos and qvel")
+        # Slices, not index arrays: views avoid a copy per access in the control loop.
+        self.dofs = slice(dofs[0], dofs[0] + 7)
+        self.qadr = slice(qadr[0], qadr[0] + 7)
+        self.actuators = np.array([model.actuator(f"actuator{i}").id for i in range(1, 8)])
+        self.torque_limit = model.actuator_ctrlrange[self.actuators, 1].copy()
+        nv = model.nv
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._minv_jt = np.zeros((6, nv))
+        self._jt6 = np.zeros((6, nv))
+        self._quat = np.zeros(4)
+        self._quat_err = np.zeros(4)
+        self._neg = np.zeros(4)
+        self._rot_err = np.zeros(3)
+        self.target_quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.posture = HOME_QPOS.copy()
+        self._lambda_p = np.eye(3)
+        self._null = np.eye(7)
+        self._damping = np.eye(3)
+        self._steps = 0
+        self._data: mujoco.MjData | None = None
+        self.force = np.zeros(3)
+        """Last commanded translational force F (N)."""
+
+    def reset(self, data: mujoco.MjData, posture: F64 | None = None) -> None:
+        """Holds the current tcp orientation and ``posture`` (home by default) from now on."""
+        mujoco.mju_mat2Quat(self.target_quat, data.site_xmat[self.site])
+        self.posture = HOME_QPOS.copy() if posture is None else np.asarray(posture, float)
+        self._steps = 0
+        # Views into `data` (MjData's buffers persist): no attribute lookups per step.
+        self._data = data
+        self._q = data.qpos[self.qadr]
+        self._qd = data.qvel[self.dofs]
+        self._p = data.site_xpos[self.site]
+        self._xmat = data.site_xmat[self.site]
+        self._bias = data.qfrc_bias[self.dofs]
+        self._jp = self._jacp[:, self.dofs]
+        self._jr = self._jacr[:, self.dofs]
+
+    @staticmethod
+    def check_stiffness(stiffness: F64) -> None:
+        """Raises :class:`NotSpdError` unless ``stiffness`` (3×3) is finite, symmetric, SPD."""
+        k = np.asarray(stiffness)
+        if k.shape != (3, 3) or not np.all(np.isfinite(k)):
+            raise NotSpdError(f"stiffness must be a finite 3x3 matrix, got shape {k.shape}")
+        if np.abs(k - k.T).max() > 1e-8 * max(1.0, np.abs(k).max()):
+            raise NotSpdError("stiffness is not symmetric")
+        w = np.linalg.eigvalsh(k)
+        if w[0] <= 0:
+            err = NotSpdError(f"stiffness is not positive definite (smallest eigenvalue {w[0]:.3g})")
+            err.index, err.min_eigenvalue = 0, float(w[0])
+            raise err
+
+    def _refresh_inertia(self, data: mujoco.MjData) -> None:
+        m = self.model
+        self._jt6[:3] = self._jacp
+        self._jt6[3:] = self._jacr
+        mujoco.mj_solveM(m, data, self._minv_jt, self._jt6)  # rows: M⁻¹ Jᵀ, transposed
+        j = self._jt6[:, self.dofs]
+        minv_jt = self._minv_jt[:, self.dofs].T  # (7, 6)
+        lam6_inv = j @ minv_jt
+        lam6 = np.linalg.inv(lam6_inv + 1e-9 * np.eye(6))
+        self._lambda_p = np.linalg.inv(lam6_inv[:3, :3])
+        jbar = minv_jt @ lam6  # dynamically consistent inverse (7, 6)
+        self._null = np.eye(7) - j.T @ jbar.T
+
+    def compute(self, data: mujoco.MjData, p_d: F64, v_d: F64, stiffness: F64) -> F64:
+        """Joint torques (7,) for the current state; call between mj_step1 and mj_step2."""
+        m = self.model
+        mujoco.mj_jacSite(m, data, self._jacp, self._jacr, self.site)
+        if self._steps % self.inertia_every == 0:
+            # K(t) varies smoothly along the skill: D follows it at the same rate as Λ.
+            self._refresh_inertia(data)
+            self._damping = damping_from_inertia(stiffness, self._lambda_p, self.damping_ratio)
+        self._steps += 1
+
+        if data is not self._data:
+            self.reset(data)
+        qvel, jp, jr = self._qd, self._jp, self._jr
+        self.force = -(stiffness @ (self._p - p_d)) - self._damping @ (jp @ qvel - v_d)
+
+        mujoco.mju_mat2Quat(self._quat, self._xmat)
+        mujoco.mju_negQuat(self._neg, self._quat)
+        mujoco.mju_mulQuat(self._quat_err, self.target_quat, self._neg)
+        mujoco.mju_quat2Vel(self._rot_err, self._quat_err, 1.0)
+        moment = self.rot_k * self._rot_err - self.rot_d * (jr @ qvel)
+
+        posture = self.null_k * (self.posture - self._q) - self.null_d * qvel
+        tau = jp.T @ self.force + jr.T @ moment + self._null @ posture + self._bias
+        np.minimum(tau, self.torque_limit, out=tau)
+        np.maximum(tau, -self.torque_limit, out=tau)
+        return tau
