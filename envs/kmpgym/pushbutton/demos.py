@@ -73,9 +73,7 @@ def nominal_waypoints(button_pos: F64, start: F64 = START) -> F64:
     """The four waypoints of the demonstrated path: start, above, near and below the cap."""
     b = np.asarray(button_pos, float)
     up = np.array([0.0, 0.0, 1.0])
-    return np.stack(
-        [start, b + APPROACH_HEIGHT * up, b + NEAR_HEIGHT * up, b - PRESS_DEPTH * up]
-    )
+    return np.stack([start, b + APPROACH_HEIGHT * up, b + NEAR_HEIGHT * up, b - PRESS_DEPTH * up])
 
 
 def path(time: F64, waypoints: F64, phase_times: tuple[float, float, float]) -> F64:

@@ -87,7 +87,7 @@ class PushButtonPrior:
         self.demos = demos if demos is not None else load_demos()
         self.mapping = mapping
         self.timestep = timestep
-        self.time = (np.arange(int(round(DURATION / timestep))) + 1) * timestep
+        self.time = (np.arange(round(DURATION / timestep)) + 1) * timestep
         t = self.demos.time[..., None]
         self.trajectory = TrajectorySkill.learn(
             t,
@@ -128,10 +128,12 @@ class PushButtonPrior:
 
     def input_at(self, phase: float, p_d: F64) -> F64:
         """The stiffness skill's input (a position) at ``phase`` of the path ``p_d``."""
-        i = int(round(np.clip(phase, 0.0, 1.0) * (len(p_d) - 1)))
+        i = round(float(np.clip(phase, 0.0, 1.0)) * (len(p_d) - 1))
         return np.asarray(p_d[i])
 
-    def stiffness_profile(self, p_d: F64, via_points: list[ViaPoint] | tuple[ViaPoint, ...] = ()) -> F64:
+    def stiffness_profile(
+        self, p_d: F64, via_points: list[ViaPoint] | tuple[ViaPoint, ...] = ()
+    ) -> F64:
         """K(t) = stiffness skill at p_d(t), [S, 3, 3], adapted to ``via_points``."""
         self.stiffness.clear_adaptation()
         try:

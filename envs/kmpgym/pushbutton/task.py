@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ class PushButtonTask:
         self,
         prior: PushButtonPrior | None = None,
         context: TaskContext | None = None,
-        **controller_kwargs: float,
+        **controller_kwargs: Any,
     ) -> None:
         self.prior = prior or PushButtonPrior()
         self.context = context or TaskContext()

@@ -61,7 +61,7 @@ class CartesianImpedanceController:
         damping_ratio: float = 1.0,
         rotational_stiffness: float = 40.0,
         posture_stiffness: float = 5.0,
-        inertia_every: int = 5,
+        inertia_every: int = 10,
     ) -> None:
         if damping_ratio <= 0 or rotational_stiffness <= 0 or posture_stiffness < 0:
             raise ValueError("damping_ratio and rotational_stiffness must be > 0, posture >= 0")
@@ -83,8 +83,12 @@ class CartesianImpedanceController:
         self.actuators = np.array([model.actuator(f"actuator{i}").id for i in range(1, 8)])
         self.torque_limit = model.actuator_ctrlrange[self.actuators, 1].copy()
         nv = model.nv
-        self._jacp = np.zeros((3, nv))
-        self._jacr = np.zeros((3, nv))
+        self._jac6 = np.zeros((6, nv))
+        # Row slices of a C-ordered array stay contiguous: mj_jacSite writes into them.
+        self._jacp = self._jac6[:3]
+        self._jacr = self._jac6[3:]
+        self._wrench = np.zeros(6)
+        self._eye7 = np.eye(7)
         self._minv_jt = np.zeros((6, nv))
         self._jt6 = np.zeros((6, nv))
         self._quat = np.zeros(4)
@@ -113,8 +117,7 @@ class CartesianImpedanceController:
         self._p = data.site_xpos[self.site]
         self._xmat = data.site_xmat[self.site]
         self._bias = data.qfrc_bias[self.dofs]
-        self._jp = self._jacp[:, self.dofs]
-        self._jr = self._jacr[:, self.dofs]
+        self._j = self._jac6[:, self.dofs]
 
     @staticmethod
     def check_stiffness(stiffness: F64) -> None:
@@ -126,7 +129,9 @@ class CartesianImpedanceController:
             raise NotSpdError("stiffness is not symmetric")
         w = np.linalg.eigvalsh(k)
         if w[0] <= 0:
-            err = NotSpdError(f"stiffness is not positive definite (smallest eigenvalue {w[0]:.3g})")
+            err = NotSpdError(
+                f"stiffness is not positive definite (smallest eigenvalue {w[0]:.3g})"
+            )
             err.index, err.min_eigenvalue = 0, float(w[0])
             raise err
 
@@ -138,10 +143,11 @@ class CartesianImpedanceController:
         j = self._jt6[:, self.dofs]
         minv_jt = self._minv_jt[:, self.dofs].T  # (7, 6)
         lam6_inv = j @ minv_jt
-        lam6 = np.linalg.inv(lam6_inv + 1e-9 * np.eye(6))
+        lam6_inv[np.diag_indices(6)] += 1e-9
+        lam6 = np.linalg.inv(lam6_inv)
         self._lambda_p = np.linalg.inv(lam6_inv[:3, :3])
         jbar = minv_jt @ lam6  # dynamically consistent inverse (7, 6)
-        self._null = np.eye(7) - j.T @ jbar.T
+        self._null = self._eye7 - j.T @ jbar.T
 
     def compute(self, data: mujoco.MjData, p_d: F64, v_d: F64, stiffness: F64) -> F64:
         """Joint torques (7,) for the current state; call between mj_step1 and mj_step2."""
@@ -155,17 +161,19 @@ class CartesianImpedanceController:
 
         if data is not self._data:
             self.reset(data)
-        qvel, jp, jr = self._qd, self._jp, self._jr
-        self.force = -(stiffness @ (self._p - p_d)) - self._damping @ (jp @ qvel - v_d)
+        qvel, j, wrench = self._qd, self._j, self._wrench
+        twist = j @ qvel
+        self.force = -(stiffness @ (self._p - p_d)) - self._damping @ (twist[:3] - v_d)
+        wrench[:3] = self.force
 
         mujoco.mju_mat2Quat(self._quat, self._xmat)
         mujoco.mju_negQuat(self._neg, self._quat)
         mujoco.mju_mulQuat(self._quat_err, self.target_quat, self._neg)
         mujoco.mju_quat2Vel(self._rot_err, self._quat_err, 1.0)
-        moment = self.rot_k * self._rot_err - self.rot_d * (jr @ qvel)
+        wrench[3:] = self.rot_k * self._rot_err - self.rot_d * twist[3:]
 
         posture = self.null_k * (self.posture - self._q) - self.null_d * qvel
-        tau = jp.T @ self.force + jr.T @ moment + self._null @ posture + self._bias
+        tau = j.T @ wrench + self._null @ posture + self._bias
         np.minimum(tau, self.torque_limit, out=tau)
         np.maximum(tau, -self.torque_limit, out=tau)
         return tau

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -32,6 +33,8 @@ class Traces:
     force: F64
     contact_force: F64
     travel: F64
+    qpos: F64
+    """Full ``qpos`` of the scene per step (for rendering)."""
 
 
 @dataclass
@@ -149,7 +152,7 @@ class PushButtonSim:
         Passed to :class:`CartesianImpedanceController`.
     """
 
-    def __init__(self, context: TaskContext, **controller_kwargs: float) -> None:
+    def __init__(self, context: TaskContext, **controller_kwargs: Any) -> None:
         self.context = context
         self.model = build_model(context)
         self.data = mujoco.MjData(self.model)
@@ -159,16 +162,15 @@ class PushButtonSim:
         self.peg = self.model.geom("peg").id
         self.cap = self.model.geom("cap").id
         self.dt = self.model.opt.timestep
-        self._nominal_button = self.model.body("button").pos.copy() - np.array(
-            [*context.button_pos[:2], context.button_pos[2]]
-        )
+        # The cap body sits half a cap below the button's top surface.
+        self._cap_offset = self.model.body("button").pos.copy() - np.asarray(context.button_pos)
 
     def set_context(self, context: TaskContext) -> None:
         """Moves and re-springs the button in place (no recompilation)."""
         m = self.model
-        x, y, z_top = context.button_pos
+        x, y, _ = context.button_pos
         button = m.body("button")
-        button.pos[:] = [x, y, z_top] + self._nominal_button
+        button.pos[:] = np.asarray(context.button_pos) + self._cap_offset
         pedestal = m.geom("pedestal")
         top = button.pos[2] - CAP_HALF_HEIGHT - BUTTON_TRAVEL - 0.003
         pedestal.pos[:] = [x, y, top / 2]
@@ -207,13 +209,22 @@ class PushButtonSim:
         if record:
             tr = {k: np.zeros((steps, 3)) for k in ("p", "force", "contact")}
             tr_travel = np.zeros(steps)
+            tr_qpos = np.zeros((steps, m.nq))
+        if not np.array_equal(ctrl.actuators, np.arange(len(ctrl.actuators))):
+            raise ValueError("actuator1..7 must be the model's first actuators")
+        ctrl_view = d.ctrl[: len(ctrl.actuators)]
+        step1, step2, compute = mujoco.mj_step1, mujoco.mj_step2, ctrl.compute
         for i in range(steps):
-            mujoco.mj_step1(m, d)
-            d.ctrl[ctrl.actuators] = ctrl.compute(d, p_d[i], v_d[i], stiffness[i])
-            mujoco.mj_step2(m, d)
+            step1(m, d)
+            ctrl_view[:] = compute(d, p_d[i], v_d[i], stiffness[i])
+            step2(m, d)
             travel = -float(d.qpos[self.button_q])
-            if not math.isfinite(travel) or (
-                i % 10 == 0 and not np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
+            if not (math.isfinite(travel) and abs(travel) < 2 * BUTTON_TRAVEL) or (
+                i % 10 == 0
+                and not (
+                    np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
+                    and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+                )
             ):
                 failure = f"unstable simulation at t = {(i + 1) * self.dt:.3f} s"
                 break
@@ -230,6 +241,7 @@ class PushButtonSim:
                 tr["force"][i] = ctrl.force
                 tr["contact"][i] = fc
                 tr_travel[i] = travel
+                tr_qpos[i] = d.qpos
         pressed = failure is None and hold_best >= self.context.hold_time - 1e-9
         traces = None
         if record:
@@ -241,5 +253,6 @@ class PushButtonSim:
                 force=tr["force"],
                 contact_force=tr["contact"],
                 travel=tr_travel,
+                qpos=tr_qpos,
             )
         return Outcome(pressed, float(travel_max), float(hold_best), float(peak), failure, traces)

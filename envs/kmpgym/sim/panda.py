@@ -41,7 +41,8 @@ def panda_mjcf_body() -> str:
     <body name="link0" childclass="panda">
       <inertial mass="0.629769" pos="-0.041018 -0.00014 0.049974"
         fullinertia="0.00315 0.00388 0.004285 8.2904e-7 0.00015 8.2299e-6"/>
-      <geom class="link" type="cylinder" size="0.09 0.07" pos="-0.04 0 0.07" material="off_white"/>
+      <geom class="link" type="cylinder" size="0.09 0.07" pos="-0.04 0 0.07"
+        material="off_white"/>
       <body name="link1" pos="0 0 0.333">
         <inertial mass="4.970684" pos="0.003875 0.002081 -0.04762"
           fullinertia="0.70337 0.70661 0.0091170 -0.00013900 0.0067720 0.019169"/>
@@ -70,7 +71,8 @@ def panda_mjcf_body() -> str:
                   fullinertia="3.5549e-2 2.9474e-2 8.627e-3 -2.117e-3 -4.037e-3 2.29e-4"/>
                 {_joint(5)}
                 <geom class="link" fromto="0 0 -0.26 0 0 0" size="0.05" material="white"/>
-                <geom class="link" fromto="0 0.08 -0.13 0 0.08 -0.05" size="0.035" material="white"/>
+                <geom class="link" fromto="0 0.08 -0.13 0 0.08 -0.05" size="0.035"
+                  material="white"/>
                 <body name="link6" quat="1 1 0 0">
                   <inertial mass="1.666555" pos="6.0149e-2 -1.4117e-2 -1.0517e-2"
                     fullinertia="1.964e-3 4.354e-3 5.433e-3 1.09e-4 -1.158e-3 3.41e-4"/>
@@ -81,7 +83,8 @@ def panda_mjcf_body() -> str:
                     <inertial mass="7.35522e-01" pos="1.0517e-2 -4.252e-3 6.1597e-2"
                       fullinertia="1.2516e-2 1.0027e-2 4.815e-3 -4.28e-4 -1.196e-3 -7.41e-4"/>
                     {_joint(7)}
-                    <geom class="link" fromto="0 0 -0.02 0 0 0.09" size="0.045" material="dark_grey"/>
+                    <geom class="link" fromto="0 0 -0.02 0 0 0.09" size="0.045"
+                      material="dark_grey"/>
                     <body name="attachment" pos="0 0 0.107" quat="0.3826834 0 0 0.9238795">
                       <site name="attachment_site"/>
                       <body name="peg">

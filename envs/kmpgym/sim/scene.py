@@ -37,7 +37,9 @@ class TaskContext:
     def __post_init__(self) -> None:
         pos = np.asarray(self.button_pos, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise InvalidContextError(f"button_pos must be 3 finite numbers, got {self.button_pos!r}")
+            raise InvalidContextError(
+                f"button_pos must be 3 finite numbers, got {self.button_pos!r}"
+            )
         bounds = {"x": (0.30, 0.70), "y": (-0.25, 0.25), "z": (0.05, 0.35)}
         for value, (name, (lo, hi)) in zip(pos, bounds.items(), strict=True):
             if not lo <= value <= hi:
@@ -52,7 +54,9 @@ class TaskContext:
         ]
         for name, value, lo, hi, unit in checks:
             if not (np.isfinite(value) and lo <= value <= hi):
-                raise InvalidContextError(f"{name} = {value!r} {unit} is outside [{lo}, {hi}] {unit}")
+                raise InvalidContextError(
+                    f"{name} = {value!r} {unit} is outside [{lo}, {hi}] {unit}"
+                )
         object.__setattr__(self, "button_pos", tuple(float(v) for v in pos))
 
     @property
@@ -93,8 +97,9 @@ def scene_xml(context: TaskContext) -> str:
   </asset>
   <worldbody>
     <light name="top" pos="0.3 -0.5 1.8" dir="0 0.3 -1" directional="true"/>
-    <geom name="floor" type="plane" size="1.5 1.5 0.05" material="floor" contype="0" conaffinity="0"/>
-    <camera name="side" pos="0.55 -1.1 0.45" xyaxes="1 0 0 0 0.25 1"/>
+    <geom name="floor" type="plane" size="1.5 1.5 0.05" material="floor"
+      contype="0" conaffinity="0"/>
+    <camera name="side" pos="0.45 -1.25 0.62" xyaxes="1 0 0 0 0.4 1"/>
     {panda_mjcf_body()}
     <geom name="pedestal" type="box" pos="{x} {y} {pedestal_top / 2}"
       size="0.04 0.04 {pedestal_top / 2}" material="pedestal" contype="0" conaffinity="0"/>

@@ -1,0 +1,1 @@
+"""Jobs run from the checkout (``python -m agents.<job>``): baseline, training, evaluation."""

@@ -1,0 +1,47 @@
+"""Headless rendering of executions (``MUJOCO_GL=egl`` or ``osmesa``) and MP4 export."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from kmpgym.sim.episode import Traces
+
+U8 = NDArray[np.uint8]
+
+
+def render_frames(
+    model: mujoco.MjModel,
+    traces: Traces,
+    fps: int = 30,
+    width: int = 320,
+    height: int = 240,
+    camera: str = "side",
+) -> list[U8]:
+    """RGB frames ``[height, width, 3]`` of a recorded execution at ``fps``."""
+    data = mujoco.MjData(model)
+    dt = float(traces.t[1] - traces.t[0]) if len(traces.t) > 1 else model.opt.timestep
+    every = max(1, round(1.0 / (fps * dt)))
+    frames: list[U8] = []
+    with mujoco.Renderer(model, height, width) as renderer:
+        for q in traces.qpos[::every]:
+            data.qpos[:] = q
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=camera)
+            frames.append(renderer.render().copy())
+    return frames
+
+
+def save_mp4(frames: list[U8], path: str | Path, fps: int = 30) -> Path:
+    """Writes ``frames`` as an H.264 MP4 (needs the ``video`` extra: imageio + ffmpeg)."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1) as writer:
+        for frame in frames:
+            writer.append_data(frame)  # type: ignore[attr-defined]
+    return path
