@@ -35,6 +35,23 @@ def render_frames(
     return frames
 
 
+def render_state(
+    model: mujoco.MjModel, data: mujoco.MjData, width: int = 320, height: int = 240
+) -> U8:
+    """One RGB frame of the current state."""
+    with mujoco.Renderer(model, height, width) as renderer:
+        renderer.update_scene(data, camera="side")
+        return renderer.render().copy()
+
+
+def save_episode_video(env: object, path: str | Path, fps: int = 30) -> Path:
+    """Saves the last execution of a kmpgym environment (made with a render mode) as MP4."""
+    frames = getattr(getattr(env, "unwrapped", env), "frames", None)
+    if not frames:
+        raise ValueError("no frames: make the env with render_mode='rgb_array' and step it first")
+    return save_mp4(frames, path, fps)
+
+
 def save_mp4(frames: list[U8], path: str | Path, fps: int = 30) -> Path:
     """Writes ``frames`` as an H.264 MP4 (needs the ``video`` extra: imageio + ffmpeg)."""
     import imageio.v2 as imageio

@@ -1,0 +1,67 @@
+"""Shared pieces of the agents: env id, fixed evaluation contexts, hyperparameters."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+# One thread per process: envs run in subprocesses, and spinning BLAS/rayon pools in each of
+# them made an episode 8x slower on 2 cores.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "RAYON_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+import kmpgym  # noqa: E402, F401  (registers the environments)
+from kmpgym.pushbutton.task import sample_context  # noqa: E402
+from kmpgym.sim.scene import TaskContext  # noqa: E402
+
+ENV_ID = "kmpgym/PushButtonViaSPD-v0"
+EVAL_SEED = 20_241_213
+"""Seed of the fixed evaluation contexts (shared by training, evaluation and CI)."""
+HYPERPARAMS = Path(__file__).parent / "hyperparams"
+
+
+def evaluation_contexts(n: int, seed: int = EVAL_SEED) -> list[TaskContext]:
+    """``n`` seeded contexts drawn like the environment draws them."""
+    rng = np.random.default_rng(seed)
+    return [sample_context(rng) for _ in range(n)]
+
+
+class FixedContexts(gym.Wrapper):  # type: ignore[type-arg]
+    """Cycles through a fixed list of contexts on every reset (for evaluation)."""
+
+    def __init__(self, env: gym.Env, contexts: list[TaskContext]) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.contexts = contexts
+        self.index = 0
+
+    def reset(self, **kwargs: Any) -> Any:
+        ctx = self.contexts[self.index % len(self.contexts)]
+        self.index += 1
+        kwargs["options"] = {**(kwargs.get("options") or {}), "context": ctx}
+        return self.env.reset(**kwargs)
+
+
+def load_hyperparams(algo: str, env_id: str = ENV_ID) -> dict[str, Any]:
+    path = HYPERPARAMS / f"{algo}.yml"
+    table = yaml.safe_load(path.read_text())
+    if env_id not in table:
+        raise KeyError(f"{path} has no entry for {env_id}")
+    return dict(table[env_id])
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))

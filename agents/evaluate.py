@@ -1,0 +1,177 @@
+"""Compare a trained agent, the hand-set baseline, the bare reproduction and a random policy.
+
+    python -m agents.evaluate [--model PATH] [--baseline] [--reproduction] [--random]
+                              [--episodes N] [--seed S] [--out DIR]
+
+All methods run on the same fixed seeded contexts (no flag: every method available). For each:
+success rate with a 95 % Wilson interval, mean reward, mean peak force and mean stiffness.
+Writes ``DIR/evaluate.json``, ``DIR/evaluate.md`` and ``DIR/success_vs_force.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.common import ENV_ID, EVAL_SEED, evaluation_contexts, wilson_interval
+from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
+
+Policy = Callable[[Any, Any], dict[str, Any]]
+
+
+def run_method(env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any]) -> dict[str, Any]:
+    """Runs one method on every context; ``act(env, obs)`` returns the step result."""
+    rows = []
+    for ctx in contexts:
+        obs, _ = env.reset(options={"context": ctx})
+        _, reward, _, _, info = act(env, obs)
+        rows.append(
+            {
+                "required_force": info["required_force"],
+                "button_pos": list(ctx.button_pos),
+                "reward": reward,
+                "is_success": bool(info["is_success"]),
+                "pressed": bool(info["pressed"]),
+                "peak_force": info["peak_force"],
+                "travel": info["travel"],
+                "hold_time": info["hold_time"],
+                "mean_stiffness": info["mean_stiffness"],
+                "failure": info["failure"],
+            }
+        )
+    k = sum(r["is_success"] for r in rows)
+    lo, hi = wilson_interval(k, len(rows))
+    return {
+        "success_rate": k / len(rows),
+        "success_ci95": [lo, hi],
+        "mean_reward": float(np.mean([r["reward"] for r in rows])),
+        "mean_peak_force": float(np.mean([r["peak_force"] for r in rows])),
+        "mean_stiffness": float(np.nanmean([r["mean_stiffness"] for r in rows])),
+        "episodes": rows,
+    }
+
+
+def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Callable[..., Any]]:
+    out: dict[str, Callable[..., Any]] = {}
+    if "agent" in want and model_path is not None:
+        from stable_baselines3 import PPO, SAC
+
+        model = None
+        for cls in (PPO, SAC):
+            try:
+                model = cls.load(model_path, device="cpu")
+                break
+            except Exception:  # noqa: BLE001 - try the next algorithm's format
+                continue
+        if model is None:
+            raise SystemExit(f"cannot load {model_path} as a PPO or SAC model")
+
+        def agent(env: Any, obs: np.ndarray) -> Any:
+            action, _ = model.predict(obs, deterministic=True)
+            return env.step(action)
+
+        out["agent"] = agent
+    if "baseline" in want:
+        out["baseline"] = lambda env, obs: env.unwrapped.step_via_points(list(BASELINE_VIA_POINTS))
+    if "reproduction" in want:
+        out["reproduction"] = lambda env, obs: env.unwrapped.step_via_points([])
+    if "random" in want:
+        rng = np.random.default_rng(seed)
+
+        def random_policy(env: Any, obs: np.ndarray) -> Any:
+            a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            return env.step(a)
+
+        out["random"] = random_policy
+    return out
+
+
+def markdown(results: dict[str, Any]) -> str:
+    lines = [
+        "| method | success rate | 95% CI | mean reward | mean peak force (N) | mean stiffness (N/m) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, r in results.items():
+        lo, hi = r["success_ci95"]
+        lines.append(
+            f"| {name} | {100 * r['success_rate']:.0f}% | [{100 * lo:.0f}, {100 * hi:.0f}]% | "
+            f"{r['mean_reward']:.3f} | {r['mean_peak_force']:.1f} | {r['mean_stiffness']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(results: dict[str, Any], path: Path) -> Path | None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    edges = np.linspace(6, 30, 7)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, r in results.items():
+        f = np.array([e["required_force"] for e in r["episodes"]])
+        s = np.array([e["is_success"] for e in r["episodes"]], float)
+        idx = np.clip(np.digitize(f, edges) - 1, 0, len(centres) - 1)
+        rate = [s[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(centres))]
+        ax.plot(centres, rate, marker="o", label=name)
+    ax.set(xlabel="required press force (N)", ylabel="success rate", ylim=(-0.05, 1.05))
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def evaluate(
+    model: Path | None, want: set[str], episodes: int, seed: int, out: Path
+) -> dict[str, Any]:
+    contexts = evaluation_contexts(episodes, seed)
+    env = gym.make(ENV_ID)
+    results: dict[str, Any] = {}
+    for name, act in methods(model, want, seed).items():
+        t0 = time.perf_counter()
+        results[name] = run_method(env, contexts, act)
+        results[name]["seconds"] = time.perf_counter() - t0
+    env.close()
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"env_id": ENV_ID, "episodes": episodes, "seed": seed, "methods": results}
+    (out / "evaluate.json").write_text(json.dumps(report, indent=2))
+    (out / "evaluate.md").write_text(markdown(results) + "\n")
+    plot(results, out / "success_vs_force.png")
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, default=None)
+    parser.add_argument("--baseline", action="store_true")
+    parser.add_argument("--reproduction", action="store_true")
+    parser.add_argument("--random", action="store_true")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=EVAL_SEED)
+    parser.add_argument("--out", type=Path, default=Path("runs/evaluate"))
+    args = parser.parse_args(argv)
+    want = {n for n in ("baseline", "reproduction", "random") if getattr(args, n)}
+    if args.model is not None:
+        want.add("agent")
+    if not want:
+        want = {"baseline", "reproduction", "random"} | ({"agent"} if args.model else set())
+    report = evaluate(args.model, want, args.episodes, args.seed, args.out)
+    print(f"{ENV_ID}: {args.episodes} fixed contexts (seed {args.seed})")
+    print(markdown(report["methods"]))
+    print(f"written: {args.out / 'evaluate.json'}, {args.out / 'evaluate.md'}")
+
+
+if __name__ == "__main__":
+    main()

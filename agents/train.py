@@ -1,0 +1,184 @@
+"""Train an SB3 agent on ``kmpgym/PushButtonViaSPD-v0``.
+
+    python -m agents.train [--algo ppo|sac] [--n-timesteps N] [--seed S]
+                           [--log-folder DIR] [--resume] [--eval-episodes 30]
+
+Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
+envs are wrapped in ``Monitor(info_keywords=("is_success",))`` and run in subprocesses; an
+``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
+TensorBoard logs go to ``DIR/tb``; checkpoints (with the replay buffer for SAC) go to
+``DIR/checkpoints`` and ``--resume`` continues from the newest one without losing steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.common import ENV_ID, FixedContexts, evaluation_contexts, load_hyperparams
+
+ALGOS = ("ppo", "sac")
+
+
+def algo_class(name: str) -> Any:
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[name]
+
+
+def latest_checkpoint(folder: Path) -> tuple[Path, int] | None:
+    """Newest ``model_<steps>_steps.zip`` in ``folder``."""
+    best = None
+    for p in folder.glob("model_*_steps.zip"):
+        m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
+        if m and (best is None or int(m.group(1)) > best[1]):
+            best = (p, int(m.group(1)))
+    return best
+
+
+def make_eval_env(n_episodes: int, seed: int) -> Any:
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    contexts = evaluation_contexts(n_episodes)
+
+    def thunk() -> gym.Env:  # type: ignore[type-arg]
+        return Monitor(FixedContexts(gym.make(ENV_ID), contexts), info_keywords=("is_success",))
+
+    env = DummyVecEnv([thunk])
+    env.seed(seed)
+    return env
+
+
+def train(
+    algo: str = "ppo",
+    n_timesteps: int | None = None,
+    seed: int = 0,
+    log_folder: Path = Path("runs/train"),
+    resume: bool = False,
+    eval_episodes: int = 30,
+    eval_freq: int | None = None,
+    n_envs: int | None = None,
+    progress_bar: bool = True,
+    verbose: int = 1,
+) -> dict[str, Any]:
+    """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    torch.set_num_threads(1)
+    hp = load_hyperparams(algo)
+    total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
+    hp.pop("n_timesteps", None)
+    envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
+    hp.pop("n_envs", None)
+    policy = hp.pop("policy", "MlpPolicy")
+    log_folder.mkdir(parents=True, exist_ok=True)
+    ckpt_dir = log_folder / "checkpoints"
+
+    vec_cls = SubprocVecEnv if envs > 1 else DummyVecEnv
+    env = make_vec_env(
+        ENV_ID,
+        n_envs=envs,
+        seed=seed,
+        vec_env_cls=vec_cls,
+        monitor_dir=str(log_folder / "monitor"),
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
+    eval_env = make_eval_env(eval_episodes, seed)
+    cls = algo_class(algo)
+    done = 0
+    found = latest_checkpoint(ckpt_dir) if resume else None
+    if found is not None:
+        path, done = found
+        model = cls.load(path, env=env, tensorboard_log=str(log_folder / "tb"))
+        buffer = ckpt_dir / f"model_replay_buffer_{done}_steps.pkl"
+        if algo == "sac" and buffer.exists():
+            model.load_replay_buffer(buffer)
+        if verbose:
+            print(f"resuming from {path} ({done} steps done)")
+    else:
+        model = cls(policy, env, seed=seed, verbose=0, tensorboard_log=str(log_folder / "tb"), **hp)
+    save_every = max(envs, (eval_freq or max(total // 10, 100)) // envs)
+    callbacks = CallbackList(
+        [
+            CheckpointCallback(
+                save_freq=save_every,
+                save_path=str(ckpt_dir),
+                name_prefix="model",
+                save_replay_buffer=algo == "sac",
+            ),
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=eval_episodes,
+                eval_freq=save_every,
+                deterministic=True,
+                best_model_save_path=str(log_folder / "best"),
+                log_path=str(log_folder / "eval"),
+                verbose=0,
+            ),
+        ]
+    )
+    t0 = time.perf_counter()
+    remaining = max(0, total - done)
+    if remaining:
+        model.learn(
+            total_timesteps=remaining,
+            callback=callbacks,
+            progress_bar=progress_bar,
+            reset_num_timesteps=found is None,
+            tb_log_name=f"{algo}_{seed}",
+        )
+    elapsed = time.perf_counter() - t0
+    model.save(log_folder / "model.zip")
+    env.close()
+    eval_env.close()
+    summary = {
+        "algo": algo,
+        "seed": seed,
+        "n_timesteps": total,
+        "resumed_from": done,
+        "num_timesteps": int(model.num_timesteps),
+        "train_seconds": elapsed,
+        "timesteps_per_second": remaining / elapsed if elapsed > 0 and remaining else None,
+        "model": str(log_folder / "model.zip"),
+    }
+    (log_folder / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algo", choices=ALGOS, default="ppo")
+    parser.add_argument("--n-timesteps", type=int, default=None, help="default: from the YAML")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--log-folder", type=Path, default=Path("runs/train"))
+    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    parser.add_argument("--eval-episodes", type=int, default=30)
+    parser.add_argument("--eval-freq", type=int, default=None, help="timesteps between evals")
+    parser.add_argument("--n-envs", type=int, default=None)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    summary = train(
+        args.algo,
+        args.n_timesteps,
+        args.seed,
+        args.log_folder,
+        args.resume,
+        args.eval_episodes,
+        args.eval_freq,
+        args.n_envs,
+        progress_bar=not args.no_progress,
+    )
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()

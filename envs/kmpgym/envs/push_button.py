@@ -1,0 +1,254 @@
+"""``kmpgym/PushButtonViaSPD-v0``: place via-SPD stiffness points on a learned KMP prior."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from kmpgym import spd
+from kmpgym.pushbutton.baseline import SAFETY_FORCE_LIMIT
+from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
+from kmpgym.pushbutton.task import FORCE_RANGE, POSITION_RANGE, PushButtonTask, sample_context
+from kmpgym.sim.episode import Outcome
+from kmpgym.sim.scene import TaskContext
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+PHASE_RANGE = (0.3, 1.0)
+"""Via-points are placed between 30 % of the episode (the approach) and its end."""
+
+
+class PushButtonViaSPDEnv(gym.Env[F32, F32]):
+    """Push a spring-loaded button with a Panda whose stiffness comes from a KMP prior.
+
+    ## Description
+
+    The section 6.4 task of Abu-Dakka et al. (RAS 2021) as a one-decision (episodic,
+    black-box) RL problem. A prior learned from five demonstrations gives the path (time →
+    position, adapted to the button's position) and the stiffness (position → 3×3 SPD,
+    Cholesky mapping); the demonstrated stiffness (200 N/m) is too low to press the button.
+    The agent places ``n_via`` via-SPD points on the stiffness prior; KMP adapts the profile
+    to them (the stored Cholesky factor is block-extended, no refit) and a MuJoCo Panda
+    executes the 4 s task with a Cartesian variable-impedance controller.
+
+    ## Action Space
+
+    ``Box(-1, 1, (7 * n_via,), float32)``; per via-point ``i``:
+
+    | index | meaning |
+    |---|---|
+    | ``7i`` | phase φ = 0.3 + 0.35 (a + 1) of the episode; the point sits at p_d(φ · 4 s) |
+    | ``7i+1 .. 7i+6`` | tangent coordinates ``a``: K = P^½ expm(unmandel(c·a)) P^½ = Exp_P(P^½ S P^½) |
+
+    ``P`` is the prior stiffness at that position and ``c = tangent_scale``: every action
+    gives an SPD matrix, a zero tangent gives the prior. Since ‖S‖₂ ≤ ‖S‖_F = c‖a‖ ≤ c√6,
+    the eigenvalues of K lie in [λmin(P) e^(−c√6), λmax(P) e^(c√6)] — with the defaults
+    and the demonstrated P (eigenvalues 150 and 250 N/m), within [13, 2900] N/m.
+
+    ## Observation Space
+
+    ``Box(-1, 1, (4,), float32)``, the task context normalised:
+
+    | index | meaning | range |
+    |---|---|---|
+    | 0, 1, 2 | button offset from the nominal (0.50, 0, 0.20) m, / 3 cm | [-1, 1] |
+    | 3 | required press force, (F − 18 N) / 12 N | [-1, 1] ↔ [6, 30] N |
+
+    ## Rewards
+
+    ``reward = reward_success + reward_progress + reward_force + reward_effort`` with
+
+    * ``reward_success = success_bonus`` if the episode is a success, else 0;
+    * ``reward_progress = progress_weight · min(1, max travel / threshold) ·
+      min(1, hold / hold time)`` (shaping: how close the press came);
+    * ``reward_force = −force_penalty_weight · max(0, peak force − safety_force_limit) / limit``;
+    * ``reward_effort = −effort_weight · mean_t(tr K(t) / 3) / 1000 N/m`` (prefer compliance).
+
+    Every term is in ``info``.
+
+    ## Starting State
+
+    ``reset`` samples a context from ``self.np_random``: the button within ±3 cm of the
+    nominal position along x, y and z, the spring such that the required force is uniform in
+    [6, 30] N (nominal: 12 N). The robot starts at rest at the path's start.
+
+    ## Episode End
+
+    Every episode is one step: ``terminated=True`` after the execution. ``info["is_success"]``
+    is True when the button was pressed (travel > threshold held for the hold time) and the
+    peak tip force stayed within ``safety_force_limit``. An execution that becomes
+    numerically unstable ends as a failure (``info["failure"]`` says why).
+
+    ## Arguments
+
+    ``gymnasium.make("kmpgym/PushButtonViaSPD-v0", n_via=2, success_bonus=1.0,
+    progress_weight=0.3, force_penalty_weight=1.0, effort_weight=0.1,
+    safety_force_limit=40.0, tangent_scale=1.0, via_covariance=1e-6, mapping="cholesky",
+    render_mode=None)``.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 30}
+
+    def __init__(
+        self,
+        n_via: int = 2,
+        success_bonus: float = 1.0,
+        progress_weight: float = 0.3,
+        force_penalty_weight: float = 1.0,
+        effort_weight: float = 0.1,
+        safety_force_limit: float = SAFETY_FORCE_LIMIT,
+        tangent_scale: float = 1.0,
+        via_covariance: float = 1e-6,
+        mapping: str = "cholesky",
+        render_mode: str | None = None,
+        prior: PushButtonPrior | None = None,
+    ) -> None:
+        if n_via < 1:
+            raise ValueError(f"n_via must be >= 1, got {n_via}")
+        if tangent_scale <= 0 or via_covariance <= 0 or safety_force_limit <= 0:
+            raise ValueError("tangent_scale, via_covariance and safety_force_limit must be > 0")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        self.n_via = n_via
+        self.success_bonus = success_bonus
+        self.progress_weight = progress_weight
+        self.force_penalty_weight = force_penalty_weight
+        self.effort_weight = effort_weight
+        self.safety_force_limit = safety_force_limit
+        self.tangent_scale = tangent_scale
+        self.via_covariance = via_covariance
+        self.render_mode = render_mode
+        self.task = PushButtonTask(prior or PushButtonPrior(mapping=mapping))
+        self.context = TaskContext()
+        self.action_space = spaces.Box(-1.0, 1.0, (7 * n_via,), dtype=np.float32)
+        self.observation_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+        self._last_outcome: Outcome | None = None
+        self._frames: list[NDArray[np.uint8]] = []
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def observe(self, context: TaskContext) -> F32:
+        """The normalised observation of ``context``."""
+        offset = (np.asarray(context.button_pos) - TaskContext().button_pos) / POSITION_RANGE
+        lo, hi = FORCE_RANGE
+        force = (context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+        return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
+
+    def via_points(self, action: F32) -> list[ViaPoint]:
+        """Decodes an action into via-points (see Action Space)."""
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(self.n_via, 7)
+        p_d = self.task.desired_path
+        lo, hi = PHASE_RANGE
+        points = []
+        for row in a:
+            phase = lo + 0.5 * (row[0] + 1.0) * (hi - lo)
+            base = self.task.prior.stiffness.predict(self.task.prior.input_at(phase, p_d)[None])[0]
+            s_half = spd.sqrtm(base)
+            stiffness = s_half @ spd.expm(spd.unmandel(self.tangent_scale * row[1:])) @ s_half
+            stiffness = 0.5 * (stiffness + stiffness.T)
+            points.append(ViaPoint(float(phase), stiffness, self.via_covariance))
+        return points
+
+    def is_success(self, outcome: Outcome) -> bool:
+        """Pressed (threshold held for the hold time) within the safety force limit."""
+        return bool(outcome.pressed and outcome.peak_force <= self.safety_force_limit)
+
+    def reward_terms(self, outcome: Outcome, stiffness: F64 | None) -> dict[str, float]:
+        ctx = self.context
+        success = self.is_success(outcome)
+        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
+            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
+        )
+        over = max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
+        effort = 0.0 if stiffness is None else float(np.trace(stiffness, axis1=1, axis2=2).mean())
+        return {
+            "reward_success": self.success_bonus * float(success),
+            "reward_progress": self.progress_weight * float(max(progress, 0.0)),
+            "reward_force": -self.force_penalty_weight * over,
+            "reward_effort": -self.effort_weight * effort / 3.0 / 1000.0,
+        }
+
+    # -- Gymnasium API ---------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[F32, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and "context" in options:
+            self.context = options["context"]
+        else:
+            self.context = sample_context(self.np_random)
+        self.task.set_context(self.context)
+        self._last_outcome = None
+        self._frames = []
+        return self.observe(self.context), {"required_force": self.context.required_force}
+
+    def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        return self.step_via_points(self.via_points(action))
+
+    def step_via_points(
+        self, points: list[ViaPoint]
+    ) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        """Executes the prior adapted to ``points`` (none: the bare reproduction) in the
+        current context; the same reward and info as :meth:`step`, so hand-set via-points
+        (the baseline) are scored exactly like the agent."""
+        record = self.render_mode is not None
+        try:
+            stiffness = self.task.stiffness_profile(points)
+            outcome = self.task.sim.run(self.task.desired_path, stiffness, record=record)
+        except ValueError as e:  # an unusable profile is a failed execution, not a crash
+            stiffness = None
+            outcome = Outcome(False, 0.0, 0.0, 0.0, failure=f"stiffness profile: {e}")
+        terms = self.reward_terms(outcome, stiffness)
+        reward = float(sum(terms.values()))
+        self._last_outcome = outcome
+        self._frames = []  # rendered lazily: make_vec_env sets a render mode on every env
+        info: dict[str, Any] = {
+            "is_success": self.is_success(outcome),
+            "pressed": outcome.pressed,
+            "peak_force": outcome.peak_force,
+            "travel": outcome.max_travel,
+            "hold_time": outcome.hold_time,
+            "failure": outcome.failure,
+            "required_force": self.context.required_force,
+            "mean_stiffness": float("nan")
+            if stiffness is None
+            else float(np.trace(stiffness, axis1=1, axis2=2).mean() / 3.0),
+            "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
+            **terms,
+        }
+        return self.observe(self.context), reward, True, False, info
+
+    def _render_last(self) -> list[NDArray[np.uint8]]:
+        traces = None if self._last_outcome is None else self._last_outcome.traces
+        if not self._frames and traces is not None:
+            from kmpgym.render import render_frames
+
+            self._frames = render_frames(self.task.sim.model, traces)
+        return self._frames
+
+    def render(self) -> Any:
+        if self.render_mode == "rgb_array_list":
+            return list(self._render_last())
+        if self.render_mode == "rgb_array":
+            frames = self._render_last()
+            if frames:
+                return frames[-1]
+            from kmpgym.render import render_state
+
+            return render_state(self.task.sim.model, self.task.sim.data)
+        return None
+
+    @property
+    def frames(self) -> list[NDArray[np.uint8]]:
+        """Frames of the last execution (``render_mode`` must be set)."""
+        return list(self._render_last())
