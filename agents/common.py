@@ -22,6 +22,8 @@ from kmpgym.pushbutton.task import sample_context  # noqa: E402
 from kmpgym.sim.scene import TaskContext  # noqa: E402
 
 ENV_ID = "kmpgym/PushButtonViaSPD-v0"
+MAKE_ID = f"kmpgym:{ENV_ID}"
+"""``module:id`` form: gym.make imports kmpgym first, as subprocess workers need."""
 EVAL_SEED = 20_241_213
 """Seed of the fixed evaluation contexts (shared by training, evaluation and CI)."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"

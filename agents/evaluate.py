@@ -26,7 +26,9 @@ from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 Policy = Callable[[Any, Any], dict[str, Any]]
 
 
-def run_method(env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any]) -> dict[str, Any]:
+def run_method(
+    env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any]
+) -> dict[str, Any]:
     """Runs one method on every context; ``act(env, obs)`` returns the step result."""
     rows = []
     for ctx in contexts:
@@ -68,7 +70,7 @@ def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Cal
             try:
                 model = cls.load(model_path, device="cpu")
                 break
-            except Exception:  # noqa: BLE001 - try the next algorithm's format
+            except Exception:
                 continue
         if model is None:
             raise SystemExit(f"cannot load {model_path} as a PPO or SAC model")
@@ -95,7 +97,8 @@ def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Cal
 
 def markdown(results: dict[str, Any]) -> str:
     lines = [
-        "| method | success rate | 95% CI | mean reward | mean peak force (N) | mean stiffness (N/m) |",
+        "| method | success rate | 95% CI | mean reward | mean peak force (N) "
+        "| mean stiffness (N/m) |",
         "|---|---|---|---|---|---|",
     ]
     for name, r in results.items():

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.common import ENV_ID, FixedContexts, evaluation_contexts, load_hyperparams
+from agents.common import MAKE_ID, FixedContexts, evaluation_contexts, load_hyperparams
 
 ALGOS = ("ppo", "sac")
 
@@ -48,7 +48,7 @@ def make_eval_env(n_episodes: int, seed: int) -> Any:
     contexts = evaluation_contexts(n_episodes)
 
     def thunk() -> gym.Env:  # type: ignore[type-arg]
-        return Monitor(FixedContexts(gym.make(ENV_ID), contexts), info_keywords=("is_success",))
+        return Monitor(FixedContexts(gym.make(MAKE_ID), contexts), info_keywords=("is_success",))
 
     env = DummyVecEnv([thunk])
     env.seed(seed)
@@ -74,7 +74,7 @@ def train(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
-    hp = load_hyperparams(algo)
+    hp = load_hyperparams(algo)  # keyed by the registered id
     total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
     envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
@@ -85,7 +85,7 @@ def train(
 
     vec_cls = SubprocVecEnv if envs > 1 else DummyVecEnv
     env = make_vec_env(
-        ENV_ID,
+        MAKE_ID,
         n_envs=envs,
         seed=seed,
         vec_env_cls=vec_cls,

@@ -21,13 +21,13 @@ from kmpgym.errors import (
 
 __version__ = _core_version
 
-from kmpgym.envs import ENV_IDS, register_envs  # noqa: E402
+from kmpgym.envs import ENV_IDS, register_envs
 
 register_envs()
 
 __all__ = [
-    "SKILL_FORMAT_VERSION",
     "ENV_IDS",
+    "SKILL_FORMAT_VERSION",
     "ConvergenceError",
     "Gmm",
     "InvalidContextError",

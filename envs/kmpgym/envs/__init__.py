@@ -12,5 +12,4 @@ def register_envs() -> None:
         register(
             id="kmpgym/PushButtonViaSPD-v0",
             entry_point="kmpgym.envs.push_button:PushButtonViaSPDEnv",
-            max_episode_steps=1,
         )

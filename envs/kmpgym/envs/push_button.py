@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +21,22 @@ F32 = NDArray[np.float32]
 
 PHASE_RANGE = (0.3, 1.0)
 """Via-points are placed between 30 % of the episode (the approach) and its end."""
+STIFFNESS_RANGE = (10.0, 3000.0)
+"""Eigenvalue range (N/m) the controller accepts: KMP can overshoot between two via-points
+that disagree, and the executed profile is saturated to this range (``stiffness_clipped``
+in ``info`` is the fraction of steps that needed it)."""
+
+
+def clip_eigenvalues(stiffness: F64, low: float, high: float) -> tuple[F64, float]:
+    """Saturates the eigenvalues of every K(t) (``[S, 3, 3]``) to [low, high]; returns the
+    profile and the fraction of steps that were changed."""
+    w, v = np.linalg.eigh(stiffness)
+    outside = (w < low) | (w > high)
+    if not outside.any():
+        return stiffness, 0.0
+    w = np.clip(w, low, high)
+    out = (v * w[:, None, :]) @ np.swapaxes(v, 1, 2)
+    return 0.5 * (out + np.swapaxes(out, 1, 2)), float(outside.any(axis=1).mean())
 
 
 class PushButtonViaSPDEnv(gym.Env[F32, F32]):
@@ -43,12 +59,14 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     | index | meaning |
     |---|---|
     | ``7i`` | phase φ = 0.3 + 0.35 (a + 1) of the episode; the point sits at p_d(φ · 4 s) |
-    | ``7i+1 .. 7i+6`` | tangent coordinates ``a``: K = P^½ expm(unmandel(c·a)) P^½ = Exp_P(P^½ S P^½) |
+    | ``7i+1 .. 7i+6`` | tangent coordinates ``a``: K = P^½ expm(S) P^½ = Exp_P(P^½ S P^½) |
 
-    ``P`` is the prior stiffness at that position and ``c = tangent_scale``: every action
-    gives an SPD matrix, a zero tangent gives the prior. Since ‖S‖₂ ≤ ‖S‖_F = c‖a‖ ≤ c√6,
-    the eigenvalues of K lie in [λmin(P) e^(−c√6), λmax(P) e^(c√6)] — with the defaults
-    and the demonstrated P (eigenvalues 150 and 250 N/m), within [13, 2900] N/m.
+    ``P`` is the prior stiffness at that position, ``c = tangent_scale`` and the eigenvalues
+    of S = unmandel(c·a) are clipped to ±``max_log_ratio``: every action gives an SPD matrix,
+    a zero tangent gives the prior, and the eigenvalues of K lie in
+    [λmin(P) e^(−max_log_ratio), λmax(P) e^(max_log_ratio)] — with the defaults (c = 2.5,
+    2.0) and the demonstrated P (eigenvalues 150 and 250 N/m), within [20, 1850] N/m. One
+    coordinate can multiply the stiffness along an axis by up to e^2 ≈ 7.4.
 
     ## Observation Space
 
@@ -66,10 +84,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     * ``reward_success = success_bonus`` if the episode is a success, else 0;
     * ``reward_progress = progress_weight · min(1, max travel / threshold) ·
       min(1, hold / hold time)`` (shaping: how close the press came);
-    * ``reward_force = −force_penalty_weight · max(0, peak force − safety_force_limit) / limit``;
+    * ``reward_force = −force_penalty_weight · min(1, max(0, peak − limit) / limit)``;
     * ``reward_effort = −effort_weight · mean_t(tr K(t) / 3) / 1000 N/m`` (prefer compliance).
 
-    Every term is in ``info``.
+    Every term is in ``info``. The executed profile is saturated to ``stiffness_range``
+    (eigenvalues, default [10, 3000] N/m) — KMP can overshoot between two via-points that
+    disagree — so every term is bounded.
 
     ## Starting State
 
@@ -88,7 +108,8 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     ``gymnasium.make("kmpgym/PushButtonViaSPD-v0", n_via=2, success_bonus=1.0,
     progress_weight=0.3, force_penalty_weight=1.0, effort_weight=0.1,
-    safety_force_limit=40.0, tangent_scale=1.0, via_covariance=1e-6, mapping="cholesky",
+    safety_force_limit=40.0, stiffness_range=(10, 3000), tangent_scale=2.5, max_log_ratio=2.0, via_covariance=1e-6,
+    mapping="cholesky",
     render_mode=None)``.
 
     ## Version History
@@ -96,7 +117,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array", "rgb_array_list"],
+        "render_fps": 30,
+    }
 
     def __init__(
         self,
@@ -106,7 +130,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         force_penalty_weight: float = 1.0,
         effort_weight: float = 0.1,
         safety_force_limit: float = SAFETY_FORCE_LIMIT,
-        tangent_scale: float = 1.0,
+        stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
+        tangent_scale: float = 2.5,
+        max_log_ratio: float = 2.0,
         via_covariance: float = 1e-6,
         mapping: str = "cholesky",
         render_mode: str | None = None,
@@ -114,8 +140,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ) -> None:
         if n_via < 1:
             raise ValueError(f"n_via must be >= 1, got {n_via}")
-        if tangent_scale <= 0 or via_covariance <= 0 or safety_force_limit <= 0:
-            raise ValueError("tangent_scale, via_covariance and safety_force_limit must be > 0")
+        if min(tangent_scale, max_log_ratio, via_covariance, safety_force_limit) <= 0:
+            raise ValueError(
+                "tangent_scale, max_log_ratio, via_covariance and safety_force_limit must be > 0"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.n_via = n_via
@@ -125,6 +153,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.effort_weight = effort_weight
         self.safety_force_limit = safety_force_limit
         self.tangent_scale = tangent_scale
+        if not 0 < stiffness_range[0] < stiffness_range[1]:
+            raise ValueError(f"stiffness_range must be 0 < low < high, got {stiffness_range}")
+        self.stiffness_range = (float(stiffness_range[0]), float(stiffness_range[1]))
+        self.max_log_ratio = max_log_ratio
         self.via_covariance = via_covariance
         self.render_mode = render_mode
         self.task = PushButtonTask(prior or PushButtonPrior(mapping=mapping))
@@ -153,7 +185,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             phase = lo + 0.5 * (row[0] + 1.0) * (hi - lo)
             base = self.task.prior.stiffness.predict(self.task.prior.input_at(phase, p_d)[None])[0]
             s_half = spd.sqrtm(base)
-            stiffness = s_half @ spd.expm(spd.unmandel(self.tangent_scale * row[1:])) @ s_half
+            tangent = spd.unmandel(self.tangent_scale * row[1:])
+            # Clip the tangent's eigenvalues: K's eigenvalues stay in the documented range.
+            w, v = np.linalg.eigh(tangent)
+            w = np.clip(w, -self.max_log_ratio, self.max_log_ratio)
+            stiffness = s_half @ ((v * np.exp(w)) @ v.T) @ s_half
             stiffness = 0.5 * (stiffness + stiffness.T)
             points.append(ViaPoint(float(phase), stiffness, self.via_covariance))
         return points
@@ -168,7 +204,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
             1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
         )
-        over = max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
+        # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
+        over = min(
+            1.0, max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
+        )
         effort = 0.0 if stiffness is None else float(np.trace(stiffness, axis1=1, axis2=2).mean())
         return {
             "reward_success": self.success_bonus * float(success),
@@ -203,10 +242,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         (the baseline) are scored exactly like the agent."""
         record = self.render_mode is not None
         try:
-            stiffness = self.task.stiffness_profile(points)
+            stiffness, clipped = clip_eigenvalues(
+                self.task.stiffness_profile(points), *self.stiffness_range
+            )
             outcome = self.task.sim.run(self.task.desired_path, stiffness, record=record)
         except ValueError as e:  # an unusable profile is a failed execution, not a crash
-            stiffness = None
+            stiffness, clipped = None, 0.0
             outcome = Outcome(False, 0.0, 0.0, 0.0, failure=f"stiffness profile: {e}")
         terms = self.reward_terms(outcome, stiffness)
         reward = float(sum(terms.values()))
@@ -224,6 +265,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             if stiffness is None
             else float(np.trace(stiffness, axis1=1, axis2=2).mean() / 3.0),
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
+            "stiffness_clipped": clipped,
             **terms,
         }
         return self.observe(self.context), reward, True, False, info

@@ -1,0 +1,112 @@
+"""Agents: baseline/reproduction rates on the fixed evaluation contexts, a short training run
+that logs eval/success_rate, checkpoint resume, and a small learning check."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.common import evaluation_contexts, wilson_interval
+from agents.evaluate import evaluate
+from agents.train import latest_checkpoint, train
+
+N_EVAL = 30
+
+
+@pytest.fixture(scope="module")
+def reference_methods(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    return evaluate(None, {"baseline", "reproduction", "random"}, N_EVAL, 20_241_213, out)
+
+
+def test_evaluation_contexts_are_fixed():
+    a = evaluation_contexts(5)
+    b = evaluation_contexts(5)
+    assert a == b
+    assert len({c.required_force for c in a}) == 5
+
+
+def test_baseline_and_reproduction_rates_are_pinned(reference_methods):
+    m = reference_methods["methods"]
+    # The bare prior never presses; the hand-set via-points press the softer buttons only.
+    assert m["reproduction"]["success_rate"] == 0.0
+    assert 0.45 <= m["baseline"]["success_rate"] <= 0.85
+    failed = [e for e in m["baseline"]["episodes"] if not e["is_success"]]
+    assert min(e["required_force"] for e in failed) > 15.0
+
+
+def test_evaluate_writes_its_reports(reference_methods, tmp_path):
+    report = evaluate(None, {"reproduction"}, 3, 1, tmp_path)
+    assert (tmp_path / "evaluate.json").exists() and (tmp_path / "evaluate.md").exists()
+    assert json.loads((tmp_path / "evaluate.json").read_text())["episodes"] == 3
+    assert report["methods"]["reproduction"]["success_ci95"][0] == 0.0
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(9, 10)
+    assert lo == pytest.approx(0.5958, abs=1e-3) and hi == pytest.approx(0.9821, abs=1e-3)
+
+
+def tensorboard_scalars(folder) -> dict[str, list[float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, list[float]] = {}
+    for events in folder.rglob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            out.setdefault(tag, []).extend(e.value for e in acc.Scalars(tag))
+    return out
+
+
+def test_short_training_logs_success_rate_and_resumes(tmp_path):
+    log = tmp_path / "run"
+    first = train(
+        "ppo",
+        128,
+        seed=1,
+        log_folder=log,
+        eval_episodes=4,
+        eval_freq=64,
+        progress_bar=False,
+        verbose=0,
+    )
+    assert first["num_timesteps"] == 128
+    scalars = tensorboard_scalars(log / "tb")
+    assert "eval/success_rate" in scalars and len(scalars["eval/success_rate"]) >= 1
+    found = latest_checkpoint(log / "checkpoints")
+    assert found is not None and found[1] == 128
+    # Interrupted at 128 of 256: --resume continues from the checkpoint, no steps lost.
+    second = train(
+        "ppo",
+        256,
+        seed=1,
+        log_folder=log,
+        resume=True,
+        eval_episodes=4,
+        eval_freq=64,
+        progress_bar=False,
+        verbose=0,
+    )
+    assert second["resumed_from"] == 128 and second["num_timesteps"] == 256
+
+
+def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
+    log = tmp_path / "learn"
+    train(
+        "sac",
+        600,
+        seed=0,
+        log_folder=log,
+        eval_episodes=4,
+        eval_freq=600,
+        progress_bar=False,
+        verbose=0,
+    )
+    report = evaluate(log / "model.zip", {"agent"}, N_EVAL, 20_241_213, tmp_path / "eval")
+    agent = report["methods"]["agent"]
+    random = reference_methods["methods"]["random"]
+    assert agent["mean_reward"] > random["mean_reward"] + 0.1
+    assert np.isfinite(agent["mean_peak_force"])
