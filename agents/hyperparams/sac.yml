@@ -1,6 +1,6 @@
 # RL-Zoo-style hyperparameters, keyed by environment id.
 kmpgym/PushButtonViaSPD-v0:
-  n_timesteps: 5000
+  n_timesteps: 4000
   n_envs: 2
   policy: MlpPolicy
   learning_rate: 0.001
@@ -10,7 +10,7 @@ kmpgym/PushButtonViaSPD-v0:
   gamma: 0.0             # one decision per episode
   tau: 0.02
   train_freq: 1
-  gradient_steps: 8
+  gradient_steps: 8     # cheap next to a 0.25 s episode; the bandit is sample-bound
   ent_coef: auto
   policy_kwargs:
     net_arch: [64, 64]

@@ -108,8 +108,8 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     ``gymnasium.make("kmpgym/PushButtonViaSPD-v0", n_via=2, success_bonus=1.0,
     progress_weight=0.3, force_penalty_weight=1.0, effort_weight=0.1,
-    safety_force_limit=40.0, stiffness_range=(10, 3000), tangent_scale=2.5, max_log_ratio=2.0, via_covariance=1e-6,
-    mapping="cholesky",
+    safety_force_limit=40.0, stiffness_range=(10, 3000), tangent_scale=2.5,
+    max_log_ratio=2.0, via_covariance=1e-6, mapping="cholesky",
     render_mode=None)``.
 
     ## Version History

@@ -1,0 +1,50 @@
+"""Helpers shared by the experiments: ellipse drawing, profile metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kmpgym import spd
+
+F64 = NDArray[np.float64]
+METRICS = ("log_euclidean", "affine_invariant", "jbld")
+
+
+def mean_distance(demos: F64, profile: F64, metric: str) -> float:
+    """Mean over demonstrations and steps of ``distance(demo_t, profile_t)``."""
+    return float(np.mean([np.asarray(spd.distance(d, profile, metric)) for d in demos]))
+
+
+def per_demo_distance(demos: F64, profiles: Sequence[F64], metric: str) -> list[float]:
+    """Mean distance of each demonstration to its own reproduction."""
+    return [
+        float(np.mean(np.asarray(spd.distance(d, p, metric))))
+        for d, p in zip(demos, profiles, strict=True)
+    ]
+
+
+def roughness(profile: F64) -> float:
+    """Smoothness measure: RMS second difference of the log-Euclidean coordinates
+    (Mandel vectors of logm), per step. Lower is smoother."""
+    v = np.asarray(spd.mandel(spd.logm(profile)))
+    return float(np.sqrt(np.mean(np.sum(np.diff(v, n=2, axis=0) ** 2, axis=1))))
+
+
+def draw_ellipse(ax, center, matrix, scale, **kw):  # type: ignore[no-untyped-def]
+    """Draws the ellipse {c + scale · M^½ u : |u| = 1} of a 2×2 SPD matrix."""
+    w, v = np.linalg.eigh(matrix)
+    t = np.linspace(0, 2 * np.pi, 50)
+    pts = v @ (np.sqrt(np.maximum(w, 0))[:, None] * np.stack([np.cos(t), np.sin(t)])) * scale
+    ax.plot(center[0] + pts[0], center[1] + pts[1], **kw)
+
+
+def pyplot():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
