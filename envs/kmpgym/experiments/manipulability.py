@@ -5,12 +5,13 @@
 A planar 3-DoF teacher tracks an L-shaped path (4 noisy demonstrations) and records its
 manipulability ellipsoids. We use Υ = J Jᵀ (J the 2×n position Jacobian): the ellipsoid
 {ṡ = J q̇ : ‖q̇‖ ≤ 1} is {ṡ : ṡᵀ (J Jᵀ)⁻¹ ṡ ≤ 1}, so its shape matrix is J Jᵀ. The paper writes
-(J Jᵀ)⁺, the matrix of that quadratic form; the code it builds on (Jaquier et al.) learns and
-tracks J Jᵀ, which is what the JBLD cost of eq. 19 compares, so we do too.
+(J Jᵀ)⁺, the matrix of that quadratic form; the code it builds on (Jaquier et al.) learns
+and tracks J Jᵀ, which is what the JBLD cost of eq. 19 compares, so we do too.
 
 The profile is learned with input = Cartesian position (4 Gaussians; KMP σf² = 1, r = 50,
-λ = 1; Cholesky mapping; outputs centred, see ``PAPER``). A planar 5-DoF learner then tracks the path with the
-manipulability-tracking controller of eqs. 18–19, in its kinematic form
+λ = 1; Cholesky mapping; outputs centred, see ``PAPER``). A planar 5-DoF learner then
+tracks the path with the manipulability-tracking controller of eqs. 18–19, in its kinematic
+form
 
     q̇ = J⁺ (ṡ_d + k_p (s_d − s)) − α (I − J⁺ J) ∇_q g(q),
     g(q) = logdet((Υ_d + Υ(q)) / 2) − ½ logdet(Υ_d Υ(q))     (the squared JBLD),
@@ -36,7 +37,13 @@ from kmpgym.experiments.common import F64, draw_ellipse, pyplot
 
 TEACHER_LINKS = np.array([1.0, 1.0, 1.0])
 LEARNER_LINKS = np.array([0.6, 0.6, 0.6, 0.6, 0.6])
-PAPER = {"n_components": 4, "sigma_f2": 1.0, "r": 50.0, "lam": 1.0, "center_outputs": True}
+PAPER: dict[str, Any] = {
+    "n_components": 4,
+    "sigma_f2": 1.0,
+    "r": 50.0,
+    "lam": 1.0,
+    "center_outputs": True,
+}
 """The paper's KMP settings; outputs centred (kmpgym's default) so that the new path, which
 leaves the demonstrated positions, decays to the mean manipulability instead of to the
 singular 0 of the Cholesky mapping (with centring off its distances were ~4x larger)."""
@@ -70,11 +77,12 @@ def manipulability(q: F64, links: F64) -> F64:
     return j @ j.T
 
 
-def l_path(steps: int, corner: F64 = np.array([1.0, 1.0]), size: float = 1.2) -> F64:
+def l_path(steps: int, corner: F64 | None = None, size: float = 1.2) -> F64:
     """Down from corner + (0, size) to the corner, then right to corner + (size, 0)."""
+    c = np.array([1.0, 1.0]) if corner is None else np.asarray(corner, float)
     half = steps // 2
-    down = np.linspace(corner + [0, size], corner, half, endpoint=False)
-    right = np.linspace(corner, corner + [size, 0], steps - half)
+    down = np.linspace(c + np.array([0.0, size]), c, half, endpoint=False)
+    right = np.linspace(c, c + np.array([size, 0.0]), steps - half)
     return np.vstack([down, right])
 
 

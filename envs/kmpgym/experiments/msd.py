@@ -36,7 +36,13 @@ DURATION = 2.0
 EIGENVALUES = (150.0, 30.0)
 """Stiffness eigenvalues (N/m): the major axis starts horizontal, ends vertical."""
 REST = np.array([5.0, 0.0])
-PAPER = {"n_components": 4, "sigma_f2": 1.0, "r": 30.0, "lam": 1.0, "center_outputs": False}
+PAPER: dict[str, Any] = {
+    "n_components": 4,
+    "sigma_f2": 1.0,
+    "r": 30.0,
+    "lam": 1.0,
+    "center_outputs": False,
+}
 """The paper's KMP settings (section 6.2), exactly."""
 
 
