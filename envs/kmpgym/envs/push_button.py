@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -117,7 +117,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     * v0: initial release.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
         "render_modes": ["rgb_array", "rgb_array_list"],
         "render_fps": 30,
     }
