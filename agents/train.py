@@ -16,6 +16,7 @@ import argparse
 import json
 import re
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,8 @@ def train(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
+    # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
+    warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
     hp = load_hyperparams(algo)  # keyed by the registered id
     total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
