@@ -60,20 +60,29 @@ def run_method(
     }
 
 
+def load_model(path: Path) -> Any:
+    """Loads an SB3 model, choosing the algorithm from the policy class stored in the zip
+    (``PPO.load`` would accept a SAC file and silently build a fresh policy)."""
+    import zipfile
+
+    from stable_baselines3 import PPO, SAC
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+        module = data["policy_class"]["__module__"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise SystemExit(f"{path}: not a Stable-Baselines3 model ({e})") from e
+    for name, cls in (("sac", SAC), ("ppo", PPO)):
+        if f".{name}." in module:
+            return cls.load(path, device="cpu")
+    raise SystemExit(f"{path}: unsupported algorithm ({module}); kmpgym trains PPO or SAC")
+
+
 def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Callable[..., Any]]:
     out: dict[str, Callable[..., Any]] = {}
     if "agent" in want and model_path is not None:
-        from stable_baselines3 import PPO, SAC
-
-        model = None
-        for cls in (PPO, SAC):
-            try:
-                model = cls.load(model_path, device="cpu")
-                break
-            except Exception:
-                continue
-        if model is None:
-            raise SystemExit(f"cannot load {model_path} as a PPO or SAC model")
+        model = load_model(model_path)
 
         def agent(env: Any, obs: np.ndarray) -> Any:
             action, _ = model.predict(obs, deterministic=True)

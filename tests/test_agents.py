@@ -95,18 +95,21 @@ def test_short_training_logs_success_rate_and_resumes(tmp_path):
 
 def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
     log = tmp_path / "learn"
+    # 1000 steps (~2.5 min on 2 cores): the same seed and settings as the main job's first
+    # 1000 steps, where eval/success_rate had passed 60 %.
     train(
         "sac",
-        600,
+        1000,
         seed=0,
         log_folder=log,
-        eval_episodes=4,
-        eval_freq=600,
+        eval_episodes=2,
+        eval_freq=10_000,
         progress_bar=False,
         verbose=0,
     )
     report = evaluate(log / "model.zip", {"agent"}, N_EVAL, 20_241_213, tmp_path / "eval")
     agent = report["methods"]["agent"]
     random = reference_methods["methods"]["random"]
-    assert agent["mean_reward"] > random["mean_reward"] + 0.1
+    assert agent["mean_reward"] > random["mean_reward"] + 0.2
+    assert agent["success_rate"] > random["success_rate"]
     assert np.isfinite(agent["mean_peak_force"])
