@@ -206,7 +206,10 @@ impl TrajectorySkill {
                 c[(i, i)] += params.output_noise;
             }
         }
-        let uncentred_sq = (pred.means.iter().map(|v| v * v).sum::<f64>(), pred.means.len());
+        let uncentred_sq = (
+            pred.means.iter().map(|v| v * v).sum::<f64>(),
+            pred.means.len(),
+        );
         let mut means = pred.means;
         for mut row in means.row_iter_mut() {
             row -= offset.transpose();
