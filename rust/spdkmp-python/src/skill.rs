@@ -127,7 +127,7 @@ impl PySpdSkill {
         let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
         let s = stacked_square(&array(spd, "spd")?, "spd")?;
         let b = x.first().map_or(1, |m| m.ncols());
-        let refs = reference_inputs_for(reference_inputs, b)?;
+        let refs = read_reference_inputs(reference_inputs, b)?;
         let inner = py
             .detach(|| SpdSkill::learn(params, mapping, &x, &s, refs))
             .py()?;
@@ -292,13 +292,6 @@ fn reference_tuple(py: Python<'_>, r: &spdkmp::RefPoints) -> (Py<PyAny>, Py<PyAn
         out_matrix(py, &r.means).into_any().unbind(),
         out_stack(py, &r.covariances, n, n).into_any().unbind(),
     )
-}
-
-fn reference_inputs_for(
-    obj: Option<&Bound<'_, PyAny>>,
-    b: usize,
-) -> PyResult<Option<DMatrix<f64>>> {
-    read_reference_inputs(obj, b)
 }
 
 fn covariances_or_default(
