@@ -10,22 +10,18 @@ default hyperparameters, including their gradient updates).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-# One thread per process before numpy loads (as agents.common does for training).
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "RAYON_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# First: agents.common pins one thread per process before numpy loads.
+from agents.common import MAKE_ID  # noqa: I001
 
-import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from agents.common import MAKE_ID  # noqa: E402
+import gymnasium as gym
+import mujoco
+import numpy as np
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.pushbutton.baseline import SAFETY_FORCE_LIMIT
+from kmpgym.pushbutton.baseline import SAFETY_FORCE_LIMIT, is_success
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.pushbutton.task import FORCE_RANGE, POSITION_RANGE, PushButtonTask, sample_context
 from kmpgym.sim.episode import Outcome
@@ -196,9 +196,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     def is_success(self, outcome: Outcome) -> bool:
         """Pressed (threshold held for the hold time) within the safety force limit."""
-        return bool(outcome.pressed and outcome.peak_force <= self.safety_force_limit)
+        return is_success(outcome, self.safety_force_limit)
 
-    def reward_terms(self, outcome: Outcome, stiffness: F64 | None) -> dict[str, float]:
+    def reward_terms(self, outcome: Outcome, mean_stiffness: float | None) -> dict[str, float]:
         ctx = self.context
         success = self.is_success(outcome)
         progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
@@ -208,12 +208,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         over = min(
             1.0, max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
         )
-        effort = 0.0 if stiffness is None else float(np.trace(stiffness, axis1=1, axis2=2).mean())
+        effort = 0.0 if mean_stiffness is None else mean_stiffness
         return {
             "reward_success": self.success_bonus * float(success),
             "reward_progress": self.progress_weight * float(max(progress, 0.0)),
             "reward_force": -self.force_penalty_weight * over,
-            "reward_effort": -self.effort_weight * effort / 3.0 / 1000.0,
+            "reward_effort": -self.effort_weight * effort / 1000.0,
         }
 
     # -- Gymnasium API ---------------------------------------------------------------------
@@ -249,7 +249,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         except ValueError as e:  # an unusable profile is a failed execution, not a crash
             stiffness, clipped = None, 0.0
             outcome = Outcome(False, 0.0, 0.0, 0.0, failure=f"stiffness profile: {e}")
-        terms = self.reward_terms(outcome, stiffness)
+        # Mean over the episode of tr K(t) / 3, the average stiffness (N/m).
+        mean_stiffness = (
+            None if stiffness is None else float(np.trace(stiffness, axis1=1, axis2=2).mean() / 3)
+        )
+        terms = self.reward_terms(outcome, mean_stiffness)
         reward = float(sum(terms.values()))
         self._last_outcome = outcome
         self._frames = []  # rendered lazily: make_vec_env sets a render mode on every env
@@ -261,9 +265,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             "hold_time": outcome.hold_time,
             "failure": outcome.failure,
             "required_force": self.context.required_force,
-            "mean_stiffness": float("nan")
-            if stiffness is None
-            else float(np.trace(stiffness, axis1=1, axis2=2).mean() / 3.0),
+            "mean_stiffness": float("nan") if mean_stiffness is None else mean_stiffness,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
             "stiffness_clipped": clipped,
             **terms,

@@ -36,6 +36,6 @@ def run_baseline(task: PushButtonTask, record: bool = False) -> Outcome:
     return task.execute(BASELINE_VIA_POINTS, record=record)
 
 
-def is_success(outcome: Outcome) -> bool:
+def is_success(outcome: Outcome, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
     """Pressed (threshold held for the hold time) with the peak force within the limit."""
-    return outcome.pressed and outcome.peak_force <= SAFETY_FORCE_LIMIT
+    return bool(outcome.pressed and outcome.peak_force <= force_limit)
