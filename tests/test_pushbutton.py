@@ -100,11 +100,15 @@ def test_sampled_contexts_span_the_documented_range():
 def test_demonstrations_round_trip_and_the_shipped_file_is_the_generated_set(tmp_path):
     demos = generate_demos(seed=0)
     shipped = load_demos()
-    np.testing.assert_array_equal(shipped.position, demos.position)
+    # Regenerating runs the simulation and KMP again: on another CPU (NumPy's AVX-512
+    # kernels) or after a change of the core's summation order the positions move by ulps.
+    # The shipped file is the generated set to well below a micrometre.
+    np.testing.assert_allclose(shipped.position, demos.position, rtol=0, atol=1e-9)
     assert demos.position.shape == (5, 200, 3) and demos.stiffness.shape == (5, 200, 3, 3)
     np.testing.assert_array_equal(demos.stiffness[0, 0], [[200, 0, 50], [0, 200, 0], [50, 0, 200]])
     save_demos(demos, tmp_path / "d.npz")
     back = load_demos(tmp_path / "d.npz")
+    # A file round trip is lossless on any machine: exact.
     np.testing.assert_array_equal(back.time, demos.time)
     np.testing.assert_array_equal(back.stiffness, demos.stiffness)
     np.savez(tmp_path / "bad.npz", format="something", version=1)

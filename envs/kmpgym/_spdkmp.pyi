@@ -1,4 +1,5 @@
 # Hand-written stub of the Rust extension; `python -m mypy.stubtest kmpgym._spdkmp` keeps it honest.
+from collections.abc import Sequence
 from os import PathLike
 from typing import Any, Literal, final, overload
 
@@ -6,12 +7,15 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "MUJOCO_HEADER_VERSION",
     "SKILL_FORMAT_VERSION",
     "Gmm",
     "Kmp",
+    "NativeEpisode",
     "SpdSkill",
     "TrajectorySkill",
     "__version__",
+    "bounded_exp_map",
     "check_spd",
     "chol_unvec",
     "chol_vec",
@@ -25,12 +29,16 @@ __all__ = [
     "logm",
     "mandel",
     "nearest_spd",
+    "run_native_batch",
+    "saturate_eigenvalues",
     "sqrtm",
     "unmandel",
 ]
 
 __version__: str
 SKILL_FORMAT_VERSION: int
+MUJOCO_HEADER_VERSION: int
+"""``mjVERSION_HEADER`` of the MuJoCo headers the native runner's bindings came from."""
 
 _F64 = npt.NDArray[np.float64]
 _Array = npt.ArrayLike
@@ -167,6 +175,22 @@ class SpdSkill:
     def adapt(self, inputs: _Array, spd: _Array, covariances: _Array | None = None) -> None: ...
     def clear_adaptation(self) -> None: ...
     def predict(self, inputs: _Array) -> _F64: ...
+    def predict_adapted(
+        self, inputs: _Array, spd: _Array, queries: _Array, covariances: _Array | None = None
+    ) -> _F64:
+        """SPD predictions [Q, m, m] at ``queries`` of the skill adapted to ``spd`` [k, m, m]
+        at ``inputs`` [k, b]; the skill is not changed (its stored factor is shared)."""
+    def predict_saturated(
+        self,
+        queries: _Array,
+        low: float,
+        high: float,
+        inputs: _Array | None = None,
+        spd: _Array | None = None,
+        covariances: _Array | None = None,
+    ) -> tuple[_F64, int]:
+        """``(profile [Q, m, m], n_saturated)``: predictions (adapted when ``inputs``/``spd``
+        are given) with eigenvalues saturated to [low, high] instead of SPD-checked."""
     def predict_euclidean(self, inputs: _Array) -> tuple[_F64, _F64]: ...
     def to_euclidean(self, spd: _Array) -> _F64: ...
     def from_euclidean(self, vectors: _Array) -> _F64: ...
@@ -218,6 +242,11 @@ class TrajectorySkill:
     def adapt(self, inputs: _Array, outputs: _Array, covariances: _Array | None = None) -> None: ...
     def clear_adaptation(self) -> None: ...
     def predict(self, inputs: _Array) -> _F64: ...
+    def predict_adapted(
+        self, inputs: _Array, outputs: _Array, queries: _Array, covariances: _Array | None = None
+    ) -> _F64:
+        """Mean [Q, n] at ``queries`` of the skill adapted to ``outputs`` [k, n] at
+        ``inputs`` [k, b]; the skill is not changed."""
     def predict_with_covariance(self, inputs: _Array) -> tuple[_F64, _F64]: ...
     def to_json(self) -> str: ...
     @staticmethod
@@ -237,3 +266,53 @@ class TrajectorySkill:
     def r(self) -> float: ...
     @property
     def reference(self) -> tuple[_F64, _F64, _F64]: ...
+
+def bounded_exp_map(base: _Array, coordinates: _Array, scale: float, max_log_ratio: float) -> _F64:
+    """K = P^½ expm(clip(S)) P^½ with S = unmandel(scale · coordinates), eigenvalues of S
+    clipped to ±max_log_ratio: SPD for any finite coordinates. Raises NonFiniteError,
+    NotSpdError (base), ShapeError, InvalidParameterError."""
+
+def saturate_eigenvalues(x: _Array, low: float, high: float) -> tuple[_F64, int]:
+    """Eigenvalues of one [m, m] or a batch [N, m, m] of symmetric matrices saturated to
+    [low, high] (one eigen-decomposition each); returns the result and how many changed."""
+
+@final
+class NativeEpisode:
+    """One push-button execution on a ``(mujoco.MjModel, mujoco.MjData)`` pair, stepped by
+    the Rust runner on the wheel's own libmujoco (segment by segment)."""
+
+    def __new__(
+        cls,
+        model: Any,
+        data: Any,
+        library: str,
+        *,
+        press_threshold: float,
+        hold_time: float,
+        travel_limit: float,
+        max_joint_speed: float,
+        damping_ratio: float,
+        rotational_stiffness: float,
+        posture_stiffness: float,
+        inertia_every: int,
+        posture: Sequence[float],
+        record: bool = False,
+    ) -> NativeEpisode: ...
+    def run(self, p_d: _Array, v_d: _Array, stiffness: _Array) -> int:
+        """Runs one segment ([S, 3], [S, 3], [S, 3, 3]); returns the steps executed."""
+    def outcome(self) -> tuple[bool, float, float, float, str | None, int]:
+        """``(pressed, max_travel, hold_time, peak_force, failure, steps)`` so far."""
+    def traces(self) -> dict[str, _F64] | None: ...
+    @property
+    def last_force(self) -> tuple[float, float, float]: ...
+    @property
+    def mujoco_version(self) -> int: ...
+
+def run_native_batch(
+    episodes: list[NativeEpisode],
+    p_d: list[_Array],
+    v_d: list[_Array],
+    stiffness: list[_Array],
+    threads: int | None = None,
+) -> list[int]:
+    """One segment per episode, in parallel native threads with the GIL released."""

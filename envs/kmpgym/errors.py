@@ -63,11 +63,27 @@ class InvalidContextError(KmpgymError, ValueError):
     """A task context (button position, spring, thresholds) is out of its valid range."""
 
 
+class InvalidModelError(KmpgymError, ValueError):
+    """A MuJoCo model lacks what the native runner needs (the Panda's joints and actuators,
+    the ``tcp`` site, the ``peg``/``cap`` geoms, the ``button`` joint)."""
+
+
+class MujocoLibraryError(KmpgymError, RuntimeError):
+    """The MuJoCo library of the installed ``mujoco`` wheel cannot be opened."""
+
+
+class MujocoVersionError(KmpgymError, RuntimeError):
+    """The installed MuJoCo is not the version the native runner was generated from."""
+
+
 __all__ = [
     "ConvergenceError",
     "InvalidContextError",
+    "InvalidModelError",
     "InvalidParameterError",
     "KmpgymError",
+    "MujocoLibraryError",
+    "MujocoVersionError",
     "NonFiniteError",
     "NotSpdError",
     "NotSymmetricError",

@@ -12,9 +12,12 @@ Fortran order) and returns the same batching: vectors come back ``(n,)`` or ``(N
 * :func:`karcher_mean` — affine-invariant mean, iterated to a tolerance.
 * :func:`distance` — ``"log_euclidean"``, ``"affine_invariant"``, ``"jbld"``, ``"jbld_squared"``.
 * :func:`check_spd`, :func:`is_spd`, and the explicit projection :func:`nearest_spd`.
+* :func:`bounded_exp_map` — ``P^½ expm(clip(S)) P^½`` from bounded tangent coordinates (the
+  via-SPD action decode); :func:`saturate_eigenvalues` — eigenvalues clipped to a range.
 """
 
 from kmpgym._spdkmp import (
+    bounded_exp_map,
     check_spd,
     chol_unvec,
     chol_vec,
@@ -27,6 +30,7 @@ from kmpgym._spdkmp import (
     logm,
     mandel,
     nearest_spd,
+    saturate_eigenvalues,
     sqrtm,
     unmandel,
 )
@@ -35,6 +39,7 @@ METRICS = ("log_euclidean", "affine_invariant", "jbld", "jbld_squared")
 
 __all__ = [
     "METRICS",
+    "bounded_exp_map",
     "check_spd",
     "chol_unvec",
     "chol_vec",
@@ -47,6 +52,7 @@ __all__ = [
     "logm",
     "mandel",
     "nearest_spd",
+    "saturate_eigenvalues",
     "sqrtm",
     "unmandel",
 ]

@@ -10,9 +10,17 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.pushbutton.baseline import SAFETY_FORCE_LIMIT, is_success
+from kmpgym.errors import InvalidContextError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
-from kmpgym.pushbutton.task import FORCE_RANGE, POSITION_RANGE, PushButtonTask, sample_context
+from kmpgym.pushbutton.task import (
+    FORCE_RANGE,
+    POSITION_RANGE,
+    SAFETY_FORCE_LIMIT,
+    STIFFNESS_RANGE,
+    Attempt,
+    PushButtonTask,
+    sample_context,
+)
 from kmpgym.sim.episode import Outcome
 from kmpgym.sim.scene import TaskContext
 
@@ -21,22 +29,8 @@ F32 = NDArray[np.float32]
 
 PHASE_RANGE = (0.3, 1.0)
 """Via-points are placed between 30 % of the episode (the approach) and its end."""
-STIFFNESS_RANGE = (10.0, 3000.0)
-"""Eigenvalue range (N/m) the controller accepts: KMP can overshoot between two via-points
-that disagree, and the executed profile is saturated to this range (``stiffness_clipped``
-in ``info`` is the fraction of steps that needed it)."""
-
-
-def clip_eigenvalues(stiffness: F64, low: float, high: float) -> tuple[F64, float]:
-    """Saturates the eigenvalues of every K(t) (``[S, 3, 3]``) to [low, high]; returns the
-    profile and the fraction of steps that were changed."""
-    w, v = np.linalg.eigh(stiffness)
-    outside = (w < low) | (w > high)
-    if not outside.any():
-        return stiffness, 0.0
-    w = np.clip(w, low, high)
-    out = (v * w[:, None, :]) @ np.swapaxes(v, 1, 2)
-    return 0.5 * (out + np.swapaxes(out, 1, 2)), float(outside.any(axis=1).mean())
+VIA_POINT_WIDTH = 7
+"""Action entries per via-point: a phase and the 6 tangent (Mandel) coordinates of a 3×3."""
 
 
 class PushButtonViaSPDEnv(gym.Env[F32, F32]):
@@ -89,7 +83,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     Every term is in ``info``. The executed profile is saturated to ``stiffness_range``
     (eigenvalues, default [10, 3000] N/m) — KMP can overshoot between two via-points that
-    disagree — so every term is bounded.
+    disagree — so every term is bounded and every in-Box action executes. An action that
+    cannot be executed at all (NaN) is a failure scored with the worst reward a real
+    execution can get: ``−force_penalty_weight − effort_weight · high / 1000``.
 
     ## Starting State
 
@@ -137,13 +133,19 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         mapping: str = "cholesky",
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
+        runner: str = "native",
     ) -> None:
         if n_via < 1:
             raise ValueError(f"n_via must be >= 1, got {n_via}")
-        if min(tangent_scale, max_log_ratio, via_covariance, safety_force_limit) <= 0:
-            raise ValueError(
-                "tangent_scale, max_log_ratio, via_covariance and safety_force_limit must be > 0"
-            )
+        positive = {
+            "tangent_scale": tangent_scale,
+            "max_log_ratio": max_log_ratio,
+            "via_covariance": via_covariance,
+            "safety_force_limit": safety_force_limit,
+        }
+        for name, value in positive.items():
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.n_via = n_via
@@ -153,15 +155,18 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.effort_weight = effort_weight
         self.safety_force_limit = safety_force_limit
         self.tangent_scale = tangent_scale
-        if not 0 < stiffness_range[0] < stiffness_range[1]:
-            raise ValueError(f"stiffness_range must be 0 < low < high, got {stiffness_range}")
-        self.stiffness_range = (float(stiffness_range[0]), float(stiffness_range[1]))
         self.max_log_ratio = max_log_ratio
         self.via_covariance = via_covariance
         self.render_mode = render_mode
-        self.task = PushButtonTask(prior or PushButtonPrior(mapping=mapping))
+        self.task = PushButtonTask(
+            prior or PushButtonPrior(mapping=mapping),
+            runner=runner,
+            stiffness_range=stiffness_range,
+            safety_force_limit=safety_force_limit,
+        )
+        self.stiffness_range = self.task.stiffness_range
         self.context = TaskContext()
-        self.action_space = spaces.Box(-1.0, 1.0, (7 * n_via,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (VIA_POINT_WIDTH * n_via,), dtype=np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
         self._last_outcome: Outcome | None = None
         self._frames: list[NDArray[np.uint8]] = []
@@ -176,31 +181,43 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
 
     def via_points(self, action: F32) -> list[ViaPoint]:
-        """Decodes an action into via-points (see Action Space)."""
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(self.n_via, 7)
+        """Decodes an action into via-points (see Action Space); a ``ValueError`` for an
+        action that is not finite."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"action must be {self.action_space.shape} finite numbers, got shape {a.shape}"
+            )
+        a = np.clip(a, -1.0, 1.0).reshape(self.n_via, VIA_POINT_WIDTH)
         p_d = self.task.desired_path
         lo, hi = PHASE_RANGE
-        points = []
-        for row in a:
-            phase = lo + 0.5 * (row[0] + 1.0) * (hi - lo)
-            base = self.task.prior.stiffness.predict(self.task.prior.input_at(phase, p_d)[None])[0]
-            s_half = spd.sqrtm(base)
-            tangent = spd.unmandel(self.tangent_scale * row[1:])
-            # Clip the tangent's eigenvalues: K's eigenvalues stay in the documented range.
-            w, v = np.linalg.eigh(tangent)
-            w = np.clip(w, -self.max_log_ratio, self.max_log_ratio)
-            stiffness = s_half @ ((v * np.exp(w)) @ v.T) @ s_half
-            stiffness = 0.5 * (stiffness + stiffness.T)
-            points.append(ViaPoint(float(phase), stiffness, self.via_covariance))
-        return points
+        phases = lo + 0.5 * (a[:, 0] + 1.0) * (hi - lo)
+        inputs = np.stack([self.task.prior.input_at(float(ph), p_d) for ph in phases])
+        bases = self.task.prior.stiffness.predict(inputs)
+        return [
+            ViaPoint(
+                float(phase),
+                spd.bounded_exp_map(base, row[1:], self.tangent_scale, self.max_log_ratio),
+                self.via_covariance,
+            )
+            for phase, base, row in zip(phases, bases, a, strict=True)
+        ]
 
     def is_success(self, outcome: Outcome) -> bool:
         """Pressed (threshold held for the hold time) within the safety force limit."""
-        return is_success(outcome, self.safety_force_limit)
+        return self.task.is_success(outcome)
 
-    def reward_terms(self, outcome: Outcome, mean_stiffness: float | None) -> dict[str, float]:
-        ctx = self.context
-        success = self.is_success(outcome)
+    def reward_terms(self, attempt: Attempt) -> dict[str, float]:
+        """Each reward term of an attempt (see Rewards); the worst ones for an attempt whose
+        profile could not be built."""
+        if attempt.mean_stiffness is None:
+            return {
+                "reward_success": 0.0,
+                "reward_progress": 0.0,
+                "reward_force": -self.force_penalty_weight,
+                "reward_effort": -self.effort_weight * self.stiffness_range[1] / 1000.0,
+            }
+        ctx, outcome = self.context, attempt.outcome
         progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
             1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
         )
@@ -208,12 +225,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         over = min(
             1.0, max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
         )
-        effort = 0.0 if mean_stiffness is None else mean_stiffness
         return {
-            "reward_success": self.success_bonus * float(success),
+            "reward_success": self.success_bonus * float(attempt.success),
             "reward_progress": self.progress_weight * float(max(progress, 0.0)),
             "reward_force": -self.force_penalty_weight * over,
-            "reward_effort": -self.effort_weight * effort / 1000.0,
+            "reward_effort": -self.effort_weight * attempt.mean_stiffness / 1000.0,
         }
 
     # -- Gymnasium API ---------------------------------------------------------------------
@@ -223,7 +239,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ) -> tuple[F32, dict[str, Any]]:
         super().reset(seed=seed)
         if options and "context" in options:
-            self.context = options["context"]
+            context = options["context"]
+            if not isinstance(context, TaskContext):
+                raise InvalidContextError(
+                    f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
+                )
+            self.context = context
         else:
             self.context = sample_context(self.np_random)
         self.task.set_context(self.context)
@@ -232,42 +253,45 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         return self.observe(self.context), {"required_force": self.context.required_force}
 
     def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
-        return self.step_via_points(self.via_points(action))
+        try:
+            points = self.via_points(action)
+        except ValueError as e:
+            return self.finish(self.failed_attempt(f"action: {e}"), [])
+        return self.step_via_points(points)
+
+    def failed_attempt(self, reason: str) -> Attempt:
+        """An attempt that could not be executed (scored with the worst reward)."""
+        return Attempt(Outcome(False, 0.0, 0.0, 0.0, failure=reason), False, 0.0, None)
 
     def step_via_points(
         self, points: list[ViaPoint]
     ) -> tuple[F32, float, bool, bool, dict[str, Any]]:
         """Executes the prior adapted to ``points`` (none: the bare reproduction) in the
-        current context; the same reward and info as :meth:`step`, so hand-set via-points
-        (the baseline) are scored exactly like the agent."""
-        record = self.render_mode is not None
-        try:
-            stiffness, clipped = clip_eigenvalues(
-                self.task.stiffness_profile(points), *self.stiffness_range
-            )
-            outcome = self.task.sim.run(self.task.desired_path, stiffness, record=record)
-        except ValueError as e:  # an unusable profile is a failed execution, not a crash
-            stiffness, clipped = None, 0.0
-            outcome = Outcome(False, 0.0, 0.0, 0.0, failure=f"stiffness profile: {e}")
-        # Mean over the episode of tr K(t) / 3, the average stiffness (N/m).
-        mean_stiffness = (
-            None if stiffness is None else float(np.trace(stiffness, axis1=1, axis2=2).mean() / 3)
-        )
-        terms = self.reward_terms(outcome, mean_stiffness)
+        current context; the same pipeline, reward and info as :meth:`step`, so hand-set
+        via-points (the baseline) are scored exactly like the agent."""
+        return self.finish(self.task.attempt(points, record=self.render_mode is not None), points)
+
+    def finish(
+        self, attempt: Attempt, points: list[ViaPoint]
+    ) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        """The step's return value for an attempt: observation, reward, info."""
+        terms = self.reward_terms(attempt)
         reward = float(sum(terms.values()))
+        outcome = attempt.outcome
         self._last_outcome = outcome
         self._frames = []  # rendered lazily: make_vec_env sets a render mode on every env
+        mean = attempt.mean_stiffness
         info: dict[str, Any] = {
-            "is_success": self.is_success(outcome),
+            "is_success": attempt.success,
             "pressed": outcome.pressed,
             "peak_force": outcome.peak_force,
             "travel": outcome.max_travel,
             "hold_time": outcome.hold_time,
             "failure": outcome.failure,
             "required_force": self.context.required_force,
-            "mean_stiffness": float("nan") if mean_stiffness is None else mean_stiffness,
+            "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
-            "stiffness_clipped": clipped,
+            "stiffness_clipped": attempt.stiffness_saturated,
             **terms,
         }
         return self.observe(self.context), reward, True, False, info

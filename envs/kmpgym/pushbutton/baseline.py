@@ -5,12 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from kmpgym.pushbutton.prior import ViaPoint
-from kmpgym.pushbutton.task import PushButtonTask
+from kmpgym.pushbutton.task import SAFETY_FORCE_LIMIT, PushButtonTask, is_success
 from kmpgym.sim.episode import Outcome
 
-SAFETY_FORCE_LIMIT = 40.0
-"""Peak tip force (N) above which a press counts as unsafe: three times the nominal 12 N
-press force, well inside what the Panda's tcp tolerates in contact."""
+__all__ = [
+    "BASELINE_VIA_POINTS",
+    "SAFETY_FORCE_LIMIT",
+    "is_success",
+    "run_baseline",
+    "run_reproduction",
+]
 
 
 def _stiffness(kzz: float) -> np.ndarray:
@@ -34,8 +38,3 @@ def run_reproduction(task: PushButtonTask, record: bool = False) -> Outcome:
 def run_baseline(task: PushButtonTask, record: bool = False) -> Outcome:
     """The prior adapted to the two hand-set via-SPD points."""
     return task.execute(BASELINE_VIA_POINTS, record=record)
-
-
-def is_success(outcome: Outcome, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
-    """Pressed (threshold held for the hold time) with the peak force within the limit."""
-    return bool(outcome.pressed and outcome.peak_force <= force_limit)

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,12 @@ from kmpgym.pushbutton.demos import (
 from kmpgym.sim.scene import TIMESTEP, TaskContext
 
 F64 = NDArray[np.float64]
+
+
+def spd_vector_dim(m: int) -> int:
+    """n = m(m+1)/2, the length of the Euclidean vector of an m×m SPD matrix (6 for 3×3)."""
+    return m * (m + 1) // 2
+
 
 PATH_POINT_COVARIANCE = 1e-8
 """Covariance (m²) of the points that move the path to a new button: tight."""
@@ -114,35 +121,48 @@ class PushButtonPrior:
 
     def desired_path(self, context: TaskContext) -> F64:
         """p_d(t) at every control step, [S, 3], adapted to the context's button."""
-        self.trajectory.clear_adaptation()
         shift = np.asarray(context.button_pos) - self.nominal_button
-        if np.any(np.abs(shift) > 1e-9):
-            # The pressing part of the path (from the approach point on) moves rigidly with
-            # the button; the approach before it deforms smoothly towards it.
-            times = np.arange(PHASE_TIMES[0], DURATION + 1e-9, PATH_POINT_SPACING)
-            points = self.trajectory.predict(times[:, None]) + shift
-            self.trajectory.adapt(times[:, None], points, covariances=PATH_POINT_COVARIANCE)
-        p_d = self.trajectory.predict(self.time[:, None])
-        self.trajectory.clear_adaptation()
-        return p_d
+        queries = self.time[:, None]
+        if not np.any(np.abs(shift) > 1e-9):
+            return self.trajectory.predict(queries)
+        # The pressing part of the path (from the approach point on) moves rigidly with the
+        # button; the approach before it deforms smoothly towards it.
+        times = np.arange(PHASE_TIMES[0], DURATION + 1e-9, PATH_POINT_SPACING)[:, None]
+        points = self.trajectory.predict(times) + shift
+        return self.trajectory.predict_adapted(
+            times, points, queries, covariances=PATH_POINT_COVARIANCE
+        )
 
     def input_at(self, phase: float, p_d: F64) -> F64:
         """The stiffness skill's input (a position) at ``phase`` of the path ``p_d``."""
         i = round(float(np.clip(phase, 0.0, 1.0)) * (len(p_d) - 1))
         return np.asarray(p_d[i])
 
-    def stiffness_profile(
-        self, p_d: F64, via_points: list[ViaPoint] | tuple[ViaPoint, ...] = ()
-    ) -> F64:
-        """K(t) = stiffness skill at p_d(t), [S, 3, 3], adapted to ``via_points``."""
-        self.stiffness.clear_adaptation()
-        try:
-            if via_points:
-                inputs = np.stack([self.input_at(v.phase, p_d) for v in via_points])
-                spd = np.stack([np.asarray(v.stiffness, float) for v in via_points])
-                n = 6
-                covs = np.stack([np.eye(n) * v.covariance for v in via_points])
-                self.stiffness.adapt(inputs, spd, covariances=covs)
+    def _points(self, p_d: F64, via_points: Sequence[ViaPoint]) -> dict[str, F64]:
+        n = spd_vector_dim(self.stiffness.matrix_dim)
+        return {
+            "inputs": np.stack([self.input_at(v.phase, p_d) for v in via_points]),
+            "spd": np.stack([np.asarray(v.stiffness, float) for v in via_points]),
+            "covariances": np.stack([np.eye(n) * v.covariance for v in via_points]),
+        }
+
+    def stiffness_profile(self, p_d: F64, via_points: Sequence[ViaPoint] = ()) -> F64:
+        """K(t) = stiffness skill at p_d(t), [S, 3, 3], adapted to ``via_points`` (each K(t)
+        checked SPD; the skill itself is not changed)."""
+        if not via_points:
             return self.stiffness.predict(p_d)
-        finally:
-            self.stiffness.clear_adaptation()
+        points = self._points(p_d, via_points)
+        return self.stiffness.predict_adapted(
+            points["inputs"], points["spd"], p_d, covariances=points["covariances"]
+        )
+
+    def saturated_stiffness_profile(
+        self, p_d: F64, via_points: Sequence[ViaPoint], low: float, high: float
+    ) -> tuple[F64, float]:
+        """The profile of :meth:`stiffness_profile` with the eigenvalues of every K(t)
+        saturated to [low, high] N/m (SPD by construction: the saturation runs where the SPD
+        check would, one eigen-decomposition per step); returns it and the fraction of steps
+        that needed it."""
+        points = self._points(p_d, via_points) if via_points else {}
+        profile, saturated = self.stiffness.predict_saturated(p_d, low, high, **points)
+        return profile, saturated / len(p_d)

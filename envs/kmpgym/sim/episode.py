@@ -11,15 +11,46 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym.errors import NotSpdError, NotSymmetricError
+from kmpgym._spdkmp import NativeEpisode, run_native_batch
+from kmpgym.errors import InvalidParameterError, NotSpdError, NotSymmetricError
 from kmpgym.sim.controller import CartesianImpedanceController
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
-from kmpgym.sim.scene import BUTTON_TRAVEL, CAP_HALF_HEIGHT, TaskContext, build_model
+from kmpgym.sim.scene import (
+    BUTTON_TRAVEL,
+    CAP_HALF_HEIGHT,
+    PEDESTAL_GAP,
+    TaskContext,
+    build_model,
+)
 
 F64 = NDArray[np.float64]
 
 MAX_JOINT_SPEED = 20.0
 """rad/s; faster means the simulation blew up."""
+TRAVEL_LIMIT = 2 * BUTTON_TRAVEL
+"""|travel| (m) beyond which the button state is not physical."""
+CHECK_EVERY = 10
+"""Steps between the joint-speed / bad-acceleration checks."""
+RUNNERS = ("native", "python")
+"""``"native"``: the Rust step loop (default); ``"python"``: the NumPy reference."""
+
+
+@lru_cache(maxsize=1)
+def mujoco_library() -> str:
+    """Path of the ``libmujoco.so.<version>`` that the ``mujoco`` package ships and uses."""
+    from pathlib import Path
+
+    from kmpgym.errors import MujocoLibraryError
+
+    folder = Path(mujoco.__file__).parent
+    found = sorted(folder.glob(f"libmujoco.so.{mujoco.__version__}")) or sorted(
+        folder.glob("libmujoco.so*")
+    )
+    if not found:
+        raise MujocoLibraryError(
+            f"no libmujoco.so* next to {mujoco.__file__}; reinstall the wheel (mujoco==4.0.1)"
+        )
+    return str(found[0])
 
 
 @dataclass
@@ -141,6 +172,186 @@ def check_stiffness_profile(stiffness: F64) -> None:
         raise err
 
 
+class _PythonExecution:
+    """The NumPy reference of one execution, run in segments (see :class:`Execution`)."""
+
+    def __init__(self, sim: PushButtonSim, record: bool, total_steps: int) -> None:
+        self.sim = sim
+        self.record = record
+        self.step = 0
+        self.travel_max = self.hold = self.hold_best = self.peak = 0.0
+        self.failure: str | None = None
+        self._rows: dict[str, list[F64]] = {"p": [], "force": [], "contact": [], "qpos": []}
+        self._travel: list[float] = []
+        ctrl = sim.controller
+        if not np.array_equal(ctrl.actuators, np.arange(len(ctrl.actuators))):
+            raise ValueError("actuator1..7 must be the model's first actuators")
+
+    def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
+        if self.failure is not None:
+            return 0
+        sim, m, d, ctrl = self.sim, self.sim.model, self.sim.data, self.sim.controller
+        threshold = sim.context.press_threshold
+        ctrl_view = d.ctrl[: len(ctrl.actuators)]
+        step1, step2, compute = mujoco.mj_step1, mujoco.mj_step2, ctrl.compute
+        done = 0
+        for k in range(len(p_d)):
+            i = self.step
+            step1(m, d)
+            ctrl_view[:] = compute(d, p_d[k], v_d[k], stiffness[k])
+            step2(m, d)
+            self.step += 1
+            done += 1
+            travel = -float(d.qpos[sim.button_q])
+            if not (math.isfinite(travel) and abs(travel) < TRAVEL_LIMIT) or (
+                i % CHECK_EVERY == 0
+                and not (
+                    np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
+                    and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+                )
+            ):
+                self.failure = f"unstable simulation at t = {(i + 1) * sim.dt:.3f} s"
+                break
+            self.travel_max = max(self.travel_max, travel)
+            self.hold = self.hold + sim.dt if travel > threshold else 0.0
+            self.hold_best = max(self.hold_best, self.hold)
+            if d.ncon:
+                fc = contact_force_on(m, d, sim.peg, sim.cap)
+                self.peak = max(self.peak, float(np.linalg.norm(fc)))
+            else:
+                fc = np.zeros(3)
+            if self.record:
+                self._rows["p"].append(d.site_xpos[ctrl.site].copy())
+                self._rows["force"].append(ctrl.force.copy())
+                self._rows["contact"].append(fc)
+                self._rows["qpos"].append(d.qpos.copy())
+                self._travel.append(travel)
+        return done
+
+    def state(self) -> tuple[bool, float, float, float, str | None, int]:
+        pressed = self.failure is None and self.hold_best >= self.sim.context.hold_time - 1e-9
+        return pressed, self.travel_max, self.hold_best, self.peak, self.failure, self.step
+
+    def traces(self) -> dict[str, F64] | None:
+        if not self.record:
+            return None
+        nq = self.sim.model.nq
+        rows = self._rows
+
+        def stack(v: list[F64], width: int) -> F64:
+            return np.array(v).reshape(-1, width) if v else np.zeros((0, width))
+
+        return {
+            "p": stack(rows["p"], 3),
+            "force": stack(rows["force"], 3),
+            "contact_force": stack(rows["contact"], 3),
+            "travel": np.asarray(self._travel, float),
+            "qpos": stack(rows["qpos"], nq),
+        }
+
+
+class Execution:
+    """One execution in progress, run segment by segment from the current state.
+
+    ``run`` executes the next control steps of the desired path and stiffness (one row per
+    step; a closed-loop caller may change the profile between segments); ``outcome`` is the
+    result so far. Both runners give the same numbers (``tests/test_native_runner.py``).
+    """
+
+    def __init__(self, sim: PushButtonSim, record: bool, total_steps: int) -> None:
+        self.sim = sim
+        self.total_steps = total_steps
+        self._p_d: list[F64] = []
+        self._stiffness: list[F64] = []
+        self._record = record
+        if sim.runner == "native":
+            c = sim.controller
+            self._impl: NativeEpisode | _PythonExecution = NativeEpisode(
+                sim.model,
+                sim.data,
+                mujoco_library(),
+                press_threshold=sim.context.press_threshold,
+                hold_time=sim.context.hold_time,
+                travel_limit=TRAVEL_LIMIT,
+                max_joint_speed=MAX_JOINT_SPEED,
+                damping_ratio=c.damping_ratio,
+                rotational_stiffness=c.rot_k,
+                posture_stiffness=c.null_k,
+                inertia_every=c.inertia_every,
+                posture=tuple(float(v) for v in c.posture),
+                record=record,
+            )
+        else:
+            self._impl = _PythonExecution(sim, record, total_steps)
+
+    @property
+    def native(self) -> NativeEpisode | None:
+        return self._impl if isinstance(self._impl, NativeEpisode) else None
+
+    @property
+    def steps_done(self) -> int:
+        return self._impl.outcome()[5] if self.native else self._impl.state()[5]  # type: ignore[union-attr]
+
+    def prepare(self, p_d: F64, v_d: F64, stiffness: F64) -> tuple[F64, F64, F64]:
+        """Checks a segment's shapes and remembers it for the traces; returns the arrays."""
+        p_d, v_d, stiffness = _segment_arrays(p_d, v_d, stiffness)
+        if self._record:
+            self._p_d.append(p_d)
+            self._stiffness.append(stiffness)
+        return p_d, v_d, stiffness
+
+    def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
+        """Executes ``len(p_d)`` control steps (fewer if the simulation becomes unstable)."""
+        return self._impl.run(*self.prepare(p_d, v_d, stiffness))
+
+    def outcome(self) -> Outcome:
+        """The outcome so far (with the traces when recording)."""
+        raw = self._impl.outcome() if self.native else self._impl.state()  # type: ignore[union-attr]
+        pressed, travel, hold, peak, failure, _ = raw
+        traces = None
+        if self._record:
+            tr = self._impl.traces()
+            assert tr is not None
+            p_d = np.concatenate(self._p_d) if self._p_d else np.zeros((0, 3))
+            k = np.concatenate(self._stiffness) if self._stiffness else np.zeros((0, 3, 3))
+            n = len(p_d)
+
+            def pad(a: F64) -> F64:  # rows after a failure stay zero, as before
+                out = np.zeros((n, *a.shape[1:]))
+                out[: len(a)] = a
+                return out
+
+            traces = Traces(
+                t=(np.arange(n) + 1) * self.sim.dt,
+                p=pad(tr["p"]),
+                p_d=p_d,
+                stiffness=k,
+                force=pad(tr["force"]),
+                contact_force=pad(tr["contact_force"]),
+                travel=pad(tr["travel"]),
+                qpos=pad(tr["qpos"]),
+            )
+        return Outcome(bool(pressed), float(travel), float(hold), float(peak), failure, traces)
+
+
+def _segment_arrays(p_d: F64, v_d: F64, stiffness: F64) -> tuple[F64, F64, F64]:
+    p_d = np.ascontiguousarray(p_d, dtype=float)
+    v_d = np.ascontiguousarray(v_d, dtype=float)
+    stiffness = np.ascontiguousarray(stiffness, dtype=float)
+    steps = len(p_d)
+    if p_d.shape != (steps, 3) or v_d.shape != (steps, 3) or stiffness.shape != (steps, 3, 3):
+        raise ValueError(
+            f"p_d and v_d must be [S, 3] and stiffness [S, 3, 3], "
+            f"got {p_d.shape}, {v_d.shape} and {stiffness.shape}"
+        )
+    return p_d, v_d, stiffness
+
+
+def desired_velocity(p_d: F64, dt: float) -> F64:
+    """v_d(t) of a sampled path (central differences)."""
+    return np.gradient(p_d, dt, axis=0)
+
+
 class PushButtonSim:
     """One compiled scene plus controller; runs executions for a fixed ``context``.
 
@@ -148,11 +359,20 @@ class PushButtonSim:
     ----------
     context
         The task context (button, spring, thresholds).
+    runner
+        ``"native"`` (default): the step loop and controller in Rust on the wheel's own
+        libmujoco, no Python per step; ``"python"``: the NumPy reference implementation
+        (:class:`CartesianImpedanceController`), for debugging and cross-checks.
     controller_kwargs
-        Passed to :class:`CartesianImpedanceController`.
+        Passed to :class:`CartesianImpedanceController` (both runners use its gains).
     """
 
-    def __init__(self, context: TaskContext, **controller_kwargs: Any) -> None:
+    def __init__(
+        self, context: TaskContext, runner: str = "native", **controller_kwargs: Any
+    ) -> None:
+        if runner not in RUNNERS:
+            raise InvalidParameterError(f"runner must be one of {RUNNERS}, got {runner!r}")
+        self.runner = runner
         self.context = context
         self.model = build_model(context)
         self.data = mujoco.MjData(self.model)
@@ -172,7 +392,7 @@ class PushButtonSim:
         button = m.body("button")
         button.pos[:] = np.asarray(context.button_pos) + self._cap_offset
         pedestal = m.geom("pedestal")
-        top = button.pos[2] - CAP_HALF_HEIGHT - BUTTON_TRAVEL - 0.003
+        top = button.pos[2] - CAP_HALF_HEIGHT - BUTTON_TRAVEL - PEDESTAL_GAP
         pedestal.pos[:] = [x, y, top / 2]
         pedestal.size[2] = top / 2
         joint = m.joint("button")
@@ -186,9 +406,26 @@ class PushButtonSim:
         mujoco.mj_forward(self.model, self.data)
         self.controller.reset(self.data)
 
+    def begin(self, start: F64, record: bool = False, total_steps: int = 0) -> Execution:
+        """Resets the robot at rest at ``start`` and returns an :class:`Execution` to run in
+        segments from there."""
+        self.reset(start)
+        return Execution(self, record, total_steps)
+
     def run(self, p_d: F64, stiffness: F64, record: bool = False) -> Outcome:
         """Tracks ``p_d`` ([S, 3], one row per control step) with stiffness ``stiffness``
         ([S, 3, 3]); ``record`` keeps the traces."""
+        p_d, stiffness, failed = self.check_inputs(p_d, stiffness)
+        if failed is not None:
+            return failed
+        execution = self.begin(p_d[0], record, len(p_d))
+        execution.run(p_d, desired_velocity(p_d, self.dt), stiffness)
+        return execution.outcome()
+
+    @staticmethod
+    def check_inputs(p_d: F64, stiffness: F64) -> tuple[F64, F64, Outcome | None]:
+        """Shapes (a ``ValueError`` if wrong), finiteness (a failed :class:`Outcome`) and
+        the SPD check of a whole profile."""
         p_d = np.asarray(p_d, float)
         stiffness = np.asarray(stiffness, float)
         steps = len(p_d)
@@ -198,61 +435,41 @@ class PushButtonSim:
                 f"got {p_d.shape} and {stiffness.shape}"
             )
         if not np.all(np.isfinite(stiffness)) or not np.all(np.isfinite(p_d)):
-            return Outcome(False, 0.0, 0.0, 0.0, failure="non-finite desired path or stiffness")
+            failed = Outcome(False, 0.0, 0.0, 0.0, failure="non-finite desired path or stiffness")
+            return p_d, stiffness, failed
         check_stiffness_profile(stiffness)
-        v_d = np.gradient(p_d, self.dt, axis=0)
-        self.reset(p_d[0])
-        m, d, ctrl = self.model, self.data, self.controller
-        threshold = self.context.press_threshold
-        travel_max = hold = hold_best = peak = 0.0
-        failure = None
-        if record:
-            tr = {k: np.zeros((steps, 3)) for k in ("p", "force", "contact")}
-            tr_travel = np.zeros(steps)
-            tr_qpos = np.zeros((steps, m.nq))
-        if not np.array_equal(ctrl.actuators, np.arange(len(ctrl.actuators))):
-            raise ValueError("actuator1..7 must be the model's first actuators")
-        ctrl_view = d.ctrl[: len(ctrl.actuators)]
-        step1, step2, compute = mujoco.mj_step1, mujoco.mj_step2, ctrl.compute
-        for i in range(steps):
-            step1(m, d)
-            ctrl_view[:] = compute(d, p_d[i], v_d[i], stiffness[i])
-            step2(m, d)
-            travel = -float(d.qpos[self.button_q])
-            if not (math.isfinite(travel) and abs(travel) < 2 * BUTTON_TRAVEL) or (
-                i % 10 == 0
-                and not (
-                    np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
-                    and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
-                )
-            ):
-                failure = f"unstable simulation at t = {(i + 1) * self.dt:.3f} s"
-                break
-            travel_max = max(travel_max, travel)
-            hold = hold + self.dt if travel > threshold else 0.0
-            hold_best = max(hold_best, hold)
-            if d.ncon:
-                fc = contact_force_on(m, d, self.peg, self.cap)
-                peak = max(peak, float(np.linalg.norm(fc)))
-            else:
-                fc = np.zeros(3)
-            if record:
-                tr["p"][i] = d.site_xpos[ctrl.site]
-                tr["force"][i] = ctrl.force
-                tr["contact"][i] = fc
-                tr_travel[i] = travel
-                tr_qpos[i] = d.qpos
-        pressed = failure is None and hold_best >= self.context.hold_time - 1e-9
-        traces = None
-        if record:
-            traces = Traces(
-                t=(np.arange(steps) + 1) * self.dt,
-                p=tr["p"],
-                p_d=p_d,
-                stiffness=stiffness,
-                force=tr["force"],
-                contact_force=tr["contact"],
-                travel=tr_travel,
-                qpos=tr_qpos,
-            )
-        return Outcome(pressed, float(travel_max), float(hold_best), float(peak), failure, traces)
+        return p_d, stiffness, None
+
+
+def run_batch(
+    sims: list[PushButtonSim],
+    paths: list[F64],
+    profiles: list[F64],
+    record: bool = False,
+    threads: int | None = None,
+) -> list[Outcome]:
+    """Runs one whole execution per simulation; native simulations run in parallel threads
+    with the GIL released (``threads``: default, the CPU count), Python ones one by one."""
+    outcomes: list[Outcome | None] = [None] * len(sims)
+    native: list[tuple[int, Execution, F64, F64, F64]] = []
+    for i, (sim, p_d, k) in enumerate(zip(sims, paths, profiles, strict=True)):
+        p_d, k, failed = sim.check_inputs(p_d, k)
+        if failed is not None:
+            outcomes[i] = failed
+            continue
+        if sim.runner != "native":
+            outcomes[i] = sim.run(p_d, k, record=record)
+            continue
+        execution = sim.begin(p_d[0], record, len(p_d))
+        native.append((i, execution, *execution.prepare(p_d, desired_velocity(p_d, sim.dt), k)))
+    if native:
+        run_native_batch(
+            [e.native for _, e, *_ in native],  # type: ignore[misc]
+            [n[2] for n in native],
+            [n[3] for n in native],
+            [n[4] for n in native],
+            threads,
+        )
+        for i, e, *_ in native:
+            outcomes[i] = e.outcome()
+    return [o for o in outcomes if o is not None]

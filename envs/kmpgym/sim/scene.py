@@ -16,6 +16,8 @@ BUTTON_TRAVEL = 0.012
 CAP_RADIUS = 0.02
 CAP_HALF_HEIGHT = 0.01
 TIMESTEP = 0.002
+PEDESTAL_GAP = 0.003
+"""Gap (m) between the fully pressed cap and the pedestal: no cap–housing contact."""
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,7 @@ def scene_xml(context: TaskContext) -> str:
     """MJCF of the whole scene for ``context``."""
     x, y, z_top = context.button_pos
     cap_z = z_top - CAP_HALF_HEIGHT
-    pedestal_top = cap_z - CAP_HALF_HEIGHT - BUTTON_TRAVEL - 0.003
+    pedestal_top = cap_z - CAP_HALF_HEIGHT - BUTTON_TRAVEL - PEDESTAL_GAP
     return f"""
 <mujoco model="kmpgym push-button">
   <compiler angle="radian" autolimits="true"/>

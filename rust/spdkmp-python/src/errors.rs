@@ -73,3 +73,46 @@ impl<T> IntoPy<T> for spdkmp::Result<T> {
         self.map_err(to_py)
     }
 }
+
+/// Converts a native-runner error into the matching `kmpgym.errors` exception.
+pub fn sim_to_py(err: mjsim::SimError) -> PyErr {
+    use mjsim::SimError as S;
+    let core = match &err {
+        S::Shape {
+            what,
+            expected,
+            got,
+        } => Some(Error::Shape {
+            what: what.clone(),
+            expected: expected.clone(),
+            got: got.clone(),
+        }),
+        S::NonFinite { what, step } => Some(Error::NonFinite {
+            what: what.clone(),
+            index: *step,
+        }),
+        S::Parameter { name, reason } => Some(Error::InvalidParameter {
+            name: name.clone(),
+            reason: reason.clone(),
+        }),
+        _ => None,
+    };
+    if let Some(e) = core {
+        return to_py(e);
+    }
+    let class = match &err {
+        S::Library { .. } => "MujocoLibraryError",
+        S::Version { .. } => "MujocoVersionError",
+        _ => "InvalidModelError",
+    };
+    Python::attach(|py| {
+        let made = py
+            .import("kmpgym.errors")
+            .and_then(|m| m.getattr(class))
+            .and_then(|c| c.call1((err.to_string(),)));
+        match made {
+            Ok(exc) => PyErr::from_value(exc),
+            Err(e) => e,
+        }
+    })
+}

@@ -7,6 +7,7 @@ mod convert;
 mod errors;
 mod gmm;
 mod kmp;
+mod sim;
 mod skill;
 mod spd;
 
@@ -18,5 +19,6 @@ fn _spdkmp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     gmm::register(m)?;
     kmp::register(m)?;
     skill::register(m)?;
+    sim::register(m)?;
     Ok(())
 }

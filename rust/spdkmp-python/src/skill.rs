@@ -80,6 +80,36 @@ pub struct PySpdSkill {
     inner: SpdSkill,
 }
 
+impl PySpdSkill {
+    fn adapted(
+        &self,
+        py: Python<'_>,
+        points: Option<(&Bound<'_, PyAny>, &Bound<'_, PyAny>)>,
+        queries: &Bound<'_, PyAny>,
+        covariances: Option<&Bound<'_, PyAny>>,
+        range: Option<(f64, f64)>,
+    ) -> PyResult<(Py<PyAny>, usize)> {
+        let b = self.inner.euclidean().input_dim();
+        let n = self.inner.euclidean().output_dim();
+        let m = self.inner.matrix_dim();
+        let q = matrix_or_column(&array(queries, "queries")?, "queries", b)?;
+        let (x, s) = match points {
+            Some((inputs, spd)) => {
+                let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", b)?;
+                let (s, _) = square_matrices(&array(spd, "spd")?, "spd")?;
+                (x, s)
+            }
+            None => (DMatrix::zeros(0, b), Vec::new()),
+        };
+        let c = covariances_or_default(py, covariances, x.nrows(), n)?;
+        let inner = &self.inner;
+        let (out, saturated) = py
+            .detach(|| inner.predict_adapted(x, &s, c, &q, range))
+            .py()?;
+        Ok((out_stack(py, &out, m, m).into_any().unbind(), saturated))
+    }
+}
+
 #[pymethods]
 impl PySpdSkill {
     /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`.
@@ -155,6 +185,49 @@ impl PySpdSkill {
 
     fn clear_adaptation(&mut self) {
         self.inner.clear_adaptation();
+    }
+
+    /// SPD predictions `[Q, m, m]` at `queries [Q, b]` of the skill adapted to `spd` at
+    /// `inputs` (as `adapt` takes them), leaving the skill unchanged.
+    #[pyo3(signature = (inputs, spd, queries, covariances = None))]
+    fn predict_adapted(
+        &self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        spd: &Bound<'_, PyAny>,
+        queries: &Bound<'_, PyAny>,
+        covariances: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Py<PyAny>> {
+        let (out, _) = self.adapted(py, Some((inputs, spd)), queries, covariances, None)?;
+        Ok(out)
+    }
+
+    /// `(profile [Q, m, m], n_saturated)`: predictions at `queries` (adapted to `spd` at
+    /// `inputs` when given) with every eigenvalue saturated to `[low, high]` in place of the
+    /// SPD check; `n_saturated` counts the matrices that needed it.
+    #[pyo3(signature = (queries, low, high, inputs = None, spd = None, covariances = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn predict_saturated(
+        &self,
+        py: Python<'_>,
+        queries: &Bound<'_, PyAny>,
+        low: f64,
+        high: f64,
+        inputs: Option<&Bound<'_, PyAny>>,
+        spd: Option<&Bound<'_, PyAny>>,
+        covariances: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<(Py<PyAny>, usize)> {
+        let points = match (inputs, spd) {
+            (Some(i), Some(s)) => Some((i, s)),
+            (None, None) => None,
+            _ => {
+                return Err(crate::errors::to_py(spdkmp::Error::InvalidParameter {
+                    name: "inputs/spd".into(),
+                    reason: "give both inputs and spd, or neither".into(),
+                }))
+            }
+        };
+        self.adapted(py, points, queries, covariances, Some((low, high)))
     }
 
     /// SPD predictions `[Q, m, m]` at `inputs [Q, b]`.
@@ -388,6 +461,33 @@ impl PyTrajectorySkill {
 
     fn clear_adaptation(&mut self) {
         self.inner.clear_adaptation();
+    }
+
+    /// Mean prediction `[Q, n]` at `queries [Q, b]` of the skill adapted to `outputs` at
+    /// `inputs` (as `adapt` takes them), leaving the skill unchanged.
+    #[pyo3(signature = (inputs, outputs, queries, covariances = None))]
+    fn predict_adapted(
+        &self,
+        py: Python<'_>,
+        inputs: &Bound<'_, PyAny>,
+        outputs: &Bound<'_, PyAny>,
+        queries: &Bound<'_, PyAny>,
+        covariances: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Py<PyAny>> {
+        let b = self.inner.input_dim();
+        let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", b)?;
+        let q = matrix_or_column(&array(queries, "queries")?, "queries", b)?;
+        let oa = array(outputs, "outputs")?;
+        let n = self.inner.output_dim();
+        let y = if oa.ndim() == 1 && oa.shape()[0] == n {
+            DMatrix::from_iterator(1, n, oa.data.iter().copied())
+        } else {
+            matrix(&oa, "outputs", Some(n))?
+        };
+        let c = covariances_or_default(py, covariances, x.nrows(), n)?;
+        let inner = &self.inner;
+        let m = py.detach(|| inner.predict_adapted(x, y, c, &q)).py()?;
+        Ok(out_matrix(py, &m).into_any().unbind())
     }
 
     /// Mean prediction `[Q, n]` at `inputs [Q, b]`.

@@ -234,7 +234,60 @@ fn distance(
     }
 }
 
+#[pyfunction]
+fn bounded_exp_map(
+    py: Python<'_>,
+    base: &Bound<'_, PyAny>,
+    coordinates: &Bound<'_, PyAny>,
+    scale: f64,
+    max_log_ratio: f64,
+) -> PyResult<Py<PyAny>> {
+    let (ps, _) = square_matrices(&array(base, "base")?, "base")?;
+    if ps.len() != 1 {
+        return Err(shape_err("base", "(m, m)", &[ps.len()]));
+    }
+    let (vs, _) = vectors(&array(coordinates, "coordinates")?, "coordinates")?;
+    if vs.len() != 1 {
+        return Err(shape_err("coordinates", "(n,)", &[vs.len()]));
+    }
+    let k = spd::bounded_exp_map(&ps[0], &vs[0], scale, max_log_ratio).py()?;
+    let m = k.nrows();
+    Ok(out_square(py, &[k], false, m).unbind())
+}
+
+#[pyfunction]
+fn saturate_eigenvalues(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    low: f64,
+    high: f64,
+) -> PyResult<(Py<PyAny>, usize)> {
+    let (xs, batched) = square_matrices(&array(x, "x")?, "x")?;
+    let m = xs[0].nrows();
+    let (out, changed) = py
+        .detach(|| {
+            let mut changed = 0;
+            let out = xs
+                .into_iter()
+                .enumerate()
+                .map(|(i, a)| match spd::saturate_eigenvalues(&a, low, high) {
+                    Ok(Some(b)) => {
+                        changed += 1;
+                        Ok(b)
+                    }
+                    Ok(None) => Ok(a),
+                    Err(e) => Err(reindex(e, i)),
+                })
+                .collect::<spdkmp::Result<Vec<_>>>()?;
+            Ok((out, changed))
+        })
+        .py()?;
+    Ok((out_square(py, &out, batched, m).unbind(), changed))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(bounded_exp_map, m)?)?;
+    m.add_function(wrap_pyfunction!(saturate_eigenvalues, m)?)?;
     m.add_function(wrap_pyfunction!(chol_vec, m)?)?;
     m.add_function(wrap_pyfunction!(chol_unvec, m)?)?;
     m.add_function(wrap_pyfunction!(mandel, m)?)?;

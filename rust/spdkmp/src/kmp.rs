@@ -22,6 +22,8 @@ use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::reborrow::{Reborrow, ReborrowMut};
+use std::sync::{Arc, OnceLock};
+
 use faer::{Accum, Mat, Par, Side};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -205,11 +207,12 @@ impl RefPoints {
     }
 }
 
-/// A lower factor of $K + \lambda\Sigma$ over prior and inserted points.
+/// A lower factor of $K + \lambda\Sigma$ over prior and inserted points. The prior's factor
+/// is shared (`Arc`): an adapted copy costs only its extension.
 #[derive(Debug, Clone)]
 struct Factor {
     lambda: f64,
-    prior: Mat<f64>,
+    prior: Arc<Mat<f64>>,
     /// `(X, L22)` for the inserted points.
     ext: Option<(Mat<f64>, Mat<f64>)>,
 }
@@ -223,9 +226,62 @@ pub struct Kmp {
     prior: RefPoints,
     added: RefPoints,
     mean_factor: Factor,
-    cov_factor: Option<Factor>,
+    /// The factor of $K + \lambda_c\Sigma$ when $\lambda_c \ne \lambda$: built on the first
+    /// covariance prediction, so that mean-only users never pay for it.
+    cov_factor: OnceLock<Factor>,
     /// $(K+\lambda\Sigma)^{-1}\mu$ stacked per point, `[N_total, n]`.
     alpha: DMatrix<f64>,
+    /// α of the prior alone: clearing the inserted points needs no solve.
+    prior_alpha: DMatrix<f64>,
+}
+
+/// Kernel exponents below this give exactly 0: $e^{-300} \approx 2\cdot10^{-131}$ cannot
+/// change a prediction at double precision, while its products with small weights are
+/// subnormal numbers, which made the kernel product 3× slower.
+const KERNEL_EXPONENT_FLOOR: f64 = -300.0;
+
+/// $e^x$ for $x \le 0$ to about 1 ulp, without branches, so that loops over it vectorise
+/// (the scalar libm call dominated KMP predictions). Cody–Waite reduction
+/// $x = k\ln 2 + t$, $|t| \le \ln 2/2$, a degree-13 Taylor polynomial (truncation error
+/// below $10^{-17}$), and $2^k$ from its bits; 0 below [`KERNEL_EXPONENT_FLOOR`].
+#[inline(always)]
+pub(crate) fn exp_nonpositive(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    // fdlibm's split of ln 2: LN2_HI has trailing zero bits, so k·LN2_HI is exact.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    // 1.5 · 2^52: adding it rounds to an integer k, which then sits in the low mantissa bits.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let xc = x.max(KERNEL_EXPONENT_FLOOR);
+    let shifted = xc * LOG2E + ROUND;
+    let kf = shifted - ROUND;
+    let t = (xc - kf * LN2_HI) - kf * LN2_LO;
+    // Estrin's scheme: a short dependency chain for the 14 Taylor coefficients 1/i!.
+    let t2 = t * t;
+    let t4 = t2 * t2;
+    let t8 = t4 * t4;
+    let c = |i: u32| 1.0 / (1..=i).map(f64::from).product::<f64>();
+    let p01 = 1.0 + t;
+    let p23 = c(2) + c(3) * t;
+    let p45 = c(4) + c(5) * t;
+    let p67 = c(6) + c(7) * t;
+    let p89 = c(8) + c(9) * t;
+    let p1011 = c(10) + c(11) * t;
+    let p1213 = c(12) + c(13) * t;
+    let p03 = p01 + p23 * t2;
+    let p47 = p45 + p67 * t2;
+    let p811 = p89 + p1011 * t2;
+    let p07 = p03 + p47 * t4;
+    let p813 = p811 + p1213 * t4;
+    let p = p07 + p813 * t8;
+    // 2^k from the bits of `shifted` (k ≥ −1022 above the floor): no float → int conversion,
+    // so the loop stays vectorised.
+    let scale = f64::from_bits(shifted.to_bits().wrapping_add(1023) << 52);
+    if x < KERNEL_EXPONENT_FLOOR {
+        0.0
+    } else {
+        p * scale
+    }
 }
 
 fn kernel(sigma_f2: f64, r: f64, a: &[f64], b: &[f64]) -> f64 {
@@ -282,6 +338,7 @@ fn cross_block(kmat: &DMatrix<f64>, n: usize) -> Mat<f64> {
 }
 
 fn cholesky(a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
+    par(); // fork check before faer picks its default parallelism
     match a.llt(Side::Lower) {
         Ok(llt) => Ok(llt.L().to_owned()),
         Err(_) => Err(Error::convergence(
@@ -294,7 +351,129 @@ fn cholesky(a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
     }
 }
 
+/// $\alpha = (K + \lambda\Sigma)^{-1}\mu$ over `prior` then `added`, `[N_total, n]`.
+fn solve_alpha(factor: &Factor, prior: &RefPoints, added: &RefPoints) -> DMatrix<f64> {
+    let n = prior.means.ncols();
+    let total = prior.len() + added.len();
+    let mut rhs = Mat::<f64>::zeros(total * n, 1);
+    for (set, offset) in [(prior, 0), (added, prior.len())] {
+        for i in 0..set.len() {
+            for c in 0..n {
+                rhs[((offset + i) * n + c, 0)] = set.means[(i, c)];
+            }
+        }
+    }
+    factor.forward(&mut rhs);
+    factor.backward(&mut rhs);
+    DMatrix::from_fn(total, n, |i, c| rhs[(i * n + c, 0)])
+}
+
+/// One block of kernel values $k_{ij} = e^{-r\|q_i - x_j\|^2}$ (without $\sigma_f^2$), run
+/// through `pulp`'s safe dispatch so that the loops are compiled for AVX2/FMA where the CPU
+/// has them (the results are the same: no operation is fused or reordered).
+struct KernelBlock<'a> {
+    r: f64,
+    coords: &'a [Vec<f64>],
+    rows: usize,
+    inputs: &'a [Vec<f64>],
+    k: &'a mut Mat<f64>,
+}
+
+impl pulp::WithSimd for KernelBlock<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        for (j, xj) in self.inputs.iter().enumerate() {
+            let col = self
+                .k
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .expect("faer columns are contiguous");
+            let col = &mut col.as_slice_mut()[..self.rows];
+            col.iter_mut().for_each(|v| *v = 0.0);
+            for (qc, &xc) in self.coords.iter().zip(xj) {
+                for (acc, &qv) in col.iter_mut().zip(&qc[..self.rows]) {
+                    let d = qv - xc;
+                    *acc += d * d;
+                }
+            }
+            for v in col.iter_mut() {
+                *v = exp_nonpositive(-self.r * *v);
+            }
+        }
+    }
+}
+
+/// Queries per block of [`kernel_times`]: the block's kernel values stay in cache.
+const QUERY_BLOCK: usize = 256;
+
+/// $k(Q, X)\,\alpha$ for queries `[Q, b]`, inputs `[N, b]`, weights `[N, n]`. Per block of
+/// queries the kernel block is built one reference point (column) at a time over plain
+/// slices, which vectorises, then multiplied by faer's matmul.
+fn kernel_times(
+    sigma_f2: f64,
+    r: f64,
+    queries: &DMatrix<f64>,
+    inputs: &DMatrix<f64>,
+    alpha: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let (q, b, total, n) = (
+        queries.nrows(),
+        queries.ncols(),
+        inputs.nrows(),
+        alpha.ncols(),
+    );
+    let a = Mat::<f64>::from_fn(total, n, |i, c| sigma_f2 * alpha[(i, c)]);
+    let x: Vec<Vec<f64>> = (0..total).map(|j| row(inputs, j)).collect();
+    let mut out = DMatrix::zeros(q, n);
+    let mut k = Mat::<f64>::zeros(QUERY_BLOCK.min(q), total);
+    let mut block_out = Mat::<f64>::zeros(QUERY_BLOCK.min(q), n);
+    let mut coords = vec![vec![0.0; QUERY_BLOCK]; b];
+    for start in (0..q).step_by(QUERY_BLOCK) {
+        let rows = QUERY_BLOCK.min(q - start);
+        for (c, qc) in coords.iter_mut().enumerate() {
+            for (i, v) in qc[..rows].iter_mut().enumerate() {
+                *v = queries[(start + i, c)];
+            }
+        }
+        pulp::Arch::new().dispatch(KernelBlock {
+            r,
+            coords: &coords,
+            rows,
+            inputs: &x,
+            k: &mut k,
+        });
+        matmul(
+            block_out.as_mut().subrows_mut(0, rows),
+            Accum::Replace,
+            k.as_ref().subrows(0, rows),
+            a.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        for i in 0..rows {
+            for c in 0..n {
+                out[(start + i, c)] = block_out[(i, c)];
+            }
+        }
+    }
+    out
+}
+
+/// The process that first asked for parallelism. faer runs on rayon's global pool, whose
+/// worker threads do not survive `fork`: a forked child (Gymnasium's async vector env,
+/// multiprocessing) that touched the inherited pool would wait forever on threads that do not
+/// exist. So a child runs the dense algebra sequentially (no global state to re-create).
+static PARALLEL_PID: OnceLock<u32> = OnceLock::new();
+
+/// The parallelism for faer calls; every faer entry point of this module asks here first
+/// (faer's own defaults, e.g. inside `llt`, read the global setting this adjusts).
 fn par() -> Par {
+    let me = std::process::id();
+    if *PARALLEL_PID.get_or_init(|| me) != me {
+        faer::set_global_parallelism(Par::Seq);
+    }
     faer::get_global_parallelism()
 }
 
@@ -303,7 +482,7 @@ impl Factor {
         let a = system_block(kmat, &prior.covariances, n, lambda);
         Ok(Self {
             lambda,
-            prior: cholesky(a, "K + lambda*Sigma")?,
+            prior: Arc::new(cholesky(a, "K + lambda*Sigma")?),
             ext: None,
         })
     }
@@ -316,7 +495,7 @@ impl Factor {
         n: usize,
     ) -> Result<()> {
         let mut x = cross.clone();
-        solve_lower_triangular_in_place(self.prior.as_ref(), x.as_mut(), par());
+        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x.as_mut(), par());
         let mut s = system_block(added_kmat, &added.covariances, n, self.lambda);
         matmul(
             s.as_mut(),
@@ -333,9 +512,9 @@ impl Factor {
 
     /// Forward solve with the full lower factor, in place on `rhs` (`[n·N_total, cols]`).
     fn forward(&self, rhs: &mut Mat<f64>) {
-        let np = self.prior.nrows();
+        let np = Mat::nrows(&self.prior);
         let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
-        solve_lower_triangular_in_place(self.prior.as_ref(), top.rb_mut(), par());
+        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), top.rb_mut(), par());
         if let Some((x, l22)) = &self.ext {
             matmul(
                 bottom.rb_mut(),
@@ -351,7 +530,7 @@ impl Factor {
 
     /// Backward solve with the transposed full factor, in place.
     fn backward(&self, rhs: &mut Mat<f64>) {
-        let np = self.prior.nrows();
+        let np = Mat::nrows(&self.prior);
         let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
         if let Some((x, l22)) = &self.ext {
             solve_upper_triangular_in_place(l22.transpose(), bottom.rb_mut(), par());
@@ -364,7 +543,7 @@ impl Factor {
                 par(),
             );
         }
-        solve_upper_triangular_in_place(self.prior.transpose(), top.rb_mut(), par());
+        solve_upper_triangular_in_place(Mat::as_ref(&self.prior).transpose(), top.rb_mut(), par());
     }
 }
 
@@ -421,11 +600,12 @@ impl Kmp {
             added: RefPoints::empty(b, n),
             mean_factor: Factor {
                 lambda: params.lambda,
-                prior: Mat::zeros(0, 0),
+                prior: Arc::new(Mat::zeros(0, 0)),
                 ext: None,
             },
-            cov_factor: None,
+            cov_factor: OnceLock::new(),
             alpha: DMatrix::zeros(0, 0),
+            prior_alpha: DMatrix::zeros(0, 0),
             prior: reference,
         };
         kmp.refactor_prior()?;
@@ -441,29 +621,41 @@ impl Kmp {
             &self.prior.inputs,
         );
         self.mean_factor = Factor::new(&kmat, &self.prior, n, self.params.lambda)?;
-        self.cov_factor = if self.params.lambda_c != self.params.lambda {
-            Some(Factor::new(&kmat, &self.prior, n, self.params.lambda_c)?)
-        } else {
-            None
-        };
-        self.update_alpha();
+        self.cov_factor = OnceLock::new();
+        self.alpha = solve_alpha(&self.mean_factor, &self.prior, &self.added);
+        self.prior_alpha = self.alpha.clone();
         Ok(())
     }
 
-    fn update_alpha(&mut self) {
-        let n = self.output_dim();
-        let total = self.prior.len() + self.added.len();
-        let mut rhs = Mat::<f64>::zeros(total * n, 1);
-        for (set, offset) in [(&self.prior, 0), (&self.added, self.prior.len())] {
-            for i in 0..set.len() {
-                for c in 0..n {
-                    rhs[((offset + i) * n + c, 0)] = set.means[(i, c)];
-                }
-            }
+    /// The factor the covariance uses: the mean's when $\lambda_c = \lambda$, else the
+    /// $\lambda_c$ factor (built once, on first use, with the inserted points).
+    fn covariance_factor(&self) -> Result<&Factor> {
+        if self.params.lambda_c == self.params.lambda {
+            return Ok(&self.mean_factor);
         }
-        self.mean_factor.forward(&mut rhs);
-        self.mean_factor.backward(&mut rhs);
-        self.alpha = DMatrix::from_fn(total, n, |i, c| rhs[(i * n + c, 0)]);
+        if let Some(f) = self.cov_factor.get() {
+            return Ok(f);
+        }
+        let n = self.output_dim();
+        let kmat = kernel_matrix(
+            self.sigma_f2,
+            self.r,
+            &self.prior.inputs,
+            &self.prior.inputs,
+        );
+        let mut f = Factor::new(&kmat, &self.prior, n, self.params.lambda_c)?;
+        if !self.added.is_empty() {
+            let (cross, added_k) = self.extension_blocks(&self.added);
+            f.extend(&cross, &added_k, &self.added, n)?;
+        }
+        Ok(self.cov_factor.get_or_init(|| f))
+    }
+
+    /// Cross block and inserted block of the kernel for the inserted points `all`.
+    fn extension_blocks(&self, all: &RefPoints) -> (Mat<f64>, DMatrix<f64>) {
+        let cross_k = kernel_matrix(self.sigma_f2, self.r, &self.prior.inputs, &all.inputs);
+        let added_k = kernel_matrix(self.sigma_f2, self.r, &all.inputs, &all.inputs);
+        (cross_block(&cross_k, self.output_dim()), added_k)
     }
 
     /// Inserts desired points (start/via/end) with their covariances. In append mode the
@@ -509,25 +701,58 @@ impl Kmp {
     }
 
     fn extend_with(&mut self, all: RefPoints) -> Result<()> {
-        let n = self.output_dim();
-        let cross_k = kernel_matrix(self.sigma_f2, self.r, &self.prior.inputs, &all.inputs);
-        let added_k = kernel_matrix(self.sigma_f2, self.r, &all.inputs, &all.inputs);
-        let cross = cross_block(&cross_k, n);
-        let mut mean_factor = self.mean_factor.clone();
-        mean_factor.extend(&cross, &added_k, &all, n)?;
-        let cov_factor = match &self.cov_factor {
-            Some(f) => {
-                let mut f = f.clone();
-                f.extend(&cross, &added_k, &all, n)?;
-                Some(f)
-            }
-            None => None,
-        };
+        let (mean_factor, alpha) = self.extended(&all)?;
         self.mean_factor = mean_factor;
-        self.cov_factor = cov_factor;
+        self.cov_factor = OnceLock::new();
         self.added = all;
-        self.update_alpha();
+        self.alpha = alpha;
         Ok(())
+    }
+
+    /// The mean factor and α with the inserted points `all` (in place of the current ones).
+    fn extended(&self, all: &RefPoints) -> Result<(Factor, DMatrix<f64>)> {
+        let (cross, added_k) = self.extension_blocks(all);
+        let mut f = Factor {
+            lambda: self.mean_factor.lambda,
+            prior: Arc::clone(&self.mean_factor.prior),
+            ext: None,
+        };
+        f.extend(&cross, &added_k, all, self.output_dim())?;
+        let alpha = solve_alpha(&f, &self.prior, all);
+        Ok((f, alpha))
+    }
+
+    /// Mean prediction at `queries` with `points` inserted (appended after any inserted
+    /// already), leaving `self` as it is: the prior's factor is shared, only the extension is
+    /// computed. In replace mode this falls back to an adapted copy.
+    pub fn predict_mean_with(
+        &self,
+        points: &RefPoints,
+        queries: &DMatrix<f64>,
+    ) -> Result<DMatrix<f64>> {
+        points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
+        self.check_queries(queries)?;
+        if points.is_empty() {
+            return self.predict_mean(queries);
+        }
+        if self.params.insert_mode == InsertMode::ReplaceNearest {
+            let mut copy = self.clone();
+            copy.add_points(points.clone())?;
+            return copy.predict_mean(queries);
+        }
+        let mut all = self.added.clone();
+        all.inputs = vstack(&all.inputs, &points.inputs);
+        all.means = vstack(&all.means, &points.means);
+        all.covariances.extend(points.covariances.iter().cloned());
+        let (_, alpha) = self.extended(&all)?;
+        let inputs = vstack(&self.prior.inputs, &all.inputs);
+        Ok(kernel_times(
+            self.sigma_f2,
+            self.r,
+            queries,
+            &inputs,
+            &alpha,
+        ))
     }
 
     /// Removes every inserted point; the prior factor is reused as it is (append mode). In
@@ -538,10 +763,8 @@ impl Kmp {
         }
         self.added = RefPoints::empty(self.input_dim(), self.output_dim());
         self.mean_factor.ext = None;
-        if let Some(f) = &mut self.cov_factor {
-            f.ext = None;
-        }
-        self.update_alpha();
+        self.cov_factor = OnceLock::new();
+        self.alpha = self.prior_alpha.clone();
     }
 
     fn all_inputs(&self) -> DMatrix<f64> {
@@ -562,8 +785,13 @@ impl Kmp {
     /// Mean prediction (eq. 11) at `queries` (`[Q, b]`), `[Q, n]`.
     pub fn predict_mean(&self, queries: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         self.check_queries(queries)?;
-        let ks = kernel_matrix(self.sigma_f2, self.r, queries, &self.all_inputs());
-        Ok(ks * &self.alpha)
+        Ok(kernel_times(
+            self.sigma_f2,
+            self.r,
+            queries,
+            &self.all_inputs(),
+            &self.alpha,
+        ))
     }
 
     /// Mean and covariance at `queries`: `([Q, n], Q × n×n)`.
@@ -575,7 +803,7 @@ impl Kmp {
         let q = queries.nrows();
         let ks = kernel_matrix(self.sigma_f2, self.r, &inputs, queries);
         let mut y = cross_block(&ks, n);
-        let factor = self.cov_factor.as_ref().unwrap_or(&self.mean_factor);
+        let factor = self.covariance_factor()?;
         factor.forward(&mut y);
         let scale = total as f64 / self.params.lambda_c;
         let covs = (0..q)
@@ -696,6 +924,68 @@ mod tests {
             means: DMatrix::from_row_slice(1, 2, &y),
             covariances: vec![DMatrix::identity(2, 2) * 1e-6],
         }
+    }
+
+    #[test]
+    fn fast_exponential_is_within_two_ulp_of_libm() {
+        let mut worst: f64 = 0.0;
+        for i in 0..200_000 {
+            let x = -300.0 * (i as f64 / 200_000.0).powi(2);
+            let (a, b) = (exp_nonpositive(x), x.exp());
+            worst = worst.max(((a - b) / b).abs());
+        }
+        assert!(worst <= 2.0 * f64::EPSILON, "relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-300.5), 0.0);
+        assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn pure_adapted_prediction_equals_adapt_then_predict() {
+        let mut kmp = Kmp::fit(KmpParams::paper(20.0), reference(60)).unwrap();
+        let q = DMatrix::from_fn(97, 1, |i, _| i as f64 / 96.0);
+        let before = kmp.predict_mean(&q).unwrap();
+        let pure = kmp.predict_mean_with(&via(0.37, [2.0, -1.0]), &q).unwrap();
+        assert_eq!(kmp.predict_mean(&q).unwrap(), before, "the KMP was changed");
+        kmp.add_points(via(0.37, [2.0, -1.0])).unwrap();
+        let stateful = kmp.predict_mean(&q).unwrap();
+        assert!((pure - &stateful).amax() <= 1e-12 * stateful.amax());
+        kmp.clear_points();
+        assert_eq!(
+            kmp.predict_mean(&q).unwrap(),
+            before,
+            "clearing restores the prior α"
+        );
+    }
+
+    #[test]
+    fn covariance_factor_is_built_on_first_use_only() {
+        let params = KmpParams::paper(20.0).lambda_c(5.0);
+        let mut kmp = Kmp::fit(params, reference(40)).unwrap();
+        let q = DMatrix::from_fn(5, 1, |i, _| i as f64 / 4.0);
+        kmp.predict_mean(&q).unwrap();
+        assert!(
+            kmp.cov_factor.get().is_none(),
+            "a mean-only user paid for the λc factor"
+        );
+        let (_, c1) = kmp.predict(&q).unwrap();
+        assert!(kmp.cov_factor.get().is_some());
+        kmp.add_points(via(0.5, [0.0, 1.0])).unwrap();
+        assert!(
+            kmp.cov_factor.get().is_none(),
+            "inserting points invalidates it"
+        );
+        let (_, c2) = kmp.predict(&q).unwrap();
+        // Against a refit from scratch with the points as reference points.
+        let refit = refit_all(params, &kmp).unwrap();
+        let (_, c3) = refit.predict(&q).unwrap();
+        for (a, b) in c2.iter().zip(&c3) {
+            assert!((a - b).amax() < 1e-8, "{a} vs {b}");
+        }
+        assert!(
+            c1[2][(0, 0)] > c2[2][(0, 0)],
+            "a tight via-point lowers the variance there"
+        );
     }
 
     #[test]

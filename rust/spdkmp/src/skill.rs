@@ -244,6 +244,16 @@ impl TrajectorySkill {
         outputs: DMatrix<f64>,
         covariances: Vec<DMatrix<f64>>,
     ) -> Result<()> {
+        let points = self.centred_points(inputs, outputs, covariances)?;
+        self.kmp.add_points(points)
+    }
+
+    fn centred_points(
+        &self,
+        inputs: DMatrix<f64>,
+        outputs: DMatrix<f64>,
+        covariances: Vec<DMatrix<f64>>,
+    ) -> Result<RefPoints> {
         if outputs.ncols() != self.output_dim() {
             return Err(Error::shape(
                 "outputs",
@@ -260,11 +270,29 @@ impl TrajectorySkill {
                 spd::check_spd(c, i)?;
             }
         }
-        self.kmp.add_points(RefPoints {
+        Ok(RefPoints {
             inputs,
             means,
             covariances,
         })
+    }
+
+    /// Mean prediction `[Q, n]` at `queries` of the skill adapted to the given points, without
+    /// changing the skill (no adapt → predict → clear): the prior's factor is shared and only
+    /// the extension is computed.
+    pub fn predict_adapted(
+        &self,
+        inputs: DMatrix<f64>,
+        outputs: DMatrix<f64>,
+        covariances: Vec<DMatrix<f64>>,
+        queries: &DMatrix<f64>,
+    ) -> Result<DMatrix<f64>> {
+        let points = self.centred_points(inputs, outputs, covariances)?;
+        let mut m = self.kmp.predict_mean_with(&points, queries)?;
+        for mut row in m.row_iter_mut() {
+            row += self.offset.transpose();
+        }
+        Ok(m)
     }
 
     /// Drops every inserted point and returns to the prior (no refit).
@@ -399,7 +427,7 @@ impl TrajectorySkill {
 pub struct SpdSkill {
     mapping: SpdMapping,
     /// Karcher mean of the demonstrations (the base of the log map; Riemannian only).
-    base: Option<DMatrix<f64>>,
+    base: Option<spd::BasePoint>,
     m: usize,
     inner: TrajectorySkill,
 }
@@ -433,7 +461,9 @@ impl SpdSkill {
         }
         let base = match mapping {
             SpdMapping::Cholesky => None,
-            SpdMapping::Riemannian => Some(spd::karcher_mean(&flat, 1e-10, 200)?.mean),
+            SpdMapping::Riemannian => Some(spd::BasePoint::new(
+                &spd::karcher_mean(&flat, 1e-10, 200)?.mean,
+            )?),
         };
         let outputs = spd
             .iter()
@@ -456,7 +486,7 @@ impl SpdSkill {
     /// SPD matrix of one Euclidean vector under the skill's mapping.
     pub fn from_euclidean(&self, v: &DVector<f64>) -> Result<DMatrix<f64>> {
         match (&self.mapping, &self.base) {
-            (SpdMapping::Riemannian, Some(base)) => spd::exp_map(base, &spd::unmandel(v)?),
+            (SpdMapping::Riemannian, Some(base)) => base.exp(&spd::unmandel(v)?),
             _ => spd::chol_unvec(v),
         }
     }
@@ -486,18 +516,71 @@ impl SpdSkill {
     /// SPD predictions at `queries` (`[Q, b]`): `Q` matrices `m×m`.
     pub fn predict(&self, queries: &DMatrix<f64>) -> Result<Vec<DMatrix<f64>>> {
         let e = self.inner.predict(queries)?;
-        self.rows_to_spd(&e)
+        Ok(self.rows_to_spd(&e, None)?.0)
     }
 
-    fn rows_to_spd(&self, e: &DMatrix<f64>) -> Result<Vec<DMatrix<f64>>> {
-        (0..e.nrows())
+    /// SPD predictions at `queries` of the skill adapted to the SPD points `spd` at `inputs`,
+    /// without changing the skill (see [`TrajectorySkill::predict_adapted`]).
+    ///
+    /// With `eigenvalue_range = Some((low, high))` every prediction's eigenvalues are
+    /// saturated to that range instead of checked (the same one eigen-decomposition per
+    /// matrix), so the result is SPD by construction; the second value counts the saturated
+    /// matrices (0 without a range).
+    pub fn predict_adapted(
+        &self,
+        inputs: DMatrix<f64>,
+        spd: &[DMatrix<f64>],
+        covariances: Vec<DMatrix<f64>>,
+        queries: &DMatrix<f64>,
+        eigenvalue_range: Option<(f64, f64)>,
+    ) -> Result<(Vec<DMatrix<f64>>, usize)> {
+        if let Some((low, high)) = eigenvalue_range {
+            spd::check_eigenvalue_range(low, high)?;
+        }
+        if spd.len() != inputs.nrows() {
+            return Err(Error::shape(
+                "spd",
+                format!("({}, m, m), one per input", inputs.nrows()),
+                format!("{} matrices", spd.len()),
+            ));
+        }
+        let outputs = euclidean_rows(self.mapping, self.base.as_ref(), self.m, spd)?;
+        let e = self
+            .inner
+            .predict_adapted(inputs, outputs, covariances, queries)?;
+        self.rows_to_spd(&e, eigenvalue_range)
+    }
+
+    fn rows_to_spd(
+        &self,
+        e: &DMatrix<f64>,
+        eigenvalue_range: Option<(f64, f64)>,
+    ) -> Result<(Vec<DMatrix<f64>>, usize)> {
+        if self.mapping == SpdMapping::Cholesky && (self.m == 2 || self.m == 3) {
+            return match self.m {
+                2 => cholesky_rows_small::<2>(e, eigenvalue_range),
+                _ => cholesky_rows_small::<3>(e, eigenvalue_range),
+            };
+        }
+        let mut saturated = 0;
+        let out = (0..e.nrows())
             .map(|i| {
                 let x = self.from_euclidean(&e.row(i).transpose())?;
-                // A singular Cholesky prediction is reported, never returned.
-                spd::check_spd(&x, i)?;
-                Ok(x)
+                match eigenvalue_range {
+                    // A singular Cholesky prediction is reported, never returned.
+                    None => spd::check_spd(&x, i).map(|_| x),
+                    Some((low, high)) => match spd::saturate_eigenvalues(&x, low, high) {
+                        Ok(Some(y)) => {
+                            saturated += 1;
+                            Ok(y)
+                        }
+                        Ok(None) => Ok(x),
+                        Err(e) => Err(reindex(0, i)(e)),
+                    },
+                }
             })
-            .collect()
+            .collect::<Result<Vec<_>>>()?;
+        Ok((out, saturated))
     }
 
     /// Euclidean mean `[Q, n]` and covariance `Q × n×n` at `queries`.
@@ -512,7 +595,7 @@ impl SpdSkill {
         self.mapping
     }
     pub fn base(&self) -> Option<&DMatrix<f64>> {
-        self.base.as_ref()
+        self.base.as_ref().map(spd::BasePoint::point)
     }
     pub fn matrix_dim(&self) -> usize {
         self.m
@@ -527,7 +610,7 @@ impl SpdSkill {
         file.spd = Some(SpdFile {
             mapping: self.mapping,
             m: self.m,
-            base: self.base.as_ref().map(matrix_rows),
+            base: self.base.as_ref().map(|b| matrix_rows(b.point())),
         });
         serde_json::to_string(&file).expect("skill files serialise")
     }
@@ -548,8 +631,7 @@ impl SpdSkill {
         let base = match (spd_part.mapping, spd_part.base) {
             (SpdMapping::Riemannian, Some(rows)) => {
                 let b = rows_matrix(&rows, "spd.base")?;
-                spd::check_spd(&b, 0).map_err(|e| Error::Format(format!("spd.base: {e}")))?;
-                Some(b)
+                Some(spd::BasePoint::new(&b).map_err(|e| Error::Format(format!("spd.base: {e}")))?)
             }
             (SpdMapping::Riemannian, None) => {
                 return Err(Error::Format("a riemannian skill needs spd.base".into()))
@@ -565,9 +647,32 @@ impl SpdSkill {
     }
 }
 
+/// [`SpdSkill::rows_to_spd`] for Cholesky vectors of 2×2 and 3×3 matrices: fixed-size
+/// arithmetic and at most one eigen-decomposition per row.
+fn cholesky_rows_small<const M: usize>(
+    e: &DMatrix<f64>,
+    eigenvalue_range: Option<(f64, f64)>,
+) -> Result<(Vec<DMatrix<f64>>, usize)> {
+    check_finite("prediction", e.iter())?;
+    let mut saturated = 0;
+    let mut v = vec![0.0; e.ncols()];
+    let out = (0..e.nrows())
+        .map(|i| {
+            for (c, x) in v.iter_mut().enumerate() {
+                *x = e[(i, c)];
+            }
+            let x = spd::chol_unvec_small::<M>(&v);
+            let (y, sat) = spd::check_or_saturate_small(x, eigenvalue_range, i)?;
+            saturated += usize::from(sat);
+            Ok(DMatrix::from_fn(M, M, |r, c| y[r][c]))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((out, saturated))
+}
+
 fn to_euclidean(
     mapping: SpdMapping,
-    base: Option<&DMatrix<f64>>,
+    base: Option<&spd::BasePoint>,
     m: usize,
     x: &DMatrix<f64>,
 ) -> Result<DVector<f64>> {
@@ -579,16 +684,14 @@ fn to_euclidean(
         ));
     }
     match (mapping, base) {
-        (SpdMapping::Riemannian, Some(base)) => {
-            spd::mandel(&spd::log_map(base, x).map_err(reindex(1, 0))?)
-        }
+        (SpdMapping::Riemannian, Some(base)) => spd::mandel(&base.log(x).map_err(reindex(1, 0))?),
         _ => spd::chol_vec(x),
     }
 }
 
 fn euclidean_rows(
     mapping: SpdMapping,
-    base: Option<&DMatrix<f64>>,
+    base: Option<&spd::BasePoint>,
     m: usize,
     xs: &[DMatrix<f64>],
 ) -> Result<DMatrix<f64>> {

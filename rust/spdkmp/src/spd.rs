@@ -16,6 +16,9 @@ use crate::error::{Error, Result};
 
 /// Relative tolerance on `max|A - Aᵀ| / max|A|` below which a matrix counts as symmetric.
 pub const SYMMETRY_TOLERANCE: f64 = 1e-8;
+/// A symmetric matrix counts as SPD when its smallest eigenvalue exceeds this fraction of its
+/// largest absolute entry (eigenvalues at rounding level count as zero).
+pub const SPD_RELATIVE_FLOOR: f64 = 1e-14;
 
 /// Distances between SPD matrices.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -166,6 +169,85 @@ pub(crate) fn from_small<const M: usize>(a: &Small<M>) -> DMatrix<f64> {
     DMatrix::from_fn(M, M, |i, j| a[i][j])
 }
 
+/// $X = A^\top A$ from a Cholesky vector (eq. 1) of an `M×M` matrix, exactly symmetric.
+pub(crate) fn chol_unvec_small<const M: usize>(v: &[f64]) -> Small<M> {
+    let mut a = [[0.0; M]; M];
+    let mut k = 0;
+    for (i, row) in a.iter_mut().enumerate() {
+        for x in row.iter_mut().skip(i) {
+            *x = v[k];
+            k += 1;
+        }
+    }
+    let mut x = [[0.0; M]; M];
+    for i in 0..M {
+        for j in i..M {
+            let s: f64 = (0..=i.min(j)).map(|k| a[k][i] * a[k][j]).sum();
+            x[i][j] = s;
+            x[j][i] = s;
+        }
+    }
+    x
+}
+
+/// Gershgorin's bounds $[\min_i (a_{ii} - r_i), \max_i (a_{ii} + r_i)]$ on the eigenvalues
+/// of a symmetric matrix ($r_i$ the absolute off-diagonal row sum): a test that often makes
+/// an eigen-decomposition unnecessary.
+pub(crate) fn gershgorin_bounds<const M: usize>(a: &Small<M>) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for (i, row) in a.iter().enumerate() {
+        let r: f64 = row
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, v)| v.abs())
+            .sum();
+        lo = lo.min(row[i] - r);
+        hi = hi.max(row[i] + r);
+    }
+    (lo, hi)
+}
+
+/// Either checks that a symmetric `M×M` matrix is SPD (`range = None`, the rule of
+/// [`check_spd`]) or saturates its eigenvalues to `range` (as [`saturate_eigenvalues`]); at
+/// most one eigen-decomposition, none when Gershgorin's bounds already decide. Returns the
+/// matrix and whether it was saturated.
+pub(crate) fn check_or_saturate_small<const M: usize>(
+    x: Small<M>,
+    range: Option<(f64, f64)>,
+    index: usize,
+) -> Result<(Small<M>, bool)> {
+    let amax = x.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let (lo, hi) = gershgorin_bounds(&x);
+    match range {
+        None => {
+            if lo > SPD_RELATIVE_FLOOR * amax {
+                return Ok((x, false));
+            }
+            let (w, _) = jacobi_eig(x);
+            let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+            if min.is_nan() || min <= SPD_RELATIVE_FLOOR * amax {
+                return Err(Error::NotSpd {
+                    index,
+                    min_eigenvalue: min,
+                });
+            }
+            Ok((x, false))
+        }
+        Some((low, high)) => {
+            if lo >= low && hi <= high {
+                return Ok((x, false));
+            }
+            let (w, v) = jacobi_eig(x);
+            if w.iter().all(|&e| (low..=high).contains(&e)) {
+                return Ok((x, false));
+            }
+            Ok((small_from_eig(&w, &v, |e| e.clamp(low, high)), true))
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Dynamic-size helpers.
 
@@ -247,7 +329,7 @@ pub fn check_spd(a: &DMatrix<f64>, index: usize) -> Result<()> {
     let min = sym_eigenvalues(a)[0];
     // Relative threshold: eigenvalues at rounding level of the largest count as zero.
     let max = a.amax();
-    if min.is_nan() || min <= 1e-14 * max {
+    if min.is_nan() || min <= SPD_RELATIVE_FLOOR * max {
         return Err(Error::NotSpd {
             index,
             min_eigenvalue: min,
@@ -420,24 +502,132 @@ fn sqrt_and_inv_sqrt(p: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
     (build(&f64::sqrt), build(&|x: f64| 1.0 / x.sqrt()))
 }
 
+/// An SPD base point with $P^{1/2}$ and $P^{-1/2}$ factored once, for repeated log/exp maps
+/// at the same point (a Riemannian skill maps every sample at its Karcher mean).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BasePoint {
+    p: DMatrix<f64>,
+    sqrt: DMatrix<f64>,
+    inv_sqrt: DMatrix<f64>,
+}
+
+impl BasePoint {
+    /// Factors `p`; fails unless it is SPD.
+    pub fn new(p: &DMatrix<f64>) -> Result<Self> {
+        check_spd(p, 0)?;
+        let (sqrt, inv_sqrt) = sqrt_and_inv_sqrt(p);
+        Ok(Self {
+            p: p.clone(),
+            sqrt,
+            inv_sqrt,
+        })
+    }
+
+    /// The base point $P$.
+    pub fn point(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+
+    /// $\mathrm{Log}_P(Q)$ (eq. 3); `q` is checked as matrix 1.
+    pub fn log(&self, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        check_spd(q, 1)?;
+        same_dims(&self.p, q)?;
+        let inner = sym_apply(&congruence(&self.inv_sqrt, q), f64::ln);
+        Ok(congruence(&self.sqrt, &inner))
+    }
+
+    /// $\mathrm{Exp}_P(H)$ (eq. 2), SPD for any symmetric `h` (checked as matrix 1).
+    pub fn exp(&self, h: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        check_symmetric(h, 1)?;
+        same_dims(&self.p, h)?;
+        let inner = sym_apply(&congruence(&self.inv_sqrt, h), f64::exp);
+        Ok(congruence(&self.sqrt, &inner))
+    }
+}
+
 /// Logarithmic map (eq. 3), base point first: the tangent vector at `p` pointing to `q`.
 pub fn log_map(p: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
-    check_spd(p, 0)?;
-    check_spd(q, 1)?;
-    same_dims(p, q)?;
-    let (s, si) = sqrt_and_inv_sqrt(p);
-    let inner = sym_apply(&congruence(&si, q), f64::ln);
-    Ok(congruence(&s, &inner))
+    BasePoint::new(p)?.log(q)
 }
 
 /// Exponential map (eq. 2), base point first; the result is SPD for any symmetric `h`.
 pub fn exp_map(p: &DMatrix<f64>, h: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    BasePoint::new(p)?.exp(h)
+}
+
+/// A point given by bounded tangent coordinates at `p`:
+/// $K = P^{1/2}\exp(\mathrm{clip}(S))\,P^{1/2} = \mathrm{Exp}_P(P^{1/2} S P^{1/2})$ with
+/// $S = \mathrm{unmandel}(c\,v)$ and the eigenvalues of $S$ clipped to
+/// $\pm$`max_log_ratio`. SPD for every finite `v`, `p` itself at `v = 0`, and the eigenvalues
+/// of $K$ lie in $[\lambda_{min}(P)e^{-\rho}, \lambda_{max}(P)e^{\rho}]$ (ρ = `max_log_ratio`).
+pub fn bounded_exp_map(
+    p: &DMatrix<f64>,
+    v: &DVector<f64>,
+    scale: f64,
+    max_log_ratio: f64,
+) -> Result<DMatrix<f64>> {
+    for (name, x) in [("scale", scale), ("max_log_ratio", max_log_ratio)] {
+        if !(x > 0.0 && x.is_finite()) {
+            return Err(Error::param(
+                name,
+                format!("must be positive and finite, got {x}"),
+            ));
+        }
+    }
     check_spd(p, 0)?;
-    check_symmetric(h, 1)?;
-    same_dims(p, h)?;
-    let (s, si) = sqrt_and_inv_sqrt(p);
-    let inner = sym_apply(&congruence(&si, h), f64::exp);
-    Ok(congruence(&s, &inner))
+    crate::error::check_finite("tangent coordinates", v.iter())?;
+    let tangent = unmandel(&(v * scale))?;
+    same_dims(p, &tangent)?;
+    let (s, _) = sqrt_and_inv_sqrt(p);
+    let e = sym_apply(&tangent, |w| w.clamp(-max_log_ratio, max_log_ratio).exp());
+    let k = congruence(&s, &e);
+    crate::error::check_finite("bounded_exp_map result", k.iter())?;
+    Ok(k)
+}
+
+/// Checks an eigenvalue range `0 < low < high < ∞`.
+pub fn check_eigenvalue_range(low: f64, high: f64) -> Result<()> {
+    if !(low > 0.0 && low < high && high.is_finite()) {
+        return Err(Error::param(
+            "eigenvalue range",
+            format!("needs 0 < low < high < inf, got ({low}, {high})"),
+        ));
+    }
+    Ok(())
+}
+
+/// Saturates the eigenvalues of a symmetric matrix to `[low, high]`,
+/// $V\,\mathrm{clip}(\Lambda, low, high)\,V^\top$ (one eigen-decomposition). Returns `None`
+/// when every eigenvalue is inside already (the matrix is then used as it is). The result is
+/// SPD whatever the input's eigenvalues were: saturation makes a profile safe to execute.
+pub fn saturate_eigenvalues(a: &DMatrix<f64>, low: f64, high: f64) -> Result<Option<DMatrix<f64>>> {
+    check_eigenvalue_range(low, high)?;
+    check_symmetric(a, 0)?;
+    let inside = |w: f64| (low..=high).contains(&w);
+    match a.nrows() {
+        3 => {
+            let (w, v) = jacobi_eig::<3>(to_small::<3>(a));
+            if w.iter().all(|&x| inside(x)) {
+                return Ok(None);
+            }
+            Ok(Some(from_small(&small_from_eig(&w, &v, |x| {
+                x.clamp(low, high)
+            }))))
+        }
+        _ => {
+            let (w, v) = sym_eig(a);
+            if w.iter().all(|&x| inside(x)) {
+                return Ok(None);
+            }
+            let m = a.nrows();
+            let out = DMatrix::from_fn(m, m, |i, j| {
+                (0..m)
+                    .map(|k| v[(i, k)] * w[k].clamp(low, high) * v[(j, k)])
+                    .sum()
+            });
+            Ok(Some(symmetrize(&out)))
+        }
+    }
 }
 
 fn same_dims(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<()> {
@@ -622,6 +812,63 @@ pub fn distance(a: &DMatrix<f64>, b: &DMatrix<f64>, metric: Metric) -> Result<f6
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn saturation_clips_eigenvalues_and_leaves_inside_matrices_alone() {
+        let a =
+            DMatrix::from_row_slice(3, 3, &[200.0, 0.0, 50.0, 0.0, 200.0, 0.0, 50.0, 0.0, 200.0]);
+        assert_eq!(saturate_eigenvalues(&a, 10.0, 3000.0).unwrap(), None);
+        let b = DMatrix::from_diagonal(&DVector::from_vec(vec![-1.0, 5000.0, 100.0]));
+        let s = saturate_eigenvalues(&b, 10.0, 3000.0).unwrap().unwrap();
+        let w = sym_eigenvalues(&s);
+        assert!((w[0] - 10.0).abs() < 1e-9 && (w[2] - 3000.0).abs() < 1e-9);
+        assert!(check_spd(&s, 0).is_ok());
+        assert!(saturate_eigenvalues(&a, 0.0, 1.0).is_err());
+        assert!(saturate_eigenvalues(&a, 2.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn small_check_or_saturate_agrees_with_the_general_functions() {
+        let cases = [
+            [[200.0, 0.0, 50.0], [0.0, 200.0, 0.0], [50.0, 0.0, 200.0]],
+            [
+                [1.0, 0.999_999, 0.0],
+                [0.999_999, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
+            [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 4.0]],
+            [[4000.0, 10.0, 0.0], [10.0, 5.0, 0.0], [0.0, 0.0, 300.0]],
+        ];
+        for x in cases {
+            let d = from_small(&x);
+            let checked = check_or_saturate_small(x, None, 7);
+            assert_eq!(checked.is_ok(), check_spd(&d, 7).is_ok(), "{d}");
+            let (y, sat) = check_or_saturate_small(x, Some((10.0, 3000.0)), 0).unwrap();
+            match saturate_eigenvalues(&d, 10.0, 3000.0).unwrap() {
+                None => assert!(!sat && y == x),
+                Some(z) => assert!(sat && (from_small(&y) - z).amax() < 1e-9),
+            }
+        }
+    }
+
+    #[test]
+    fn bounded_exp_map_stays_within_its_eigenvalue_bounds() {
+        let p =
+            DMatrix::from_row_slice(3, 3, &[200.0, 0.0, 50.0, 0.0, 200.0, 0.0, 50.0, 0.0, 200.0]);
+        let zero = DVector::zeros(6);
+        assert!((bounded_exp_map(&p, &zero, 2.5, 2.0).unwrap() - &p).amax() < 1e-9);
+        let big = DVector::from_element(6, 1e6);
+        let k = bounded_exp_map(&p, &big, 2.5, 2.0).unwrap();
+        let w = sym_eigenvalues(&k);
+        assert!(w[0] >= 150.0 * (-2.0f64).exp() * (1.0 - 1e-9));
+        assert!(w[2] <= 250.0 * 2.0f64.exp() * (1.0 + 1e-9));
+        let nan = DVector::from_element(6, f64::NAN);
+        assert!(matches!(
+            bounded_exp_map(&p, &nan, 2.5, 2.0),
+            Err(Error::NonFinite { .. })
+        ));
+        assert!(bounded_exp_map(&p, &zero, 0.0, 2.0).is_err());
+    }
 
     fn rot2(theta: f64) -> DMatrix<f64> {
         DMatrix::from_row_slice(2, 2, &[theta.cos(), -theta.sin(), theta.sin(), theta.cos()])

@@ -1,0 +1,142 @@
+//! Opening the wheel's `libmujoco` and resolving the few functions the runner calls.
+
+use std::ffi::{c_char, c_int};
+use std::path::Path;
+use std::sync::Mutex;
+
+use crate::bindings::{mjData, mjModel, mjVERSION_HEADER};
+use crate::error::{Result, SimError};
+
+type StepFn = unsafe extern "C" fn(*const mjModel, *mut mjData);
+type JacSiteFn = unsafe extern "C" fn(*const mjModel, *const mjData, *mut f64, *mut f64, c_int);
+type SolveMFn = unsafe extern "C" fn(*const mjModel, *mut mjData, *mut f64, *const f64, c_int);
+type ContactForceFn = unsafe extern "C" fn(*const mjModel, *const mjData, c_int, *mut f64);
+type Name2IdFn = unsafe extern "C" fn(*const mjModel, c_int, *const c_char) -> c_int;
+type Mat2QuatFn = unsafe extern "C" fn(*mut f64, *const f64);
+type QuatUnaryFn = unsafe extern "C" fn(*mut f64, *const f64);
+type MulQuatFn = unsafe extern "C" fn(*mut f64, *const f64, *const f64);
+type Quat2VelFn = unsafe extern "C" fn(*mut f64, *const f64, f64);
+
+/// The MuJoCo C functions the runner uses, resolved once.
+pub struct Library {
+    // Kept open for as long as the function pointers below are used (the process).
+    _lib: libloading::Library,
+    pub(crate) step1: StepFn,
+    pub(crate) step2: StepFn,
+    pub(crate) jac_site: JacSiteFn,
+    pub(crate) solve_m: SolveMFn,
+    pub(crate) contact_force: ContactForceFn,
+    pub(crate) name2id: Name2IdFn,
+    pub(crate) mat2quat: Mat2QuatFn,
+    pub(crate) neg_quat: QuatUnaryFn,
+    pub(crate) mul_quat: MulQuatFn,
+    pub(crate) quat2vel: Quat2VelFn,
+    version: i32,
+}
+
+static LOADED: Mutex<Option<&'static Library>> = Mutex::new(None);
+
+/// `4000001` → `"4.0.1"` (MuJoCo encodes major·10⁶ + minor·10³ + patch).
+pub fn version_string(v: i64) -> String {
+    format!("{}.{}.{}", v / 1_000_000, (v / 1000) % 1000, v % 1000)
+}
+
+impl Library {
+    /// Opens `path` (the wheel's `libmujoco.so.<version>`) once per process and checks its
+    /// version against the headers of [`crate::bindings`]; later calls return the same
+    /// instance.
+    pub fn load(path: &Path) -> Result<&'static Library> {
+        let mut loaded = LOADED.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(lib) = *loaded {
+            return Ok(lib);
+        }
+        let lib: &'static Library = Box::leak(Box::new(Self::open(path)?));
+        *loaded = Some(lib);
+        Ok(lib)
+    }
+
+    fn open(path: &Path) -> Result<Library> {
+        let fail = |reason: String| SimError::Library {
+            path: path.display().to_string(),
+            reason,
+        };
+        // SAFETY: loading libmujoco runs no initialisers with preconditions; the Python
+        // package has normally loaded the same file already, and dlopen then returns it.
+        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| fail(e.to_string()))?;
+        macro_rules! sym {
+            ($name:literal) => {
+                // SAFETY: the type of each symbol is its declaration in the wheel's mujoco.h
+                // (the version is checked below before any of them is used).
+                *unsafe { lib.get(concat!($name, "\0").as_bytes()) }
+                    .map_err(|e| fail(format!("missing {}: {e}", $name)))?
+            };
+        }
+        let version_fn: unsafe extern "C" fn() -> c_int = sym!("mj_version");
+        // SAFETY: mj_version takes no arguments and only returns a constant.
+        let version = unsafe { version_fn() };
+        let expected = mjVERSION_HEADER as i64;
+        if i64::from(version) != expected {
+            return Err(SimError::Version {
+                expected: version_string(expected),
+                found: version_string(i64::from(version)),
+            });
+        }
+        Ok(Library {
+            step1: sym!("mj_step1"),
+            step2: sym!("mj_step2"),
+            jac_site: sym!("mj_jacSite"),
+            solve_m: sym!("mj_solveM"),
+            contact_force: sym!("mj_contactForce"),
+            name2id: sym!("mj_name2id"),
+            mat2quat: sym!("mju_mat2Quat"),
+            neg_quat: sym!("mju_negQuat"),
+            mul_quat: sym!("mju_mulQuat"),
+            quat2vel: sym!("mju_quat2Vel"),
+            version,
+            _lib: lib,
+        })
+    }
+
+    /// `mj_version()` of the loaded library.
+    pub fn version(&self) -> i32 {
+        self.version
+    }
+
+    /// `R → q` (`mju_mat2Quat`).
+    pub fn mat2quat(&self, mat: &[f64; 9]) -> [f64; 4] {
+        let mut q = [0.0; 4];
+        // SAFETY: both pointers address arrays of the sizes the C function reads/writes.
+        unsafe { (self.mat2quat)(q.as_mut_ptr(), mat.as_ptr()) };
+        q
+    }
+
+    /// The rotation vector of `target · q⁻¹` (`mju_mulQuat`, `mju_negQuat`, `mju_quat2Vel`
+    /// with dt = 1): the orientation error that the rotational stiffness acts on.
+    pub fn orientation_error(&self, target: &[f64; 4], q: &[f64; 4]) -> [f64; 3] {
+        let (mut neg, mut err, mut vel) = ([0.0; 4], [0.0; 4], [0.0; 3]);
+        // SAFETY: fixed-size arrays of the sizes declared in mujoco.h; no aliasing.
+        unsafe {
+            (self.neg_quat)(neg.as_mut_ptr(), q.as_ptr());
+            (self.mul_quat)(err.as_mut_ptr(), target.as_ptr(), neg.as_ptr());
+            (self.quat2vel)(vel.as_mut_ptr(), err.as_ptr(), 1.0);
+        }
+        vel
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn versions_read_like_mujoco_writes_them() {
+        assert_eq!(version_string(4_000_001), "4.0.1");
+        assert_eq!(version_string(3_002_007), "3.2.7");
+    }
+
+    #[test]
+    fn a_missing_library_is_a_typed_error() {
+        let err = Library::open(Path::new("/nonexistent/libmujoco.so.4.0.1")).err();
+        assert!(matches!(err, Some(SimError::Library { .. })), "{err:?}");
+    }
+}

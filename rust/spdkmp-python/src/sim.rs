@@ -1,0 +1,279 @@
+//! `kmpgym._spdkmp.NativeEpisode` and `run_native_batch`: the native push-button runner.
+
+use std::path::Path;
+
+use mjsim::batch::Segment;
+use mjsim::{ControllerParams, Episode, Library, PressRule, SimError, SimHandle};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{array, shape_err};
+use crate::errors::sim_to_py;
+
+/// Rows of `[S, N]` (or `[S, 3, 3]` flattened) as fixed-size arrays.
+fn rows<const N: usize>(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    shape: &[usize],
+) -> PyResult<Vec<[f64; N]>> {
+    let a = array(obj, what)?;
+    let s = a.shape();
+    if s.len() != shape.len() + 1 || s[1..] != *shape {
+        let exp = format!(
+            "(S, {})",
+            shape
+                .iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        return Err(shape_err(what, &exp, s));
+    }
+    let flat: Vec<f64> = a.data.iter().copied().collect(); // logical (C) order
+    Ok(flat
+        .chunks_exact(N)
+        .map(|c| {
+            let mut r = [0.0; N];
+            r.copy_from_slice(c);
+            r
+        })
+        .collect())
+}
+
+struct SegmentInput {
+    p_d: Vec<[f64; 3]>,
+    v_d: Vec<[f64; 3]>,
+    stiffness: Vec<[f64; 9]>,
+}
+
+impl SegmentInput {
+    fn read(
+        p_d: &Bound<'_, PyAny>,
+        v_d: &Bound<'_, PyAny>,
+        k: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        Ok(Self {
+            p_d: rows(p_d, "p_d", &[3])?,
+            v_d: rows(v_d, "v_d", &[3])?,
+            stiffness: rows(k, "stiffness", &[3, 3])?,
+        })
+    }
+    fn segment(&self) -> Segment<'_> {
+        Segment {
+            p_d: &self.p_d,
+            v_d: &self.v_d,
+            stiffness: &self.stiffness,
+        }
+    }
+}
+
+/// An execution on a `(MjModel, MjData)` pair of the `mujoco` package.
+#[pyclass(name = "NativeEpisode", module = "kmpgym._spdkmp")]
+pub struct PyNativeEpisode {
+    // Held so that the raw pointers inside `episode` stay valid.
+    _model: Py<PyAny>,
+    _data: Py<PyAny>,
+    lib: &'static Library,
+    episode: Option<Episode>,
+}
+
+fn address(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<usize> {
+    obj.getattr("_address")
+        .and_then(|a| a.extract::<usize>())
+        .map_err(|_| {
+            sim_to_py(SimError::Model(format!(
+                "{what} must be a mujoco.{} (it has no _address)",
+                if what == "model" { "MjModel" } else { "MjData" }
+            )))
+        })
+}
+
+impl PyNativeEpisode {
+    fn episode(&self) -> &Episode {
+        self.episode
+            .as_ref()
+            .expect("episode is only taken during a batch")
+    }
+}
+
+#[pymethods]
+impl PyNativeEpisode {
+    #[new]
+    #[pyo3(signature = (model, data, library, *, press_threshold, hold_time, travel_limit,
+        max_joint_speed, damping_ratio, rotational_stiffness, posture_stiffness, inertia_every,
+        posture, record = false))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &Bound<'_, PyAny>,
+        data: &Bound<'_, PyAny>,
+        library: &str,
+        press_threshold: f64,
+        hold_time: f64,
+        travel_limit: f64,
+        max_joint_speed: f64,
+        damping_ratio: f64,
+        rotational_stiffness: f64,
+        posture_stiffness: f64,
+        inertia_every: usize,
+        posture: [f64; 7],
+        record: bool,
+    ) -> PyResult<Self> {
+        let lib = Library::load(Path::new(library)).map_err(sim_to_py)?;
+        let (m, d) = (address(model, "model")?, address(data, "data")?);
+        // SAFETY: `m` and `d` are the addresses of a live MjModel and of an MjData made for it
+        // (the mujoco package's own objects, checked through `_address`); this object keeps
+        // both Python objects alive, and the package steps them only from Python, which the
+        // kmpgym runner never does while a native segment runs.
+        let sim = unsafe { SimHandle::from_raw(m, d) }.map_err(sim_to_py)?;
+        let params = ControllerParams {
+            damping_ratio,
+            rotational_stiffness,
+            posture_stiffness,
+            inertia_every,
+            posture,
+        };
+        let rule = PressRule {
+            threshold: press_threshold,
+            hold_time,
+            travel_limit,
+            max_joint_speed,
+        };
+        let episode = Episode::start(lib, sim, params, rule, record).map_err(sim_to_py)?;
+        Ok(Self {
+            _model: model.clone().unbind(),
+            _data: data.clone().unbind(),
+            lib,
+            episode: Some(episode),
+        })
+    }
+
+    /// Runs one segment (``p_d``, ``v_d`` [S, 3], ``stiffness`` [S, 3, 3]); returns the steps
+    /// executed (fewer than S when the simulation became unstable).
+    fn run(
+        &mut self,
+        py: Python<'_>,
+        p_d: &Bound<'_, PyAny>,
+        v_d: &Bound<'_, PyAny>,
+        stiffness: &Bound<'_, PyAny>,
+    ) -> PyResult<usize> {
+        let input = SegmentInput::read(p_d, v_d, stiffness)?;
+        let lib = self.lib;
+        let episode = self
+            .episode
+            .as_mut()
+            .expect("episode is only taken during a batch");
+        py.detach(|| {
+            let s = input.segment();
+            episode.run(lib, s.p_d, s.v_d, s.stiffness)
+        })
+        .map_err(sim_to_py)
+    }
+
+    /// ``(pressed, max_travel, hold_time, peak_force, failure, steps)`` so far.
+    fn outcome(&self) -> (bool, f64, f64, f64, Option<String>, usize) {
+        let o = self.episode().outcome();
+        (
+            o.pressed,
+            o.max_travel,
+            o.hold_time,
+            o.peak_force,
+            o.failure,
+            o.steps,
+        )
+    }
+
+    /// Recorded traces as a dict of arrays (``None`` unless ``record``).
+    fn traces<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let e = self.episode();
+        let Some(tr) = e.traces() else {
+            return Ok(None);
+        };
+        let n = tr.travel.len();
+        let three = |v: &Vec<[f64; 3]>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+            let flat: Vec<f64> = v.iter().flatten().copied().collect();
+            Ok(numpy::ndarray::Array2::from_shape_vec((v.len(), 3), flat)
+                .expect("rows of 3")
+                .into_pyarray(py))
+        };
+        let d = PyDict::new(py);
+        d.set_item("p", three(&tr.p)?)?;
+        d.set_item("force", three(&tr.force)?)?;
+        d.set_item("contact_force", three(&tr.contact_force)?)?;
+        d.set_item("travel", PyArray1::from_slice(py, &tr.travel))?;
+        let nq = e.sim().nq;
+        let q =
+            numpy::ndarray::Array2::from_shape_vec((n, nq), tr.qpos.clone()).expect("rows of nq");
+        d.set_item("qpos", q.into_pyarray(py))?;
+        Ok(Some(d))
+    }
+
+    /// Last commanded translational force F (N).
+    #[getter]
+    fn last_force(&self) -> [f64; 3] {
+        self.episode().last_force()
+    }
+
+    /// ``mj_version()`` of the library the runner uses.
+    #[getter]
+    fn mujoco_version(&self) -> i32 {
+        self.lib.version()
+    }
+}
+
+/// Runs one segment on each episode, in parallel native threads with the GIL released.
+#[pyfunction]
+#[pyo3(signature = (episodes, p_d, v_d, stiffness, threads = None))]
+pub fn run_native_batch(
+    py: Python<'_>,
+    episodes: Vec<Bound<'_, PyNativeEpisode>>,
+    p_d: Vec<Bound<'_, PyAny>>,
+    v_d: Vec<Bound<'_, PyAny>>,
+    stiffness: Vec<Bound<'_, PyAny>>,
+    threads: Option<usize>,
+) -> PyResult<Vec<usize>> {
+    let n = episodes.len();
+    if p_d.len() != n || v_d.len() != n || stiffness.len() != n {
+        return Err(sim_to_py(SimError::Shape {
+            what: "run_native_batch".into(),
+            expected: format!("one p_d, v_d and stiffness per episode ({n})"),
+            got: format!("{}, {} and {}", p_d.len(), v_d.len(), stiffness.len()),
+        }));
+    }
+    let inputs = p_d
+        .iter()
+        .zip(&v_d)
+        .zip(&stiffness)
+        .map(|((p, v), k)| SegmentInput::read(p, v, k))
+        .collect::<PyResult<Vec<_>>>()?;
+    let threads = threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |v| v.get()))
+        .max(1);
+    // Move the episodes out of their Python objects for the duration of the call.
+    let mut refs = episodes
+        .iter()
+        .map(|e| e.try_borrow_mut())
+        .collect::<Result<Vec<_>, _>>()?;
+    let Some(lib) = refs.first().map(|r| r.lib) else {
+        return Ok(Vec::new());
+    };
+    let mut eps: Vec<Episode> = refs
+        .iter_mut()
+        .map(|r| r.episode.take().expect("episode present"))
+        .collect();
+    let result = py.detach(|| {
+        let segs: Vec<Segment<'_>> = inputs.iter().map(SegmentInput::segment).collect();
+        mjsim::run_parallel(lib, &mut eps, &segs, threads)
+    });
+    for (r, e) in refs.iter_mut().zip(eps) {
+        r.episode = Some(e);
+    }
+    result.map_err(sim_to_py)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyNativeEpisode>()?;
+    m.add_function(wrap_pyfunction!(run_native_batch, m)?)?;
+    m.add("MUJOCO_HEADER_VERSION", mjsim::bindings::mjVERSION_HEADER)?;
+    Ok(())
+}

@@ -1,0 +1,215 @@
+"""The native (Rust) episode runner against the NumPy reference, and its edges."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import mujoco
+import numpy as np
+import pytest
+
+from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, NativeEpisode
+from kmpgym.envs.push_button import PushButtonViaSPDEnv
+from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
+from kmpgym.pushbutton import BASELINE_VIA_POINTS
+from kmpgym.sim.episode import (
+    MAX_JOINT_SPEED,
+    TRAVEL_LIMIT,
+    PushButtonSim,
+    desired_velocity,
+    mujoco_library,
+    run_batch,
+)
+from kmpgym.sim.scene import TaskContext
+
+RELATIVE = 1e-9
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= RELATIVE * max(abs(a), abs(b), 1e-12)
+
+
+def test_native_and_python_runners_agree_on_20_contexts() -> None:
+    """20 contexts × {reproduction, baseline, 3 random actions}: the same outcome."""
+    native = PushButtonViaSPDEnv(runner="native")
+    python = PushButtonViaSPDEnv(runner="python")
+    rng = np.random.default_rng(0)
+    compared = 0
+    for seed in range(20):
+        native.reset(seed=seed)
+        python.reset(seed=seed)
+        actions = [rng.uniform(-1, 1, native.action_space.shape) for _ in range(3)]
+        for points in [[], list(BASELINE_VIA_POINTS)] + [native.via_points(a) for a in actions]:
+            on = native.task.execute(points)
+            op = python.task.execute(points)
+            assert on.pressed == op.pressed, (seed, on, op)
+            assert on.failure == op.failure
+            for field in ("max_travel", "peak_force", "hold_time"):
+                assert _close(getattr(on, field), getattr(op, field)), (seed, field, on, op)
+            compared += 1
+    assert compared == 100
+
+
+def test_segments_equal_one_run_and_traces_match() -> None:
+    sim_a = PushButtonSim(TaskContext(), runner="native")
+    sim_b = PushButtonSim(TaskContext(), runner="python")
+    env = PushButtonViaSPDEnv()
+    p_d = env.task.desired_path
+    k = env.task.stiffness_profile(BASELINE_VIA_POINTS)
+    v_d = desired_velocity(p_d, sim_a.dt)
+    whole = sim_b.run(p_d, k, record=True)
+    execution = sim_a.begin(p_d[0], record=True)
+    for lo in range(0, len(p_d), 125):  # 16 segments of 0.25 s
+        execution.run(p_d[lo : lo + 125], v_d[lo : lo + 125], k[lo : lo + 125])
+    seg = execution.outcome()
+    assert execution.steps_done == len(p_d)
+    assert seg.pressed == whole.pressed
+    assert _close(seg.peak_force, whole.peak_force)
+    assert seg.traces is not None and whole.traces is not None
+    np.testing.assert_allclose(seg.traces.qpos, whole.traces.qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(seg.traces.travel, whole.traces.travel, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(seg.traces.force, whole.traces.force, rtol=1e-7, atol=1e-7)
+
+
+def test_batch_equals_serial_runs() -> None:
+    contexts = [TaskContext(button_pos=(0.5 + 0.01 * i, 0.0, 0.2)) for i in range(3)]
+    env = PushButtonViaSPDEnv()
+    sims, paths, profiles = [], [], []
+    for c in contexts:
+        env.task.set_context(c)
+        sims.append(PushButtonSim(c))
+        paths.append(env.task.desired_path)
+        profiles.append(env.task.stiffness_profile(BASELINE_VIA_POINTS))
+    batch = run_batch(sims, paths, profiles, threads=2)
+    serial = [s.run(p, k) for s, p, k in zip(sims, paths, profiles, strict=True)]
+    for a, b in zip(batch, serial, strict=True):
+        assert a.as_dict() == b.as_dict()  # same machine, same code path: identical
+
+
+def _native(sim: PushButtonSim, **kw: object) -> NativeEpisode:
+    args: dict[str, object] = dict(
+        press_threshold=0.008,
+        hold_time=0.2,
+        travel_limit=TRAVEL_LIMIT,
+        max_joint_speed=MAX_JOINT_SPEED,
+        damping_ratio=1.0,
+        rotational_stiffness=40.0,
+        posture_stiffness=5.0,
+        inertia_every=10,
+        posture=(0.0,) * 7,
+    )
+    args.update(kw)
+    return NativeEpisode(sim.model, sim.data, mujoco_library(), **args)  # type: ignore[arg-type]
+
+
+def test_struct_layout_matches_the_python_binding() -> None:
+    """Fields read through the generated bindings equal those of the mujoco package."""
+    assert mujoco.mj_version() == MUJOCO_HEADER_VERSION
+    sim = PushButtonSim(TaskContext())
+    ep = _native(sim)
+    assert ep.mujoco_version == mujoco.mj_version()
+    env = PushButtonViaSPDEnv()
+    p_d = env.task.desired_path[:1500]
+    k = env.task.stiffness_profile(BASELINE_VIA_POINTS)[:1500]
+    sim.reset(p_d[0])
+    ep = _native(sim, record=True)
+    ep.run(p_d, desired_velocity(p_d, sim.dt), k)
+    tr = ep.traces()
+    assert tr is not None
+    # qpos (nq), the tcp site position (site_xpos), the contact (ncon, geom ids, frame):
+    np.testing.assert_array_equal(tr["qpos"][-1], sim.data.qpos)  # same memory, bitwise
+    np.testing.assert_array_equal(tr["p"][-1], sim.data.site_xpos[sim.model.site("tcp").id])
+    assert sim.data.ncon > 0  # pressing: the contact force is read through mjContact
+    from kmpgym.sim.episode import contact_force_on
+
+    fc = contact_force_on(sim.model, sim.data, sim.peg, sim.cap)
+    np.testing.assert_allclose(tr["contact_force"][-1], fc, rtol=1e-12, atol=1e-12)
+
+
+def test_bad_models_and_inputs_are_typed_errors() -> None:
+    bare = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+    with pytest.raises(InvalidModelError, match="joint1"):
+        NativeEpisode(
+            bare,
+            mujoco.MjData(bare),
+            mujoco_library(),
+            press_threshold=0.008,
+            hold_time=0.2,
+            travel_limit=0.024,
+            max_joint_speed=20.0,
+            damping_ratio=1.0,
+            rotational_stiffness=40.0,
+            posture_stiffness=5.0,
+            inertia_every=10,
+            posture=(0.0,) * 7,
+        )
+    with pytest.raises(InvalidModelError, match="MjModel"):
+        NativeEpisode(
+            object(),
+            object(),
+            mujoco_library(),
+            press_threshold=0.008,
+            hold_time=0.2,
+            travel_limit=0.024,
+            max_joint_speed=20.0,
+            damping_ratio=1.0,
+            rotational_stiffness=40.0,
+            posture_stiffness=5.0,
+            inertia_every=10,
+            posture=(0.0,) * 7,
+        )
+    sim = PushButtonSim(TaskContext())
+    sim.reset(np.array([0.4, 0.0, 0.4]))
+    ep = _native(sim)
+    with pytest.raises(ShapeError):
+        ep.run(np.zeros((5, 3)), np.zeros((4, 3)), np.zeros((5, 3, 3)))
+    k = np.tile(np.eye(3) * 200, (5, 1, 1))
+    k[2, 0, 0] = np.nan
+    with pytest.raises(NonFiniteError):
+        ep.run(np.zeros((5, 3)), np.zeros((5, 3)), k)
+
+
+def test_exploding_simulation_is_a_failed_outcome() -> None:
+    """An absurd stiffness blows the simulation up: a failure with a reason, both runners."""
+    for runner in ("native", "python"):
+        sim = PushButtonSim(TaskContext(), runner=runner)
+        env = PushButtonViaSPDEnv()
+        p_d = env.task.desired_path
+        k = np.tile(np.eye(3) * 1e9, (len(p_d), 1, 1))
+        out = sim.run(p_d, k)
+        assert not out.pressed and out.failure is not None and "unstable" in out.failure
+
+
+def test_random_and_extreme_actions_never_crash_the_process() -> None:
+    """500 random and extreme actions (±1 corners, NaN) in a subprocess: no crash, finite
+    rewards."""
+    code = textwrap.dedent(
+        """
+        import numpy as np
+        from kmpgym.envs.push_button import PushButtonViaSPDEnv
+        env = PushButtonViaSPDEnv()
+        rng = np.random.default_rng(1)
+        n = env.action_space.shape[0]
+        rewards = []
+        for i in range(500):
+            env.reset(seed=i)
+            kind = i % 4
+            if kind == 0:
+                a = rng.uniform(-1, 1, n)
+            elif kind == 1:
+                a = rng.choice([-1.0, 1.0], n)
+            elif kind == 2:
+                a = np.full(n, np.nan)
+            else:
+                a = rng.uniform(-1e6, 1e6, n)
+            _, r, *_ = env.step(a.astype(np.float32))
+            rewards.append(r)
+        assert np.all(np.isfinite(rewards)), rewards
+        print("ok", len(rewards))
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "ok 500" in out.stdout
