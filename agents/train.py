@@ -1,10 +1,13 @@
 """Train an SB3 agent on ``kmpgym/PushButtonViaSPD-v0``.
 
-    python -m agents.train [--algo ppo|sac] [--n-timesteps N] [--seed S]
+    python -m agents.train [--algo sac|ppo] [--vec-env native|subproc|dummy]
+                           [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
-envs are wrapped in ``Monitor(info_keywords=("is_success",))`` and run in subprocesses; an
+envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel native
+threads; ``subproc`` and ``dummy`` select SB3's ``SubprocVecEnv``/``DummyVecEnv``) and are
+monitored with ``info_keywords=("is_success",)``; an
 ``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
 TensorBoard logs go to ``DIR/tb``; checkpoints (with the replay buffer for SAC) go to
 ``DIR/checkpoints`` and ``--resume`` continues from the newest one without losing steps.
@@ -20,9 +23,10 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from agents.common import MAKE_ID, FixedContexts, evaluation_contexts, load_hyperparams
+from agents.common import ENV_ID, MAKE_ID, FixedContexts, evaluation_contexts, load_hyperparams
 
 ALGOS = ("ppo", "sac")
+VEC_ENVS = ("native", "subproc", "dummy")
 
 
 def algo_class(name: str) -> Any:
@@ -56,8 +60,32 @@ def make_eval_env(n_episodes: int, seed: int) -> Any:
     return env
 
 
+def make_train_env(vec_env: str, n_envs: int, seed: int, monitor_dir: Path) -> Any:
+    """The training ``VecEnv``: native (default), subprocess or in-process, monitored."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
+    monitor_dir.mkdir(parents=True, exist_ok=True)
+    if vec_env == "native":
+        from agents.vec_env import NativeVecEnv
+
+        env = NativeVecEnv(ENV_ID, n_envs)
+        env.seed(seed)
+        return VecMonitor(env, str(monitor_dir / "monitor"), info_keywords=("is_success",))
+    return make_vec_env(
+        MAKE_ID,
+        n_envs=n_envs,
+        seed=seed,
+        vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
+        monitor_dir=str(monitor_dir),
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
+
+
 def train(
-    algo: str = "ppo",
+    algo: str = "sac",
     n_timesteps: int | None = None,
     seed: int = 0,
     log_folder: Path = Path("runs/train"),
@@ -67,12 +95,11 @@ def train(
     n_envs: int | None = None,
     progress_bar: bool = True,
     verbose: int = 1,
+    vec_env: str = "native",
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
@@ -86,15 +113,7 @@ def train(
     log_folder.mkdir(parents=True, exist_ok=True)
     ckpt_dir = log_folder / "checkpoints"
 
-    vec_cls = SubprocVecEnv if envs > 1 else DummyVecEnv
-    env = make_vec_env(
-        MAKE_ID,
-        n_envs=envs,
-        seed=seed,
-        vec_env_cls=vec_cls,
-        monitor_dir=str(log_folder / "monitor"),
-        monitor_kwargs={"info_keywords": ("is_success",)},
-    )
+    env = make_train_env(vec_env, envs, seed, log_folder / "monitor")
     eval_env = make_eval_env(eval_episodes, seed)
     cls = algo_class(algo)
     done = 0
@@ -145,6 +164,7 @@ def train(
     eval_env.close()
     summary = {
         "algo": algo,
+        "vec_env": vec_env,
         "seed": seed,
         "n_timesteps": total,
         "resumed_from": done,
@@ -159,7 +179,8 @@ def train(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algo", choices=ALGOS, default="ppo")
+    parser.add_argument("--algo", choices=ALGOS, default="sac")
+    parser.add_argument("--vec-env", choices=VEC_ENVS, default="native")
     parser.add_argument("--n-timesteps", type=int, default=None, help="default: from the YAML")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--log-folder", type=Path, default=Path("runs/train"))
@@ -179,6 +200,7 @@ def main(argv: list[str] | None = None) -> None:
         args.eval_freq,
         args.n_envs,
         progress_bar=not args.no_progress,
+        vec_env=args.vec_env,
     )
     print(json.dumps(summary, indent=2))
 

@@ -1,15 +1,21 @@
-"""Environment and training throughput for ``kmpgym/PushButtonViaSPD-v0``.
+"""Environment and training throughput for ``kmpgym/PushButtonViaSPD-v0`` (issue targets).
 
-    python benchmarks/bench_env.py [--episodes 16] [--train-steps 256]
+    python benchmarks/bench_env.py [--episodes 40] [--train-steps 256] [--no-train]
 
-Rows: one env in this process; two SubprocVecEnv workers; the physics-only limit (mj_step
-for an episode's 2000 steps, one core); SB3 SAC and PPO training (timesteps/s, 2 workers,
-default hyperparameters, including their gradient updates).
+Rows (one thread per process unless stated; medians of repeated runs):
+
+* full episode: ``env.step`` (via-point decode + KMP adaptation and prediction of the
+  2000-step stiffness profile + native execution + reward), against a physics-only replay of
+  the same episode's recorded torques through MuJoCo's native open-loop ``rollout``;
+* the stiffness profile alone (2 via-points, 2000 queries);
+* the native vector env with 2 threads against one env, and SB3's ``SubprocVecEnv``;
+* SB3 SAC and PPO training with the default vector env (timesteps/s incl. gradient updates).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 import time
@@ -17,74 +23,137 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # First: agents.common pins one thread per process before numpy loads.
-from agents.common import MAKE_ID  # noqa: I001
+from agents.common import ENV_ID, MAKE_ID  # noqa: I001
 
 import gymnasium as gym
 import mujoco
+import mujoco.rollout
 import numpy as np
+
+BEFORE = {
+    "episode": "7.5×",
+    "profile": "8 ms",
+    "vector": "subprocesses 1.9×",
+}
+
+
+def median_time(fn, repeats: int = 7, number: int = 1) -> float:
+    fn()
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        runs.append((time.perf_counter() - t0) / number)
+    return statistics.median(runs)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--train-steps", type=int, default=256)
+    parser.add_argument("--no-train", action="store_true")
     args = parser.parse_args()
-    rows = []
-
-    env = gym.make(MAKE_ID)
-    env.reset(seed=0)
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
-    for _ in range(args.episodes):
-        env.reset()
-        env.step(rng.uniform(-1, 1, 14).astype(np.float32))
-    rows.append(("1 env, this process", args.episodes / (time.perf_counter() - t0)))
+    rows: list[tuple[str, str, str, str]] = []
 
-    sim = env.unwrapped.task.sim
-    m, d = sim.model, sim.data
-    t0 = time.perf_counter()
-    for _ in range(4):
-        mujoco.mj_resetData(m, d)
-        for _ in range(2000):
-            mujoco.mj_step(m, d)
-    physics = 4 / (time.perf_counter() - t0)
-    env.close()
+    env = gym.make(MAKE_ID).unwrapped
+    env.reset(seed=0)
+    action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+    t_step = median_time(lambda: env.step(action), number=5)
+    # The same episode recorded, then its torques replayed open loop by native MuJoCo.
+    points = env.via_points(action)
+    task = env.task
+    profile, _ = task.executed_profile(points)
+    out = task.sim.run(task.desired_path, profile, record=True, spd_checked=True)
+    assert out.traces is not None
+    sim = task.sim
+    sim.reset(task.desired_path[0])
+    state = np.zeros(mujoco.mj_stateSize(sim.model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(sim.model, sim.data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    control = np.zeros((1, len(out.traces.torque), sim.model.nu))
+    control[0, :, :7] = out.traces.torque
+    data = mujoco.MjData(sim.model)
+    t_physics = median_time(
+        lambda: mujoco.rollout.rollout(sim.model, data, state[None], control), number=5
+    )
+    rows.append(
+        (
+            "full episode / physics-only replay of its torques",
+            BEFORE["episode"],
+            f"{t_step / t_physics:.2f}× ({1e3 * t_step:.1f} ms / {1e3 * t_physics:.1f} ms)",
+            "≤ 1.5×",
+        )
+    )
+    t_profile = median_time(lambda: task.executed_profile(points), number=20)
+    rows.append(
+        (
+            "stiffness profile, 2 via + 2000 queries",
+            BEFORE["profile"],
+            f"{1e3 * t_profile:.2f} ms",
+            "≤ 1.5 ms",
+        )
+    )
 
+    def rate(venv, n_envs: int) -> float:
+        venv.reset()
+        acts = [rng.uniform(-1, 1, (n_envs, 14)).astype(np.float32) for _ in range(args.episodes)]
+        venv.step(acts[0])
+        t0 = time.perf_counter()
+        for a in acts:
+            venv.step(a)
+        return n_envs * len(acts) / (time.perf_counter() - t0)
+
+    single = gym.make_vec(ENV_ID, num_envs=1, vectorization_mode="vector_entry_point")
+    r1 = rate(single, 1)
+    single.close()
+    native = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    r2 = rate(native, 2)
+    native.close()
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    venv = make_vec_env(MAKE_ID, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
-    venv.reset()
-    venv.step(np.zeros((2, 14), np.float32))
-    n = max(2, args.episodes // 2)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        venv.step(rng.uniform(-1, 1, (2, 14)).astype(np.float32))
-    rows.append(("2 envs, SubprocVecEnv", 2 * n / (time.perf_counter() - t0)))
-    venv.close()
-    rows.append(("physics only (mj_step, 1 core)", physics))
+    sub = make_vec_env(MAKE_ID, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    rs = rate(sub, 2)
+    sub.close()
+    rows.append(
+        (
+            "vector env, 2 threads, episodes/s vs one env",
+            BEFORE["vector"],
+            f"{r2 / r1:.2f}× ({r2:.0f}/s vs {r1:.0f}/s; SubprocVecEnv {rs:.0f}/s = {rs / r1:.2f}×)",
+            "≥ 1.8× without subprocesses",
+        )
+    )
 
-    from agents.train import train
+    if not args.no_train:
+        from agents.train import train
 
-    for algo in ("sac", "ppo"):
-        with tempfile.TemporaryDirectory() as tmp:
-            s = train(
-                algo,
-                args.train_steps,
-                0,
-                Path(tmp),
-                eval_episodes=2,
-                eval_freq=10 * args.train_steps,
-                progress_bar=False,
-                verbose=0,
+        for algo in ("sac", "ppo"):
+            with tempfile.TemporaryDirectory() as tmp:
+                s = train(
+                    algo,
+                    args.train_steps,
+                    0,
+                    Path(tmp),
+                    eval_episodes=2,
+                    eval_freq=10 * args.train_steps,
+                    progress_bar=False,
+                    verbose=0,
+                )
+            rows.append(
+                (
+                    f"SB3 {algo.upper()} training, native vector env (2 envs)",
+                    "SAC 6.7, PPO 7.0 timesteps/s",
+                    f"{s['timesteps_per_second']:.1f} timesteps/s",
+                    "-",
+                )
             )
-        rows.append((f"SB3 {algo.upper()} training, 2 workers", s["timesteps_per_second"]))
 
-    print("one step = one 4 s episode (2000 control steps of 2 ms)")
-    print("| setting | episodes (env steps) per second |")
-    print("|---|---|")
-    for name, rate in rows:
-        print(f"| {name} | {rate:.2f} |")
+    print(f"one step = one 4 s episode (2000 control steps of 2 ms); mujoco {mujoco.__version__}")
+    print("| workload | before | now | target |")
+    print("|---|---|---|---|")
+    for name, before, now, target in rows:
+        print(f"| {name} | {before} | {now} | {target} |")
 
 
 if __name__ == "__main__":

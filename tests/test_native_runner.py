@@ -213,3 +213,14 @@ def test_random_and_extreme_actions_never_crash_the_process() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "ok 500" in out.stdout
+
+
+def test_native_ik_equals_the_numpy_reference() -> None:
+    from kmpgym._spdkmp import solve_ik_native
+    from kmpgym.sim.episode import HOME_TUPLE, solve_ik
+
+    sim = PushButtonSim(TaskContext())
+    for target in ([0.4, 0.0, 0.4], [0.45, 0.05, 0.3], [0.55, -0.08, 0.25]):
+        q_ref = solve_ik(sim.model, np.array(target))
+        q = solve_ik_native(sim.model, sim.data, mujoco_library(), target, HOME_TUPLE)
+        np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-9)

@@ -31,6 +31,7 @@ __all__ = [
     "nearest_spd",
     "run_native_batch",
     "saturate_eigenvalues",
+    "solve_ik_native",
     "sqrtm",
     "unmandel",
 ]
@@ -307,6 +308,18 @@ class NativeEpisode:
     def last_force(self) -> tuple[float, float, float]: ...
     @property
     def mujoco_version(self) -> int: ...
+
+def solve_ik_native(
+    model: Any,
+    data: Any,
+    library: str,
+    target: Sequence[float],
+    home: Sequence[float],
+    quat: Sequence[float] | None = None,
+    iterations: int = 200,
+) -> tuple[float, float, float, float, float, float, float]:
+    """Joint angles putting the tcp at ``target`` (damped least squares from ``home``, as
+    ``kmpgym.sim.episode.solve_ik``); ``data`` is overwritten as scratch."""
 
 def run_native_batch(
     episodes: list[NativeEpisode],

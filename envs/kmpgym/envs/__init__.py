@@ -12,4 +12,5 @@ def register_envs() -> None:
         register(
             id="kmpgym/PushButtonViaSPD-v0",
             entry_point="kmpgym.envs.push_button:PushButtonViaSPDEnv",
+            vector_entry_point="kmpgym.envs.push_button_vector:make_vector_env",
         )

@@ -135,7 +135,8 @@ class PushButtonTask:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)
         return Attempt(outcome, self.is_success(outcome), saturated, mean)
 
-    def _profile_or_failure(self, via_points: Sequence[ViaPoint]) -> tuple[F64, float] | Attempt:
+    def profile_or_failure(self, via_points: Sequence[ViaPoint]) -> tuple[F64, float] | Attempt:
+        """:meth:`executed_profile`, or the failed :class:`Attempt` when none can be built."""
         try:
             return self.executed_profile(via_points)
         except ValueError as e:  # kmpgym errors are ValueErrors: report, don't crash
@@ -146,11 +147,12 @@ class PushButtonTask:
     def attempt(self, via_points: Sequence[ViaPoint] = (), record: bool = False) -> Attempt:
         """The whole execution: profile, saturation, run, success rule. Never raises on a bad
         profile: that is a failed :class:`Attempt` with the reason in ``outcome.failure``."""
-        got = self._profile_or_failure(via_points)
+        got = self.profile_or_failure(via_points)
         if isinstance(got, Attempt):
             return got
         profile, saturated = got
-        return self._score(self.sim.run(self._path, profile, record=record), profile, saturated)
+        outcome = self.sim.run(self._path, profile, record=record, spd_checked=True)
+        return self._score(outcome, profile, saturated)
 
     def execute(self, via_points: Sequence[ViaPoint] = (), record: bool = False) -> Outcome:
         """The :class:`Outcome` of :meth:`attempt`."""
@@ -166,20 +168,38 @@ class PushButtonTask:
         """:meth:`attempt` for each task (each with its own simulation); the native
         executions run in parallel threads with the GIL released."""
         results: list[Attempt | None] = [None] * len(tasks)
-        pending: list[tuple[int, F64, float]] = []
+        pending: list[tuple[int, tuple[F64, float]]] = []
         for i, (task, points) in enumerate(zip(tasks, via_points, strict=True)):
-            got = task._profile_or_failure(points)
+            got = task.profile_or_failure(points)
             if isinstance(got, Attempt):
                 results[i] = got
             else:
-                pending.append((i, *got))
+                pending.append((i, got))
+        done = PushButtonTask.execute_profiles(
+            [tasks[i] for i, _ in pending], [p for _, p in pending], record, threads
+        )
+        for (i, _), attempt in zip(pending, done, strict=True):
+            results[i] = attempt
+        return [r for r in results if r is not None]
+
+    @staticmethod
+    def execute_profiles(
+        tasks: Sequence[PushButtonTask],
+        profiles: Sequence[tuple[F64, float]],
+        record: bool = False,
+        threads: int | None = None,
+    ) -> list[Attempt]:
+        """Executes and scores an executed profile (from :meth:`executed_profile`) per task,
+        all at once: native executions on parallel threads with the GIL released."""
         outcomes = run_batch(
-            [tasks[i].sim for i, _, _ in pending],
-            [tasks[i].desired_path for i, _, _ in pending],
-            [k for _, k, _ in pending],
+            [t.sim for t in tasks],
+            [t.desired_path for t in tasks],
+            [k for k, _ in profiles],
             record=record,
             threads=threads,
+            spd_checked=True,
         )
-        for (i, k, saturated), outcome in zip(pending, outcomes, strict=True):
-            results[i] = tasks[i]._score(outcome, k, saturated)
-        return [r for r in results if r is not None]
+        return [
+            t._score(o, k, saturated)
+            for t, o, (k, saturated) in zip(tasks, outcomes, profiles, strict=True)
+        ]

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym._spdkmp import NativeEpisode, run_native_batch
+from kmpgym._spdkmp import NativeEpisode, run_native_batch, solve_ik_native
 from kmpgym.errors import InvalidParameterError, NotSpdError, NotSymmetricError
 from kmpgym.sim.controller import CartesianImpedanceController
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
@@ -32,6 +32,7 @@ TRAVEL_LIMIT = 2 * BUTTON_TRAVEL
 CHECK_EVERY = 10
 """Steps between the joint-speed / bad-acceleration checks."""
 RUNNERS = ("native", "python")
+HOME_TUPLE = tuple(float(v) for v in HOME_QPOS)
 """``"native"``: the Rust step loop (default); ``"python"``: the NumPy reference."""
 
 
@@ -66,6 +67,8 @@ class Traces:
     travel: F64
     qpos: F64
     """Full ``qpos`` of the scene per step (for rendering)."""
+    torque: F64
+    """Joint torques sent to actuator1..7 per step (N·m)."""
 
 
 @dataclass
@@ -181,7 +184,13 @@ class _PythonExecution:
         self.step = 0
         self.travel_max = self.hold = self.hold_best = self.peak = 0.0
         self.failure: str | None = None
-        self._rows: dict[str, list[F64]] = {"p": [], "force": [], "contact": [], "qpos": []}
+        self._rows: dict[str, list[F64]] = {
+            "p": [],
+            "force": [],
+            "contact": [],
+            "qpos": [],
+            "torque": [],
+        }
         self._travel: list[float] = []
         ctrl = sim.controller
         if not np.array_equal(ctrl.actuators, np.arange(len(ctrl.actuators))):
@@ -225,6 +234,7 @@ class _PythonExecution:
                 self._rows["force"].append(ctrl.force.copy())
                 self._rows["contact"].append(fc)
                 self._rows["qpos"].append(d.qpos.copy())
+                self._rows["torque"].append(ctrl_view.copy())
                 self._travel.append(travel)
         return done
 
@@ -247,6 +257,7 @@ class _PythonExecution:
             "contact_force": stack(rows["contact"], 3),
             "travel": np.asarray(self._travel, float),
             "qpos": stack(rows["qpos"], nq),
+            "torque": stack(rows["torque"], 7),
         }
 
 
@@ -330,6 +341,7 @@ class Execution:
                 contact_force=pad(tr["contact_force"]),
                 travel=pad(tr["travel"]),
                 qpos=pad(tr["qpos"]),
+                torque=pad(tr["torque"]),
             )
         return Outcome(bool(pressed), float(travel), float(hold), float(peak), failure, traces)
 
@@ -401,8 +413,19 @@ class PushButtonSim:
         self.context = context
 
     def reset(self, start: F64) -> None:
+        """The robot at rest with the tcp at ``start`` (IK from the home posture: native for
+        the native runner, the NumPy reference for the Python one)."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[self.qadr] = _ik_cached(tuple(float(v) for v in start))
+        q: tuple[float, ...]
+        if self.runner == "native":
+            # Solved on this data (then reset again): the robot is the same in every scene.
+            q = solve_ik_native(
+                self.model, self.data, mujoco_library(), tuple(map(float, start)), HOME_TUPLE
+            )
+            mujoco.mj_resetData(self.model, self.data)
+        else:
+            q = _ik_cached(tuple(float(v) for v in start))
+        self.data.qpos[self.qadr] = q
         mujoco.mj_forward(self.model, self.data)
         self.controller.reset(self.data)
 
@@ -412,10 +435,13 @@ class PushButtonSim:
         self.reset(start)
         return Execution(self, record, total_steps)
 
-    def run(self, p_d: F64, stiffness: F64, record: bool = False) -> Outcome:
+    def run(
+        self, p_d: F64, stiffness: F64, record: bool = False, spd_checked: bool = False
+    ) -> Outcome:
         """Tracks ``p_d`` ([S, 3], one row per control step) with stiffness ``stiffness``
-        ([S, 3, 3]); ``record`` keeps the traces."""
-        p_d, stiffness, failed = self.check_inputs(p_d, stiffness)
+        ([S, 3, 3]); ``record`` keeps the traces. ``spd_checked`` skips the SPD check of a
+        profile that is SPD by construction (saturated by the core)."""
+        p_d, stiffness, failed = self.check_inputs(p_d, stiffness, spd_checked)
         if failed is not None:
             return failed
         execution = self.begin(p_d[0], record, len(p_d))
@@ -423,7 +449,9 @@ class PushButtonSim:
         return execution.outcome()
 
     @staticmethod
-    def check_inputs(p_d: F64, stiffness: F64) -> tuple[F64, F64, Outcome | None]:
+    def check_inputs(
+        p_d: F64, stiffness: F64, spd_checked: bool = False
+    ) -> tuple[F64, F64, Outcome | None]:
         """Shapes (a ``ValueError`` if wrong), finiteness (a failed :class:`Outcome`) and
         the SPD check of a whole profile."""
         p_d = np.asarray(p_d, float)
@@ -437,7 +465,8 @@ class PushButtonSim:
         if not np.all(np.isfinite(stiffness)) or not np.all(np.isfinite(p_d)):
             failed = Outcome(False, 0.0, 0.0, 0.0, failure="non-finite desired path or stiffness")
             return p_d, stiffness, failed
-        check_stiffness_profile(stiffness)
+        if not spd_checked:
+            check_stiffness_profile(stiffness)
         return p_d, stiffness, None
 
 
@@ -447,18 +476,19 @@ def run_batch(
     profiles: list[F64],
     record: bool = False,
     threads: int | None = None,
+    spd_checked: bool = False,
 ) -> list[Outcome]:
     """Runs one whole execution per simulation; native simulations run in parallel threads
     with the GIL released (``threads``: default, the CPU count), Python ones one by one."""
     outcomes: list[Outcome | None] = [None] * len(sims)
     native: list[tuple[int, Execution, F64, F64, F64]] = []
     for i, (sim, p_d, k) in enumerate(zip(sims, paths, profiles, strict=True)):
-        p_d, k, failed = sim.check_inputs(p_d, k)
+        p_d, k, failed = sim.check_inputs(p_d, k, spd_checked)
         if failed is not None:
             outcomes[i] = failed
             continue
         if sim.runner != "native":
-            outcomes[i] = sim.run(p_d, k, record=record)
+            outcomes[i] = sim.run(p_d, k, record=record, spd_checked=True)
             continue
         execution = sim.begin(p_d[0], record, len(p_d))
         native.append((i, execution, *execution.prepare(p_d, desired_velocity(p_d, sim.dt), k)))

@@ -50,6 +50,8 @@ pub struct Traces {
     pub p: Vec<[f64; 3]>,
     pub force: Vec<[f64; 3]>,
     pub contact_force: Vec<[f64; 3]>,
+    /// Joint torques sent to the actuators (N·m).
+    pub torque: Vec<[f64; 7]>,
     pub travel: Vec<f64>,
     /// Full `qpos` per step, flattened (`nq` per row).
     pub qpos: Vec<f64>,
@@ -234,6 +236,7 @@ impl Episode {
                 tr.p.push(sim.site_xpos(layout.tcp_site));
                 tr.force.push(self.controller.force);
                 tr.contact_force.push(fc);
+                tr.torque.push(tau);
                 tr.travel.push(travel);
                 sim.extend_qpos(&mut tr.qpos);
             }

@@ -24,6 +24,7 @@ pub mod bindings;
 pub mod controller;
 pub mod episode;
 pub mod error;
+pub mod ik;
 pub mod library;
 pub mod sim;
 

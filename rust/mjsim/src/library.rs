@@ -21,6 +21,7 @@ type Quat2VelFn = unsafe extern "C" fn(*mut f64, *const f64, f64);
 pub struct Library {
     // Kept open for as long as the function pointers below are used (the process).
     _lib: libloading::Library,
+    pub(crate) forward: StepFn,
     pub(crate) step1: StepFn,
     pub(crate) step2: StepFn,
     pub(crate) jac_site: JacSiteFn,
@@ -82,6 +83,7 @@ impl Library {
             });
         }
         Ok(Library {
+            forward: sym!("mj_forward"),
             step1: sym!("mj_step1"),
             step2: sym!("mj_step2"),
             jac_site: sym!("mj_jacSite"),
@@ -132,6 +134,16 @@ mod tests {
     fn versions_read_like_mujoco_writes_them() {
         assert_eq!(version_string(4_000_001), "4.0.1");
         assert_eq!(version_string(3_002_007), "3.2.7");
+    }
+
+    #[test]
+    fn a_version_mismatch_names_both_versions() {
+        let e = SimError::Version {
+            expected: version_string(4_000_001),
+            found: version_string(4_001_000),
+        };
+        let text = e.to_string();
+        assert!(text.contains("4.0.1") && text.contains("4.1.0") && text.contains("mujoco==4.0.1"));
     }
 
     #[test]

@@ -134,6 +134,16 @@ impl SimHandle {
         self.data().warning[mjtWarning::mjWARN_BADQACC as usize].number
     }
 
+    /// Writes `qpos[adr..adr + 7]`.
+    pub fn set_qpos7(&mut self, adr: usize, q: &[f64; 7]) {
+        assert!(adr + 7 <= self.nq, "write past qpos");
+        // SAFETY: qpos has nq doubles and the range was checked.
+        unsafe { std::ptr::copy_nonoverlapping(q.as_ptr(), self.data().qpos.add(adr), 7) };
+    }
+    pub fn forward(&mut self, lib: &Library) {
+        // SAFETY: live model/data from the same library (from_raw's contract).
+        unsafe { (lib.forward)(self.m, self.d) }
+    }
     pub fn step1(&mut self, lib: &Library) {
         // SAFETY: live model/data from the same library (from_raw's contract).
         unsafe { (lib.step1)(self.m, self.d) }
@@ -228,6 +238,8 @@ pub struct PandaLayout {
     pub button_qadr: usize,
     /// `actuator_ctrlrange[:, 1]` of actuator1..7 (N·m).
     pub torque_limit: [f64; 7],
+    /// `jnt_range` of joint1..7 (rad).
+    pub joint_range: [[f64; 2]; 7],
 }
 
 impl PandaLayout {
@@ -236,6 +248,7 @@ impl PandaLayout {
         let m = sim.model();
         let mut qadr = [0i64; 7];
         let mut dofadr = [0i64; 7];
+        let mut joint_range = [[0.0; 2]; 7];
         for (i, (q, v)) in qadr.iter_mut().zip(dofadr.iter_mut()).enumerate() {
             let name = format!("joint{}", i + 1);
             let j = sim.id(lib, mjtObj::mjOBJ_JOINT, &name)?;
@@ -244,6 +257,7 @@ impl PandaLayout {
             }
             *q = SimHandle::int_at(m.jnt_qposadr, sim.njnt, j);
             *v = SimHandle::int_at(m.jnt_dofadr, sim.njnt, j);
+            joint_range[i] = SimHandle::read::<2>(m.jnt_range, 2 * sim.njnt, 2 * j);
         }
         let consecutive = |a: &[i64; 7]| a.windows(2).all(|w| w[1] == w[0] + 1);
         if !consecutive(&qadr) || !consecutive(&dofadr) {
@@ -281,6 +295,7 @@ impl PandaLayout {
             cap_geom: sim.id(lib, mjtObj::mjOBJ_GEOM, "cap")?,
             button_qadr: as_usize(SimHandle::int_at(m.jnt_qposadr, sim.njnt, button))?,
             torque_limit,
+            joint_range,
         })
     }
 }

@@ -201,6 +201,9 @@ impl PyNativeEpisode {
         d.set_item("force", three(&tr.force)?)?;
         d.set_item("contact_force", three(&tr.contact_force)?)?;
         d.set_item("travel", PyArray1::from_slice(py, &tr.travel))?;
+        let flat: Vec<f64> = tr.torque.iter().flatten().copied().collect();
+        let torque = numpy::ndarray::Array2::from_shape_vec((n, 7), flat).expect("rows of 7");
+        d.set_item("torque", torque.into_pyarray(py))?;
         let nq = e.sim().nq;
         let q =
             numpy::ndarray::Array2::from_shape_vec((n, nq), tr.qpos.clone()).expect("rows of nq");
@@ -271,8 +274,33 @@ pub fn run_native_batch(
     result.map_err(sim_to_py)
 }
 
+/// Joint angles (7) that put the tcp at ``target`` with orientation ``quat`` (the home
+/// orientation when ``None``), from the ``home`` posture; ``data`` is used as scratch.
+#[pyfunction]
+#[pyo3(signature = (model, data, library, target, home, quat = None, iterations = 200))]
+#[allow(clippy::too_many_arguments)]
+pub fn solve_ik_native(
+    py: Python<'_>,
+    model: &Bound<'_, PyAny>,
+    data: &Bound<'_, PyAny>,
+    library: &str,
+    target: [f64; 3],
+    home: [f64; 7],
+    quat: Option<[f64; 4]>,
+    iterations: usize,
+) -> PyResult<[f64; 7]> {
+    let lib = Library::load(Path::new(library)).map_err(sim_to_py)?;
+    let (m, d) = (address(model, "model")?, address(data, "data")?);
+    // SAFETY: as in NativeEpisode::new; `model` and `data` are borrowed for this call.
+    let mut sim = unsafe { SimHandle::from_raw(m, d) }.map_err(sim_to_py)?;
+    let layout = mjsim::PandaLayout::resolve(lib, &sim).map_err(sim_to_py)?;
+    py.detach(|| mjsim::ik::solve_ik(lib, &mut sim, &layout, target, quat, home, iterations))
+        .map_err(sim_to_py)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNativeEpisode>()?;
+    m.add_function(wrap_pyfunction!(solve_ik_native, m)?)?;
     m.add_function(wrap_pyfunction!(run_native_batch, m)?)?;
     m.add("MUJOCO_HEADER_VERSION", mjsim::bindings::mjVERSION_HEADER)?;
     Ok(())

@@ -1,6 +1,7 @@
 //! `kmpgym.SpdSkill` and `kmpgym.TrajectorySkill` (Algorithm 1).
 
 use nalgebra::DMatrix;
+use numpy::IntoPyArray;
 use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
 use spdkmp::{GmmParams, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
@@ -106,7 +107,9 @@ impl PySpdSkill {
         let (out, saturated) = py
             .detach(|| inner.predict_adapted(x, &s, c, &q, range))
             .py()?;
-        Ok((out_stack(py, &out, m, m).into_any().unbind(), saturated))
+        let array = numpy::ndarray::Array3::from_shape_vec((out.len(), m, m), out.data)
+            .expect("a batch of m x m matrices");
+        Ok((array.into_pyarray(py).into_any().unbind(), saturated))
     }
 }
 

@@ -24,7 +24,7 @@ use faer::linalg::triangular_solve::{
 use faer::reborrow::{Reborrow, ReborrowMut};
 use std::sync::{Arc, OnceLock};
 
-use faer::{Accum, Mat, Par, Side};
+use faer::{Accum, Mat, Par};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -337,18 +337,41 @@ fn cross_block(kmat: &DMatrix<f64>, n: usize) -> Mat<f64> {
     b
 }
 
-fn cholesky(a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
-    par(); // fork check before faer picks its default parallelism
-    match a.llt(Side::Lower) {
-        Ok(llt) => Ok(llt.L().to_owned()),
-        Err(_) => Err(Error::convergence(
+fn cholesky(mut a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
+    // The explicit `par` (not `Mat::llt`, which takes the global one): small factorisations
+    // of the RL hot path stay on their caller's thread.
+    let par = par_for(a.nrows());
+    let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+        a.nrows(),
+        par,
+        Default::default(),
+    ));
+    let result = cholesky_in_place(
+        a.as_mut(),
+        Default::default(),
+        par,
+        MemStack::new(&mut mem),
+        Default::default(),
+    );
+    if result.is_err() {
+        return Err(Error::convergence(
             "KMP",
             format!(
                 "{what} is not numerically positive definite; raise lambda or the point covariances, \
                  or remove duplicated inputs"
             ),
-        )),
+        ));
     }
+    // The factor is in the lower triangle; clear the input left above it.
+    let n = a.nrows();
+    for j in 0..n {
+        for i in 0..j {
+            a[(i, j)] = 0.0;
+        }
+    }
+    Ok(a)
 }
 
 /// $\alpha = (K + \lambda\Sigma)^{-1}\mu$ over `prior` then `added`, `[N_total, n]`.
@@ -467,6 +490,10 @@ fn kernel_times(
 /// exist. So a child runs the dense algebra sequentially (no global state to re-create).
 static PARALLEL_PID: OnceLock<u32> = OnceLock::new();
 
+/// Systems smaller than this are solved on one thread: for them (e.g. extending a 1200-row
+/// factor by a few via-points, the RL hot path) waking the pool costs more than it saves.
+const PARALLEL_MIN_ROWS: usize = 2048;
+
 /// The parallelism for faer calls; every faer entry point of this module asks here first
 /// (faer's own defaults, e.g. inside `llt`, read the global setting this adjusts).
 fn par() -> Par {
@@ -475,6 +502,16 @@ fn par() -> Par {
         faer::set_global_parallelism(Par::Seq);
     }
     faer::get_global_parallelism()
+}
+
+/// [`par`] for a system of `rows` rows.
+fn par_for(rows: usize) -> Par {
+    let p = par();
+    if rows < PARALLEL_MIN_ROWS {
+        Par::Seq
+    } else {
+        p
+    }
 }
 
 impl Factor {
@@ -495,16 +532,10 @@ impl Factor {
         n: usize,
     ) -> Result<()> {
         let mut x = cross.clone();
-        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x.as_mut(), par());
+        let par = par_for(x.nrows());
+        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x.as_mut(), par);
         let mut s = system_block(added_kmat, &added.covariances, n, self.lambda);
-        matmul(
-            s.as_mut(),
-            Accum::Add,
-            x.transpose(),
-            x.as_ref(),
-            -1.0,
-            par(),
-        );
+        matmul(s.as_mut(), Accum::Add, x.transpose(), x.as_ref(), -1.0, par);
         let l22 = cholesky(s, "the Schur complement of the inserted points")?;
         self.ext = Some((x, l22));
         Ok(())
@@ -513,8 +544,9 @@ impl Factor {
     /// Forward solve with the full lower factor, in place on `rhs` (`[n·N_total, cols]`).
     fn forward(&self, rhs: &mut Mat<f64>) {
         let np = Mat::nrows(&self.prior);
+        let par = par_for(rhs.nrows());
         let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
-        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), top.rb_mut(), par());
+        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), top.rb_mut(), par);
         if let Some((x, l22)) = &self.ext {
             matmul(
                 bottom.rb_mut(),
@@ -522,28 +554,22 @@ impl Factor {
                 x.transpose(),
                 top.rb(),
                 -1.0,
-                par(),
+                par,
             );
-            solve_lower_triangular_in_place(l22.as_ref(), bottom.rb_mut(), par());
+            solve_lower_triangular_in_place(l22.as_ref(), bottom.rb_mut(), par);
         }
     }
 
     /// Backward solve with the transposed full factor, in place.
     fn backward(&self, rhs: &mut Mat<f64>) {
         let np = Mat::nrows(&self.prior);
+        let par = par_for(rhs.nrows());
         let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
         if let Some((x, l22)) = &self.ext {
-            solve_upper_triangular_in_place(l22.transpose(), bottom.rb_mut(), par());
-            matmul(
-                top.rb_mut(),
-                Accum::Add,
-                x.as_ref(),
-                bottom.rb(),
-                -1.0,
-                par(),
-            );
+            solve_upper_triangular_in_place(l22.transpose(), bottom.rb_mut(), par);
+            matmul(top.rb_mut(), Accum::Add, x.as_ref(), bottom.rb(), -1.0, par);
         }
-        solve_upper_triangular_in_place(Mat::as_ref(&self.prior).transpose(), top.rb_mut(), par());
+        solve_upper_triangular_in_place(Mat::as_ref(&self.prior).transpose(), top.rb_mut(), par);
     }
 }
 

@@ -29,5 +29,5 @@ pub use error::{Error, Result};
 pub use gmm::{Gmm, GmmFit, GmmInit, GmmParams};
 pub use gmr::{gmr, GmrPrediction};
 pub use kmp::{InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
-pub use skill::{SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
+pub use skill::{MatrixBatch, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
 pub use spd::Metric;

@@ -516,7 +516,7 @@ impl SpdSkill {
     /// SPD predictions at `queries` (`[Q, b]`): `Q` matrices `m×m`.
     pub fn predict(&self, queries: &DMatrix<f64>) -> Result<Vec<DMatrix<f64>>> {
         let e = self.inner.predict(queries)?;
-        Ok(self.rows_to_spd(&e, None)?.0)
+        Ok(self.rows_to_spd(&e, None)?.0.to_vec())
     }
 
     /// SPD predictions at `queries` of the skill adapted to the SPD points `spd` at `inputs`,
@@ -533,7 +533,7 @@ impl SpdSkill {
         covariances: Vec<DMatrix<f64>>,
         queries: &DMatrix<f64>,
         eigenvalue_range: Option<(f64, f64)>,
-    ) -> Result<(Vec<DMatrix<f64>>, usize)> {
+    ) -> Result<(MatrixBatch, usize)> {
         if let Some((low, high)) = eigenvalue_range {
             spd::check_eigenvalue_range(low, high)?;
         }
@@ -555,7 +555,7 @@ impl SpdSkill {
         &self,
         e: &DMatrix<f64>,
         eigenvalue_range: Option<(f64, f64)>,
-    ) -> Result<(Vec<DMatrix<f64>>, usize)> {
+    ) -> Result<(MatrixBatch, usize)> {
         if self.mapping == SpdMapping::Cholesky && (self.m == 2 || self.m == 3) {
             return match self.m {
                 2 => cholesky_rows_small::<2>(e, eigenvalue_range),
@@ -580,7 +580,7 @@ impl SpdSkill {
                 }
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok((out, saturated))
+        Ok((MatrixBatch::from_matrices(self.m, &out), saturated))
     }
 
     /// Euclidean mean `[Q, n]` and covariance `Q × n×n` at `queries`.
@@ -652,22 +652,55 @@ impl SpdSkill {
 fn cholesky_rows_small<const M: usize>(
     e: &DMatrix<f64>,
     eigenvalue_range: Option<(f64, f64)>,
-) -> Result<(Vec<DMatrix<f64>>, usize)> {
+) -> Result<(MatrixBatch, usize)> {
     check_finite("prediction", e.iter())?;
     let mut saturated = 0;
     let mut v = vec![0.0; e.ncols()];
-    let out = (0..e.nrows())
-        .map(|i| {
-            for (c, x) in v.iter_mut().enumerate() {
-                *x = e[(i, c)];
-            }
-            let x = spd::chol_unvec_small::<M>(&v);
-            let (y, sat) = spd::check_or_saturate_small(x, eigenvalue_range, i)?;
-            saturated += usize::from(sat);
-            Ok(DMatrix::from_fn(M, M, |r, c| y[r][c]))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    Ok((out, saturated))
+    let mut data = Vec::with_capacity(e.nrows() * M * M);
+    for i in 0..e.nrows() {
+        for (c, x) in v.iter_mut().enumerate() {
+            *x = e[(i, c)];
+        }
+        let x = spd::chol_unvec_small::<M>(&v);
+        let (y, sat) = spd::check_or_saturate_small(x, eigenvalue_range, i)?;
+        saturated += usize::from(sat);
+        data.extend(y.iter().flatten());
+    }
+    Ok((MatrixBatch { m: M, data }, saturated))
+}
+
+/// `Q` matrices `m×m` stored contiguously, row-major (`[Q, m, m]`): what a batch prediction
+/// returns without one allocation per matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MatrixBatch {
+    pub m: usize,
+    pub data: Vec<f64>,
+}
+
+impl MatrixBatch {
+    fn from_matrices(m: usize, ms: &[DMatrix<f64>]) -> Self {
+        let mut data = Vec::with_capacity(ms.len() * m * m);
+        for x in ms {
+            data.extend((0..m * m).map(|k| x[(k / m, k % m)]));
+        }
+        Self { m, data }
+    }
+    /// Number of matrices.
+    pub fn len(&self) -> usize {
+        self.data.len() / (self.m * self.m).max(1)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Matrix `i`.
+    pub fn get(&self, i: usize) -> DMatrix<f64> {
+        let mm = self.m * self.m;
+        DMatrix::from_row_slice(self.m, self.m, &self.data[i * mm..(i + 1) * mm])
+    }
+    /// One `DMatrix` per matrix.
+    pub fn to_vec(&self) -> Vec<DMatrix<f64>> {
+        (0..self.len()).map(|i| self.get(i)).collect()
+    }
 }
 
 fn to_euclidean(

@@ -190,39 +190,39 @@ pub(crate) fn chol_unvec_small<const M: usize>(v: &[f64]) -> Small<M> {
     x
 }
 
-/// Gershgorin's bounds $[\min_i (a_{ii} - r_i), \max_i (a_{ii} + r_i)]$ on the eigenvalues
-/// of a symmetric matrix ($r_i$ the absolute off-diagonal row sum): a test that often makes
-/// an eigen-decomposition unnecessary.
-pub(crate) fn gershgorin_bounds<const M: usize>(a: &Small<M>) -> (f64, f64) {
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    for (i, row) in a.iter().enumerate() {
-        let r: f64 = row
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, v)| v.abs())
-            .sum();
-        lo = lo.min(row[i] - r);
-        hi = hi.max(row[i] + r);
+/// Whether $A - cI$ (`sign = 1`) or $cI - A$ (`sign = -1`) is positive definite, by an
+/// unpivoted Cholesky factorisation: an exact test of $\lambda_{min}(A) > c$ (resp.
+/// $\lambda_{max}(A) < c$) at a fraction of the cost of an eigen-decomposition.
+pub(crate) fn shifted_is_pd<const M: usize>(a: &Small<M>, c: f64, sign: f64) -> bool {
+    let mut l = [[0.0; M]; M];
+    for j in 0..M {
+        let d = sign * (a[j][j] - c) - (0..j).map(|k| l[j][k] * l[j][k]).sum::<f64>();
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let d = d.sqrt();
+        l[j][j] = d;
+        for i in (j + 1)..M {
+            let s = sign * a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            l[i][j] = s / d;
+        }
     }
-    (lo, hi)
+    true
 }
 
 /// Either checks that a symmetric `M×M` matrix is SPD (`range = None`, the rule of
 /// [`check_spd`]) or saturates its eigenvalues to `range` (as [`saturate_eigenvalues`]); at
-/// most one eigen-decomposition, none when Gershgorin's bounds already decide. Returns the
-/// matrix and whether it was saturated.
+/// most one eigen-decomposition, none when shifted Cholesky tests already decide (the usual
+/// case). Returns the matrix and whether it was saturated.
 pub(crate) fn check_or_saturate_small<const M: usize>(
     x: Small<M>,
     range: Option<(f64, f64)>,
     index: usize,
 ) -> Result<(Small<M>, bool)> {
     let amax = x.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-    let (lo, hi) = gershgorin_bounds(&x);
     match range {
         None => {
-            if lo > SPD_RELATIVE_FLOOR * amax {
+            if shifted_is_pd(&x, SPD_RELATIVE_FLOOR * amax, 1.0) {
                 return Ok((x, false));
             }
             let (w, _) = jacobi_eig(x);
@@ -236,7 +236,7 @@ pub(crate) fn check_or_saturate_small<const M: usize>(
             Ok((x, false))
         }
         Some((low, high)) => {
-            if lo >= low && hi <= high {
+            if shifted_is_pd(&x, low, 1.0) && shifted_is_pd(&x, high, -1.0) {
                 return Ok((x, false));
             }
             let (w, v) = jacobi_eig(x);

@@ -1,0 +1,146 @@
+"""``gymnasium.make_vec("kmpgym/PushButtonViaSPD-v0", num_envs=N,
+vectorization_mode="vector_entry_point")``: N push-button episodes per call, executed in
+parallel native threads with the GIL released, in one process."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from kmpgym.envs.push_button import PushButtonViaSPDEnv
+from kmpgym.pushbutton.prior import PushButtonPrior
+
+F32 = NDArray[np.float32]
+
+
+class PushButtonViaSPDVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
+    """``num_envs`` copies of :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv`, each with
+    its own context, simulation and model, sharing one learned prior (its predictions do not
+    change it).
+
+    ``step`` runs every env's step on ``threads`` worker threads (default: one per env): the
+    via-point decode, the KMP prediction and the native execution release the GIL, so the
+    episodes run in parallel in one process. Rewards, ``info`` and seeding are those of the
+    single env, batched as Gymnasium's vector API prescribes (``info[key]`` with the mask
+    ``info["_" + key]``). A worker-per-env pipeline beat executing all episodes in one native
+    batch call: the decode, KMP and reset of one env then overlap another's physics.
+
+    Every episode is one step. ``autoreset_mode`` is ``SAME_STEP`` by default: the returned
+    observation is already the next episode's, the finished one's is in
+    ``info["final_obs"]`` and its info in ``info["final_info"]``. ``NEXT_STEP`` and
+    ``DISABLED`` behave as in :class:`gymnasium.vector.SyncVectorEnv`.
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        threads: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        prior: PushButtonPrior | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        mapping = env_kwargs.pop("mapping", "cholesky")
+        shared = prior or PushButtonPrior(mapping=mapping)
+        self.envs = [PushButtonViaSPDEnv(prior=shared, **env_kwargs) for _ in range(num_envs)]
+        first = self.envs[0]
+        self.metadata = {**first.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = first.render_mode
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
+        self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
+        workers = threads or len(self.envs)
+        self._pool = ThreadPoolExecutor(max_workers=max(1, min(workers, self.num_envs)))
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[F32, dict[str, Any]]:
+        if seed is None or isinstance(seed, int):
+            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must have {self.num_envs} entries, got {len(seeds)}")
+        infos: dict[str, Any] = {}
+        for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
+            self._obs[i], info = env.reset(seed=s, options=options)
+            infos = self._add_info(infos, info, i)
+        self._needs_reset[:] = False
+        return self._obs.copy(), infos
+
+    def step(
+        self, actions: F32
+    ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        actions = np.asarray(actions)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(
+                f"actions must have shape {self.action_space.shape}, got {actions.shape}"
+            )
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        infos: dict[str, Any] = {}
+        reset_now = (
+            self._needs_reset
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP
+            else np.zeros(self.num_envs, dtype=bool)
+        )
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
+            raise RuntimeError("autoreset is disabled: reset the finished envs before stepping")
+        results = list(
+            self._pool.map(
+                lambda i: self._step_one(i, actions[i], bool(reset_now[i])), range(self.num_envs)
+            )
+        )
+        for i, (obs, reward, term, trunc, final_info, info) in enumerate(results):
+            rewards[i], terminated[i], truncated[i] = reward, term, trunc
+            if final_info is not None:
+                infos = self._add_info(infos, final_info, i)
+            self._obs[i] = obs
+            infos = self._add_info(infos, info, i)
+        self._needs_reset = terminated | truncated
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _step_one(
+        self, i: int, action: F32, reset_only: bool
+    ) -> tuple[F32, float, bool, bool, dict[str, Any] | None, dict[str, Any]]:
+        """Worker for env ``i``: one step of the single env (its native execution releases
+        the GIL), then the reset that the autoreset mode asks for."""
+        env = self.envs[i]
+        if reset_only:
+            obs, info = env.reset()
+            return obs, 0.0, False, False, None, info
+        obs, reward, term, trunc, info = env.step(action)
+        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+            return obs, float(reward), term, trunc, None, info
+        final = {"final_obs": obs, "final_info": info}
+        obs, info = env.reset()
+        return obs, float(reward), term, trunc, final, info
+
+    def render(self) -> tuple[Any, ...] | None:
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._pool.shutdown(wait=True)
+        for env in self.envs:
+            env.close()
+
+
+def make_vector_env(num_envs: int = 1, **kwargs: Any) -> PushButtonViaSPDVectorEnv:
+    """The ``vector_entry_point`` of ``kmpgym/PushButtonViaSPD-v0``."""
+    kwargs.pop("vectorization_mode", None)
+    return PushButtonViaSPDVectorEnv(num_envs=num_envs, **kwargs)

@@ -1,0 +1,104 @@
+"""The native vector env (Gymnasium's vector API) and its SB3 ``VecEnv`` adapter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import kmpgym  # noqa: F401  (registers the environments)
+from kmpgym.envs.push_button_vector import PushButtonViaSPDVectorEnv
+
+ENV_ID = "kmpgym/PushButtonViaSPD-v0"
+
+
+def _actions(n: int, steps: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(-1, 1, (n, 14)).astype(np.float32) for _ in range(steps)]
+
+
+@pytest.fixture(scope="module")
+def venv() -> PushButtonViaSPDVectorEnv:
+    env = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    assert isinstance(env, PushButtonViaSPDVectorEnv)
+    return env
+
+
+def test_vector_env_equals_single_envs_with_the_same_seeds(venv) -> None:
+    """Env i of the vector env seeded with s + i is the single env seeded with s + i."""
+    obs, info = venv.reset(seed=10)
+    assert obs.shape == (3, 4) and info["_required_force"].all()
+    singles = [gym.make(ENV_ID) for _ in range(3)]
+    single_obs = [e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(obs, np.stack(single_obs))
+    for actions in _actions(3, 2):
+        obs, rewards, terminated, truncated, info = venv.step(actions)
+        assert terminated.all() and not truncated.any()
+        for i, e in enumerate(singles):
+            o, r, *_, inf = e.step(actions[i])
+            assert rewards[i] == r  # same machine, same code: identical
+            np.testing.assert_array_equal(info["final_obs"][i], o)
+            assert info["final_info"]["is_success"][i] == inf["is_success"]
+            assert info["final_info"]["peak_force"][i] == inf["peak_force"]
+            np.testing.assert_array_equal(obs[i], e.reset()[0])  # SAME_STEP: the next episode
+
+
+def test_next_step_autoreset_and_disabled_follow_gymnasium() -> None:
+    env = gym.make_vec(
+        ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode="NextStep"
+    )
+    env.reset(seed=0)
+    a = _actions(2, 1)[0]
+    _, _, term1, _, info1 = env.step(a)
+    assert term1.all() and "final_obs" not in info1
+    _, r2, term2, _, _ = env.step(a)  # the reset step: no reward, not terminated
+    assert (r2 == 0).all() and not term2.any()
+    off = gym.make_vec(
+        ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode="Disabled"
+    )
+    off.reset(seed=0)
+    off.step(a)
+    with pytest.raises(RuntimeError, match="reset"):
+        off.step(a)
+
+
+def test_nan_and_extreme_actions_give_finite_worst_rewards(venv) -> None:
+    venv.reset(seed=3)
+    a = np.full((3, 14), np.nan, dtype=np.float32)
+    a[1] = 1e6
+    _, rewards, *_, info = venv.step(a)
+    assert np.all(np.isfinite(rewards))
+    final = info["final_info"]
+    assert "action" in final["failure"][0] and not final["is_success"][0]
+    assert rewards[0] == pytest.approx(-1.0 - 0.1 * 3000 / 1000)  # the documented worst
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((2, 14), np.float32))
+
+
+def test_sb3_adapter_matches_dummy_vec_env() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.vec_env import NativeVecEnv
+
+    native = NativeVecEnv(ENV_ID, 2)
+    dummy = make_vec_env(f"kmpgym:{ENV_ID}", n_envs=2, vec_env_cls=DummyVecEnv)
+    for env in (native, dummy):
+        env.seed(7)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    for actions in _actions(2, 2, seed=1):
+        on, rn, dn, infos_n = native.step(actions)
+        od, rd, dd, infos_d = dummy.step(actions)
+        np.testing.assert_array_equal(on, od)
+        np.testing.assert_array_equal(rn, rd)
+        np.testing.assert_array_equal(dn, dd)
+        for a, b in zip(infos_n, infos_d, strict=True):
+            np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
+            assert a["is_success"] == b["is_success"] and a["peak_force"] == b["peak_force"]
+    assert native.get_attr("n_via") == [2, 2]
+    from kmpgym.sim.scene import TaskContext
+
+    (obs,) = native.env_method("observe", TaskContext(), indices=[1])
+    np.testing.assert_array_equal(obs, [0, 0, 0, -0.5])  # nominal: 12 N is (12 - 18) / 12
+    native.close()
+    dummy.close()
