@@ -1,10 +1,11 @@
-"""Push-button execution speed on one core: full episode vs physics alone.
+"""Push-button execution speed on one core: both runners against physics alone.
 
     python benchmarks/bench_episode.py [--episodes 10]
 
-An episode is the nominal 4 s execution at a 2 ms timestep (2000 control steps): desired
-path and stiffness profile from the prior (KMP), the impedance controller and MuJoCo. The
-physics-only row runs mj_step for the same number of steps with zero torque.
+An episode is the nominal 4 s execution at a 2 ms timestep (2000 control steps) of the
+hand-set baseline: stiffness profile from the prior (KMP), the impedance controller and
+MuJoCo, with the native (Rust) runner and with the NumPy reference runner. The physics-only
+row runs mj_step for the same number of steps with zero torque.
 """
 
 from __future__ import annotations
@@ -26,10 +27,14 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     args = parser.parse_args()
     task = PushButtonTask()
+    reference = PushButtonTask(task.prior, runner="python")
     steps = task.prior.steps
 
     def episode() -> None:
         task.execute(BASELINE_VIA_POINTS)
+
+    def reference_episode() -> None:
+        reference.execute(BASELINE_VIA_POINTS)
 
     def physics() -> None:
         m, d = task.sim.model, task.sim.data
@@ -42,7 +47,8 @@ def main() -> None:
 
     rows = []
     for name, fn in [
-        ("full episode", episode),
+        ("full episode, native runner", episode),
+        ("full episode, Python reference runner", reference_episode),
         ("stiffness profile (KMP)", profile),
         ("physics only", physics),
     ]:
@@ -61,7 +67,10 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, t in rows:
         print(f"| {name} | {t * 1e3:.1f} ms | {1 / t:.1f} | {t / steps * 1e6:.1f} |")
-    print(f"full episode / physics only: {full / rows[2][1]:.1f}x")
+    print(
+        f"full episode / physics only: native {full / rows[3][1]:.2f}x, "
+        f"Python reference {rows[1][1] / rows[3][1]:.1f}x"
+    )
 
 
 if __name__ == "__main__":
