@@ -18,6 +18,8 @@ from kmpgym.errors import (
     NonFiniteError,
     NotSpdError,
     NotSymmetricError,
+    NumericalOverflowError,
+    ProblemTooLargeError,
     ShapeError,
     SkillFormatError,
 )
@@ -43,6 +45,8 @@ __all__ = [
     "NonFiniteError",
     "NotSpdError",
     "NotSymmetricError",
+    "NumericalOverflowError",
+    "ProblemTooLargeError",
     "ShapeError",
     "SkillFormatError",
     "SpdSkill",

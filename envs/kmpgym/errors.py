@@ -59,6 +59,23 @@ class SkillFormatError(KmpgymError, ValueError):
     """A saved skill file is corrupt or of an incompatible version."""
 
 
+class ProblemTooLargeError(KmpgymError, ValueError):
+    """A problem too large to allocate, refused before allocating (e.g. a KMP system over
+    ``kmpgym.kmp.MAX_SYSTEM_ROWS`` rows). Attributes ``what``, ``size`` and ``limit``."""
+
+    what: str
+    size: int
+    limit: int
+
+
+class NumericalOverflowError(KmpgymError, OverflowError):
+    """A result that double precision cannot represent (it would be inf or NaN) although the
+    inputs were finite, e.g. ``expm`` of a matrix with eigenvalues above 709. Attribute
+    ``what``."""
+
+    what: str
+
+
 class InvalidContextError(KmpgymError, ValueError):
     """A task context (button position, spring, thresholds) is out of its valid range."""
 
@@ -87,6 +104,8 @@ __all__ = [
     "NonFiniteError",
     "NotSpdError",
     "NotSymmetricError",
+    "NumericalOverflowError",
+    "ProblemTooLargeError",
     "ShapeError",
     "SkillFormatError",
 ]

@@ -32,6 +32,13 @@ pub fn array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Array> {
     }
     let py = obj.py();
     let np = py.import("numpy")?;
+    // numpy would drop the imaginary part (with only a warning): refuse it instead.
+    if np.getattr("iscomplexobj")?.call1((obj,))?.is_truthy()? {
+        return Err(to_py(Error::InvalidParameter {
+            name: what.to_string(),
+            reason: "complex values are not supported; pass real numbers".into(),
+        }));
+    }
     let kwargs = pyo3::types::PyDict::new(py);
     kwargs.set_item("dtype", np.getattr("float64")?)?;
     let arr = np

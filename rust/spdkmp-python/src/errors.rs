@@ -55,6 +55,16 @@ fn build(py: Python<'_>, err: &Error) -> PyResult<PyErr> {
             "ConvergenceError"
         }
         Error::Format(_) => "SkillFormatError",
+        Error::TooLarge { what, size, limit } => {
+            attrs.set_item("what", what)?;
+            attrs.set_item("size", size)?;
+            attrs.set_item("limit", limit)?;
+            "ProblemTooLargeError"
+        }
+        Error::Overflow { what } => {
+            attrs.set_item("what", what)?;
+            "NumericalOverflowError"
+        }
     };
     let exc = module.getattr(class)?.call1((err.to_string(),))?;
     for (k, v) in attrs.iter() {

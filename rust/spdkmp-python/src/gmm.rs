@@ -5,6 +5,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use spdkmp::{Error, Gmm, GmmInit, GmmParams};
 
+use crate::args::{Name, NonNegative};
 use crate::convert::{array, matrix, out_matrix, out_stack, shape_err, square_matrices};
 use crate::errors::{to_py, IntoPy};
 
@@ -78,21 +79,22 @@ pub fn gmm_from_arrays(
 #[pymethods]
 impl PyGmm {
     #[new]
-    #[pyo3(signature = (n_components, *, max_iter = 100, tol = 1e-6, reg_covar = 1e-6, init = "equal_bins", seed = 0))]
+    #[pyo3(signature = (n_components, *, max_iter = NonNegative(100), tol = 1e-6, reg_covar = 1e-6, init = Name("equal_bins".into()), seed = NonNegative(0)),
+        text_signature = "(n_components, *, max_iter=100, tol=1e-6, reg_covar=1e-6, init='equal_bins', seed=0)")]
     fn new(
-        n_components: usize,
-        max_iter: usize,
+        n_components: NonNegative,
+        max_iter: NonNegative,
         tol: f64,
         reg_covar: f64,
-        init: &str,
-        seed: u64,
+        init: Name,
+        seed: NonNegative,
     ) -> PyResult<Self> {
-        let params = GmmParams::new(n_components)
-            .max_iter(max_iter)
+        let params = GmmParams::new(n_components.usize())
+            .max_iter(max_iter.usize())
             .tol(tol)
             .reg_covar(reg_covar)
-            .init(parse_init(init)?)
-            .seed(seed);
+            .init(parse_init(&init.0)?)
+            .seed(seed.0);
         params.validate().py()?;
         Ok(Self {
             params,
@@ -153,8 +155,8 @@ impl PyGmm {
         &self,
         py: Python<'py>,
         inputs: &Bound<'py, PyAny>,
-        in_dims: Vec<usize>,
-        out_dims: Vec<usize>,
+        in_dims: Vec<NonNegative>,
+        out_dims: Vec<NonNegative>,
     ) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
         run_gmr(py, self.fitted()?.clone(), inputs, in_dims, out_dims)
     }
@@ -215,9 +217,11 @@ fn run_gmr(
     py: Python<'_>,
     model: Gmm,
     inputs: &Bound<'_, PyAny>,
-    in_dims: Vec<usize>,
-    out_dims: Vec<usize>,
+    in_dims: Vec<NonNegative>,
+    out_dims: Vec<NonNegative>,
 ) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
+    let in_dims: Vec<usize> = in_dims.into_iter().map(NonNegative::usize).collect();
+    let out_dims: Vec<usize> = out_dims.into_iter().map(NonNegative::usize).collect();
     let a = array(inputs, "inputs")?;
     let x = if a.ndim() == 1 && in_dims.len() == 1 {
         nalgebra::DMatrix::from_iterator(a.shape()[0], 1, a.data.iter().copied())
@@ -246,8 +250,8 @@ fn gmr<'py>(
     means: &Bound<'py, PyAny>,
     covariances: &Bound<'py, PyAny>,
     inputs: &Bound<'py, PyAny>,
-    in_dims: Vec<usize>,
-    out_dims: Vec<usize>,
+    in_dims: Vec<NonNegative>,
+    out_dims: Vec<NonNegative>,
 ) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
     let model = gmm_from_arrays(weights, means, covariances)?;
     run_gmr(py, model, inputs, in_dims, out_dims)

@@ -3,6 +3,7 @@
 use pyo3::prelude::*;
 use spdkmp::{Error, InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
 
+use crate::args::Name;
 use crate::convert::{array, covariances, matrix, matrix_or_column, out_matrix, out_stack};
 use crate::errors::{to_py, IntoPy};
 
@@ -78,7 +79,8 @@ pub struct PyKmp {
 #[pymethods]
 impl PyKmp {
     #[new]
-    #[pyo3(signature = (inputs, means, covariances, *, sigma_f2 = None, r = None, lam = 1.0, lambda_c = None, insert_mode = "append"))]
+    #[pyo3(signature = (inputs, means, covariances, *, sigma_f2 = None, r = None, lam = 1.0, lambda_c = None, insert_mode = Name("append".into())),
+        text_signature = "(inputs, means, covariances, *, sigma_f2=None, r=None, lam=1.0, lambda_c=None, insert_mode='append')")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -89,9 +91,9 @@ impl PyKmp {
         r: Option<f64>,
         lam: f64,
         lambda_c: Option<f64>,
-        insert_mode: &str,
+        insert_mode: Name,
     ) -> PyResult<Self> {
-        let params = kmp_params(sigma_f2, r, lam, lambda_c, insert_mode)?;
+        let params = kmp_params(sigma_f2, r, lam, lambda_c, &insert_mode.0)?;
         let reference = points(inputs, means, covariances, None, None)?;
         let inner = py.detach(|| Kmp::fit(params, reference)).py()?;
         Ok(Self { inner })

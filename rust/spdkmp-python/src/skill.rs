@@ -6,6 +6,7 @@ use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
 use spdkmp::{GmmParams, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
 
+use crate::args::{Name, NonNegative};
 use crate::convert::{
     array, covariances, matrix, matrix_or_column, out_matrix, out_square, out_stack,
     square_matrices, stacked_matrices, stacked_square,
@@ -55,8 +56,14 @@ fn read_reference_inputs(
 }
 
 fn read_text(path: &str) -> PyResult<String> {
-    std::fs::read_to_string(path)
-        .map_err(|e| PyOSError::new_err(format!("cannot read skill file {path:?}: {e}")))
+    let bytes = std::fs::read(path)
+        .map_err(|e| PyOSError::new_err(format!("cannot read skill file {path:?}: {e}")))?;
+    // Not UTF-8 is a corrupt skill file, not an I/O failure.
+    String::from_utf8(bytes).map_err(|e| {
+        crate::errors::to_py(spdkmp::Error::Format(format!(
+            "{path:?} is not UTF-8 text ({e}); skill files are JSON"
+        )))
+    })
 }
 
 fn write_text(path: &str, text: &str) -> PyResult<()> {
@@ -117,42 +124,45 @@ impl PySpdSkill {
 impl PySpdSkill {
     /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`.
     #[staticmethod]
-    #[pyo3(signature = (inputs, spd, *, mapping = "riemannian", n_components = 5, sigma_f2 = None, r = None,
-        lam = 1.0, lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
-        max_iter = 100, tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None))]
+    #[pyo3(signature = (inputs, spd, *, mapping = Name("riemannian".into()), n_components = NonNegative(5),
+        sigma_f2 = None, r = None, lam = 1.0, lambda_c = None, insert_mode = Name("append".into()),
+        reg_covar = 1e-6, init = Name("equal_bins".into()), seed = NonNegative(0),
+        max_iter = NonNegative(100), tol = 1e-6, center_outputs = true, output_noise = 0.0,
+        reference_inputs = None),
+        text_signature = "(inputs, spd, *, mapping='riemannian', n_components=5, sigma_f2=None, r=None, lam=1.0, lambda_c=None, insert_mode='append', reg_covar=1e-6, init='equal_bins', seed=0, max_iter=100, tol=1e-6, center_outputs=True, output_noise=0.0, reference_inputs=None)")]
     #[allow(clippy::too_many_arguments)]
     fn learn(
         py: Python<'_>,
         inputs: &Bound<'_, PyAny>,
         spd: &Bound<'_, PyAny>,
-        mapping: &str,
-        n_components: usize,
+        mapping: Name,
+        n_components: NonNegative,
         sigma_f2: Option<f64>,
         r: Option<f64>,
         lam: f64,
         lambda_c: Option<f64>,
-        insert_mode: &str,
+        insert_mode: Name,
         reg_covar: f64,
-        init: &str,
-        seed: u64,
-        max_iter: usize,
+        init: Name,
+        seed: NonNegative,
+        max_iter: NonNegative,
         tol: f64,
         center_outputs: bool,
         output_noise: f64,
         reference_inputs: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let mapping = SpdMapping::parse(mapping).py()?;
+        let mapping = SpdMapping::parse(&mapping.0).py()?;
         let params = skill_params(
-            n_components,
+            n_components.usize(),
             sigma_f2,
             r,
             lam,
             lambda_c,
-            insert_mode,
+            &insert_mode.0,
             reg_covar,
-            init,
-            seed,
-            max_iter,
+            &init.0,
+            seed.0,
+            max_iter.usize(),
             tol,
             center_outputs,
             output_noise,
@@ -392,40 +402,42 @@ pub struct PyTrajectorySkill {
 impl PyTrajectorySkill {
     /// Learns from demonstrations: `inputs [L, T, b]`, `outputs [L, T, n]`.
     #[staticmethod]
-    #[pyo3(signature = (inputs, outputs, *, n_components = 5, sigma_f2 = None, r = None, lam = 1.0,
-        lambda_c = None, insert_mode = "append", reg_covar = 1e-6, init = "equal_bins", seed = 0,
-        max_iter = 100, tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None))]
+    #[pyo3(signature = (inputs, outputs, *, n_components = NonNegative(5), sigma_f2 = None, r = None,
+        lam = 1.0, lambda_c = None, insert_mode = Name("append".into()), reg_covar = 1e-6,
+        init = Name("equal_bins".into()), seed = NonNegative(0), max_iter = NonNegative(100),
+        tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None),
+        text_signature = "(inputs, outputs, *, n_components=5, sigma_f2=None, r=None, lam=1.0, lambda_c=None, insert_mode='append', reg_covar=1e-6, init='equal_bins', seed=0, max_iter=100, tol=1e-6, center_outputs=True, output_noise=0.0, reference_inputs=None)")]
     #[allow(clippy::too_many_arguments)]
     fn learn(
         py: Python<'_>,
         inputs: &Bound<'_, PyAny>,
         outputs: &Bound<'_, PyAny>,
-        n_components: usize,
+        n_components: NonNegative,
         sigma_f2: Option<f64>,
         r: Option<f64>,
         lam: f64,
         lambda_c: Option<f64>,
-        insert_mode: &str,
+        insert_mode: Name,
         reg_covar: f64,
-        init: &str,
-        seed: u64,
-        max_iter: usize,
+        init: Name,
+        seed: NonNegative,
+        max_iter: NonNegative,
         tol: f64,
         center_outputs: bool,
         output_noise: f64,
         reference_inputs: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let params = skill_params(
-            n_components,
+            n_components.usize(),
             sigma_f2,
             r,
             lam,
             lambda_c,
-            insert_mode,
+            &insert_mode.0,
             reg_covar,
-            init,
-            seed,
-            max_iter,
+            &init.0,
+            seed.0,
+            max_iter.usize(),
             tol,
             center_outputs,
             output_noise,

@@ -6,6 +6,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use spdkmp::spd;
 
+use crate::args::{Name, NonNegative};
 use crate::convert::{array, out_square, out_vectors, shape_err, square_matrices, vectors};
 use crate::errors::IntoPy;
 
@@ -180,13 +181,15 @@ fn is_spd(py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
 }
 
 #[pyfunction]
-#[pyo3(signature = (xs, tol = 1e-10, max_iter = 100))]
+#[pyo3(signature = (xs, tol = spd::KARCHER_TOLERANCE, max_iter = NonNegative(spd::KARCHER_MAX_ITER as u64)),
+    text_signature = "(xs, tol=1e-10, max_iter=200)")]
 fn karcher_mean<'py>(
     py: Python<'py>,
     xs: &Bound<'py, PyAny>,
     tol: f64,
-    max_iter: usize,
+    max_iter: NonNegative,
 ) -> PyResult<(Py<PyAny>, usize)> {
+    let max_iter = max_iter.usize();
     let a = array(xs, "xs")?;
     let (ms, _) = square_matrices(&a, "xs")?;
     let m = ms[0].nrows();
@@ -195,14 +198,15 @@ fn karcher_mean<'py>(
 }
 
 #[pyfunction]
-#[pyo3(signature = (a, b, metric = "affine_invariant"))]
+#[pyo3(signature = (a, b, metric = Name("affine_invariant".into())),
+    text_signature = "(a, b, metric='affine_invariant')")]
 fn distance(
     py: Python<'_>,
     a: &Bound<'_, PyAny>,
     b: &Bound<'_, PyAny>,
-    metric: &str,
+    metric: Name,
 ) -> PyResult<Py<PyAny>> {
-    let metric = spd::Metric::parse(metric).py()?;
+    let metric = spd::Metric::parse(&metric.0).py()?;
     let (xs, xb) = square_matrices(&array(a, "a")?, "a")?;
     let (ys, yb) = square_matrices(&array(b, "b")?, "b")?;
     if xb && yb && xs.len() != ys.len() {

@@ -42,6 +42,24 @@ pub enum Error {
     /// A saved skill file is corrupt or of an incompatible version.
     #[error("skill file: {0}")]
     Format(String),
+
+    /// A problem too large to allocate (checked before allocating).
+    #[error(
+        "{what}: {size} exceeds the limit of {limit}; use fewer (reference) points, e.g. a \
+         coarser reference grid"
+    )]
+    TooLarge {
+        what: String,
+        size: usize,
+        limit: usize,
+    },
+
+    /// A result that is not representable (infinite or NaN) although the inputs were finite.
+    #[error(
+        "{what}: the result is not representable in double precision (it would be inf or NaN); \
+         scale the inputs down"
+    )]
+    Overflow { what: String },
 }
 
 /// Shorthand for `std::result::Result<T, Error>`.
@@ -72,6 +90,19 @@ impl Error {
             what: what.into(),
             reason: reason.into(),
         }
+    }
+}
+
+/// Checks that a computed result is finite: an overflow is an error, never a NaN or an inf
+/// returned to the caller.
+pub(crate) fn check_result<'a>(
+    what: &str,
+    values: impl IntoIterator<Item = &'a f64>,
+) -> Result<()> {
+    if values.into_iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::Overflow { what: what.into() })
     }
 }
 

@@ -665,10 +665,10 @@ impl Gmm {
     }
 
     fn check_input(&self, data: &DMatrix<f64>) -> Result<()> {
-        if data.ncols() != self.dim() {
+        if data.ncols() != self.dim() || data.nrows() == 0 {
             return Err(Error::shape(
                 "data",
-                format!("(N, {})", self.dim()),
+                format!("(N, {}) with N >= 1", self.dim()),
                 format!("{:?}", data.shape()),
             ));
         }

@@ -177,6 +177,15 @@ pub fn gmr(
             *m = m.max(*v);
         }
     }
+    // Far from every component all densities underflow (or the Mahalanobis distance
+    // overflows): no weighting is defined there, and NaN is not an answer.
+    if let Some(t) = max.iter().position(|m| !m.is_finite()) {
+        return Err(Error::Overflow {
+            what: format!(
+                "GMR at input {t}, so far from every component that all their densities underflow"
+            ),
+        });
+    }
     let mut sum = vec![0.0; q];
     for lh in logh.iter_mut() {
         for ((v, m), s) in lh.iter_mut().zip(&max).zip(sum.iter_mut()) {
@@ -216,6 +225,7 @@ pub fn gmr(
         }
     }
     let means = DMatrix::from_fn(q, o, |t, a| mean[a][t]);
+    crate::error::check_result("GMR mean", means.iter())?;
     let mut covariances = vec![0.0; q * o * o];
     for (t, cov) in covariances.chunks_exact_mut(o * o).enumerate() {
         for a in 0..o {

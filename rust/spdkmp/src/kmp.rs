@@ -28,7 +28,7 @@ use faer::{Accum, Mat, Par};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, Error, Result};
+use crate::error::{check_finite, check_result, Error, Result};
 
 /// The kernel variance $\sigma_f^2$.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -114,13 +114,14 @@ impl KmpParams {
     }
 
     pub fn validate(&self) -> Result<()> {
+        // Normal, not subnormal: N/λc and λΣ must stay representable.
         let positive = |name: &str, v: f64| {
-            if v > 0.0 && v.is_finite() {
+            if v > 0.0 && v.is_finite() && v.is_normal() {
                 Ok(())
             } else {
                 Err(Error::param(
                     name,
-                    format!("must be positive and finite, got {v}"),
+                    format!("must be a positive, finite, normal number, got {v}"),
                 ))
             }
         };
@@ -133,6 +134,23 @@ impl KmpParams {
         positive("lambda", self.lambda)?;
         positive("lambda_c", self.lambda_c)
     }
+}
+
+/// The largest dense KMP system (rows = outputs × points, prior and inserted) that is
+/// allocated: its 32768² doubles take 8 GiB. Larger problems are a [`Error::TooLarge`]
+/// before any allocation, not an abort of the process.
+pub const MAX_SYSTEM_ROWS: usize = 32_768;
+
+fn check_system_size(points: usize, n: usize) -> Result<()> {
+    let rows = points.saturating_mul(n);
+    if rows > MAX_SYSTEM_ROWS {
+        return Err(Error::TooLarge {
+            what: format!("a KMP system of {points} points with {n} outputs"),
+            size: rows,
+            limit: MAX_SYSTEM_ROWS,
+        });
+    }
+    Ok(())
 }
 
 /// Reference points: inputs `[N, b]`, means `[N, n]`, covariances `N × (n×n)`.
@@ -588,6 +606,7 @@ impl Kmp {
                 ),
             ));
         }
+        check_system_size(reference.len(), reference.means.ncols())?;
         reference.validate("reference", None, None)?;
         let sigma_f2 = match params.sigma_f2 {
             KernelVariance::Fixed(v) => v,
@@ -727,6 +746,7 @@ impl Kmp {
     }
 
     fn extend_with(&mut self, all: RefPoints) -> Result<()> {
+        check_system_size(self.prior.len() + all.len(), self.output_dim())?;
         let (mean_factor, alpha) = self.extended(&all)?;
         self.mean_factor = mean_factor;
         self.cov_factor = OnceLock::new();
@@ -770,6 +790,7 @@ impl Kmp {
         all.inputs = vstack(&all.inputs, &points.inputs);
         all.means = vstack(&all.means, &points.means);
         all.covariances.extend(points.covariances.iter().cloned());
+        check_system_size(self.prior.len() + all.len(), self.output_dim())?;
         let (_, alpha) = self.extended(&all)?;
         let inputs = vstack(&self.prior.inputs, &all.inputs);
         Ok(kernel_times(
@@ -811,13 +832,15 @@ impl Kmp {
     /// Mean prediction (eq. 11) at `queries` (`[Q, b]`), `[Q, n]`.
     pub fn predict_mean(&self, queries: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         self.check_queries(queries)?;
-        Ok(kernel_times(
+        let mean = kernel_times(
             self.sigma_f2,
             self.r,
             queries,
             &self.all_inputs(),
             &self.alpha,
-        ))
+        );
+        check_result("KMP mean", mean.iter())?;
+        Ok(mean)
     }
 
     /// Mean and covariance at `queries`: `([Q, n], Q × n×n)`.
@@ -832,6 +855,7 @@ impl Kmp {
         let factor = self.covariance_factor()?;
         factor.forward(&mut y);
         let scale = total as f64 / self.params.lambda_c;
+        check_result("KMP covariance scale N / lambda_c", [scale].iter())?;
         let covs = (0..q)
             .map(|t| {
                 let yt = y.as_ref().subcols(t * n, n);
@@ -849,7 +873,9 @@ impl Kmp {
                     scale * (kd - 0.5 * (g[(i, j)] + g[(j, i)]))
                 })
             })
-            .collect();
+            .collect::<Vec<_>>();
+        check_result("KMP covariance", covs.iter().flat_map(|c| c.iter()))?;
+        check_result("KMP mean", mean.iter())?;
         Ok((mean, covs))
     }
 

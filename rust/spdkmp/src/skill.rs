@@ -378,6 +378,20 @@ impl TrajectorySkill {
     }
 
     fn from_file(file: SkillFile) -> Result<Self> {
+        // A file's parameters are checked like `learn`'s arguments.
+        file.params
+            .validate()
+            .map_err(|e| Error::Format(format!("params: {e}")))?;
+        for (name, v) in [
+            ("kernel.sigma_f2", file.kernel.sigma_f2),
+            ("kernel.r", file.kernel.r),
+        ] {
+            if !(v > 0.0 && v.is_finite() && v.is_normal()) {
+                return Err(Error::Format(format!(
+                    "{name} must be a positive finite number, got {v}"
+                )));
+            }
+        }
         let gmm = file.gmm.to_gmm()?;
         let reference = file.reference.to_points("reference")?;
         let added = file.added.to_points("added")?;
@@ -398,6 +412,10 @@ impl TrajectorySkill {
         let mut kmp =
             Kmp::fit(resolved, reference).map_err(|e| Error::Format(format!("reference: {e}")))?;
         if !added.is_empty() {
+            // Inserted points need SPD covariances, as `adapt` requires.
+            for (i, c) in added.covariances.iter().enumerate() {
+                spd::check_spd(c, i).map_err(|e| Error::Format(format!("added points: {e}")))?;
+            }
             kmp.add_points(added)
                 .map_err(|e| Error::Format(format!("added points: {e}")))?;
         }
@@ -462,7 +480,7 @@ impl SpdSkill {
         let base = match mapping {
             SpdMapping::Cholesky => None,
             SpdMapping::Riemannian => Some(spd::BasePoint::new(
-                &spd::karcher_mean(&flat, 1e-10, 200)?.mean,
+                &spd::karcher_mean(&flat, spd::KARCHER_TOLERANCE, spd::KARCHER_MAX_ITER)?.mean,
             )?),
         };
         let outputs = spd
@@ -621,7 +639,12 @@ impl SpdSkill {
             .spd
             .take()
             .ok_or_else(|| Error::Format("an spd skill needs the `spd` section".into()))?;
-        if spd::vec_dim(spd_part.m) != file.offset.len() {
+        let n = spd_part
+            .m
+            .checked_add(1)
+            .and_then(|m1| spd_part.m.checked_mul(m1))
+            .map(|v| v / 2);
+        if n != Some(file.offset.len()) || spd_part.m == 0 {
             return Err(Error::Format(format!(
                 "m = {} does not match {} Euclidean outputs",
                 spd_part.m,

@@ -12,12 +12,17 @@
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
-use crate::error::{Error, Result};
+use crate::error::{check_result, Error, Result};
+
+/// Step size (affine-invariant) below which the Karcher mean iteration stops.
+pub const KARCHER_TOLERANCE: f64 = 1e-10;
+/// Iterations after which the Karcher mean reports non-convergence.
+pub const KARCHER_MAX_ITER: usize = 200;
 
 /// Relative tolerance on `max|A - Aᵀ| / max|A|` below which a matrix counts as symmetric.
 pub const SYMMETRY_TOLERANCE: f64 = 1e-8;
 /// A symmetric matrix counts as SPD when its smallest eigenvalue exceeds this fraction of its
-/// largest absolute entry (eigenvalues at rounding level count as zero).
+/// spectral radius (eigenvalues at rounding level count as zero); see [`check_spd`].
 pub const SPD_RELATIVE_FLOOR: f64 = 1e-14;
 
 /// Distances between SPD matrices.
@@ -56,7 +61,18 @@ type Small<const M: usize> = [[f64; M]; M];
 
 /// Cyclic Jacobi eigen-decomposition of a symmetric `M×M` matrix: returns the eigenvalues and
 /// the eigenvectors as columns of `V`, so that $A = V \mathrm{diag}(\lambda) V^\top$.
-pub(crate) fn jacobi_eig<const M: usize>(mut a: Small<M>) -> ([f64; M], Small<M>) {
+pub(crate) fn jacobi_eig<const M: usize>(a: Small<M>) -> ([f64; M], Small<M>) {
+    // Exact power-of-two scaling: entries near 1e308 would overflow the sums of squares.
+    let s = pow2_scale(a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs())));
+    if s == 1.0 {
+        return jacobi_eig_unscaled(a);
+    }
+    let scaled = a.map(|row| row.map(|v| v / s));
+    let (w, v) = jacobi_eig_unscaled(scaled);
+    (w.map(|x| x * s), v)
+}
+
+fn jacobi_eig_unscaled<const M: usize>(mut a: Small<M>) -> ([f64; M], Small<M>) {
     let mut v = [[0.0; M]; M];
     for (i, row) in v.iter_mut().enumerate() {
         row[i] = 1.0;
@@ -219,15 +235,17 @@ pub(crate) fn check_or_saturate_small<const M: usize>(
     range: Option<(f64, f64)>,
     index: usize,
 ) -> Result<(Small<M>, bool)> {
-    let amax = x.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
     match range {
         None => {
-            if shifted_is_pd(&x, SPD_RELATIVE_FLOOR * amax, 1.0) {
+            // ‖A‖_F ≥ ρ(A): passing with the Frobenius norm passes check_spd's rule.
+            let frobenius = x.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+            if shifted_is_pd(&x, SPD_RELATIVE_FLOOR * frobenius, 1.0) {
                 return Ok((x, false));
             }
             let (w, _) = jacobi_eig(x);
             let min = w.iter().copied().fold(f64::INFINITY, f64::min);
-            if min.is_nan() || min <= SPD_RELATIVE_FLOOR * amax {
+            let radius = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if min.is_nan() || min <= SPD_RELATIVE_FLOOR * radius {
                 return Err(Error::NotSpd {
                     index,
                     min_eigenvalue: min,
@@ -253,6 +271,26 @@ pub(crate) fn check_or_saturate_small<const M: usize>(
 
 /// Symmetric eigen-decomposition `(λ, V)` with `A = V diag(λ) Vᵀ`; fast paths for m = 1, 2, 3.
 pub fn sym_eig(a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    // Work on A / 2^e with 2^e near max|a_ij| (exact): sums of squares of entries near the
+    // top of the double range (1e308) would overflow to inf and turn the result into NaN.
+    let s = pow2_scale(a.amax());
+    if s != 1.0 && a.nrows() > 3 {
+        let (w, v) = sym_eig_unscaled(&(a / s));
+        return (w * s, v);
+    }
+    sym_eig_unscaled(a)
+}
+
+/// The power of two nearest below `x` (1 for 0, subnormal or non-finite `x`).
+fn pow2_scale(x: f64) -> f64 {
+    if x.is_finite() && x.is_normal() {
+        2f64.powi(x.log2().floor() as i32)
+    } else {
+        1.0
+    }
+}
+
+fn sym_eig_unscaled(a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
     match a.nrows() {
         1 => (DVector::from_element(1, a[(0, 0)]), DMatrix::identity(1, 1)),
         2 => {
@@ -290,7 +328,9 @@ pub fn sym_apply(a: &DMatrix<f64>, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
 
 /// $(A + A^\top)/2$.
 pub fn symmetrize(a: &DMatrix<f64>) -> DMatrix<f64> {
-    (a + a.transpose()) * 0.5
+    // Halves first: (a + aᵀ) would overflow for entries near the top of the double range,
+    // and halving is exact, so the result is the same everywhere else.
+    a * 0.5 + a.transpose() * 0.5
 }
 
 fn congruence(s: &DMatrix<f64>, a: &DMatrix<f64>) -> DMatrix<f64> {
@@ -323,13 +363,16 @@ pub fn check_symmetric(a: &DMatrix<f64>, index: usize) -> Result<()> {
     Ok(())
 }
 
-/// Checks `a` is symmetric positive definite; `index` names it in errors.
+/// Checks `a` is symmetric positive definite: $\lambda_{min} > 10^{-14}\rho(A)$
+/// ([`SPD_RELATIVE_FLOOR`], ρ the spectral radius; eigenvalues at rounding level of the
+/// largest count as zero). [`nearest_spd`] returns matrices that pass. `index` names `a` in
+/// errors.
 pub fn check_spd(a: &DMatrix<f64>, index: usize) -> Result<()> {
     check_symmetric(a, index)?;
-    let min = sym_eigenvalues(a)[0];
-    // Relative threshold: eigenvalues at rounding level of the largest count as zero.
-    let max = a.amax();
-    if min.is_nan() || min <= SPD_RELATIVE_FLOOR * max {
+    let w = sym_eigenvalues(a);
+    let min = w[0];
+    let radius = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if min.is_nan() || min <= SPD_RELATIVE_FLOOR * radius {
         return Err(Error::NotSpd {
             index,
             min_eigenvalue: min,
@@ -361,27 +404,43 @@ pub fn nearest_spd(a: &DMatrix<f64>, min_eigenvalue: f64) -> Result<DMatrix<f64>
         ));
     }
     crate::error::check_finite("matrix", a.iter())?;
-    Ok(symmetrize(&sym_apply(&symmetrize(a), |w| {
-        w.max(min_eigenvalue)
-    })))
+    let sym = symmetrize(a);
+    let (w, v) = sym_eig(&sym);
+    // Floor relative to the result's spectral radius with a 2× margin over check_spd's rule,
+    // so that the projection always passes the check despite rounding.
+    let top = w.iter().fold(min_eigenvalue, |m, x| m.max(*x));
+    let floor = min_eigenvalue.max(2.0 * SPD_RELATIVE_FLOOR * top);
+    let m = a.nrows();
+    let out = DMatrix::from_fn(m, m, |i, j| {
+        (0..m)
+            .map(|k| v[(i, k)] * w[k].max(floor) * v[(j, k)])
+            .sum()
+    });
+    check_result("nearest_spd", out.iter())?;
+    Ok(symmetrize(&out))
 }
 
 /// Matrix square root and inverse square root of an SPD matrix.
 pub fn sqrtm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     check_spd(a, 0)?;
-    Ok(sym_apply(a, f64::sqrt))
+    finite_result("sqrtm", sym_apply(a, f64::sqrt))
+}
+
+fn finite_result(what: &str, m: DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_result(what, m.iter())?;
+    Ok(m)
 }
 
 /// Principal matrix logarithm of an SPD matrix.
 pub fn logm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     check_spd(a, 0)?;
-    Ok(sym_apply(a, f64::ln))
+    finite_result("logm", sym_apply(a, f64::ln))
 }
 
 /// Matrix exponential of a symmetric matrix (always SPD).
 pub fn expm_sym(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     check_symmetric(a, 0)?;
-    Ok(sym_apply(a, f64::exp))
+    finite_result("expm", sym_apply(a, f64::exp))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -414,7 +473,9 @@ pub fn chol_vec(x: &DMatrix<f64>) -> Result<DVector<f64>> {
             v.push(l[(j, i)]);
         }
     }
-    Ok(DVector::from_vec(v))
+    let v = DVector::from_vec(v);
+    check_result("chol_vec", v.iter())?;
+    Ok(v)
 }
 
 fn dim_of_vector(v: &DVector<f64>) -> Result<usize> {
@@ -516,6 +577,10 @@ impl BasePoint {
     pub fn new(p: &DMatrix<f64>) -> Result<Self> {
         check_spd(p, 0)?;
         let (sqrt, inv_sqrt) = sqrt_and_inv_sqrt(p);
+        check_result(
+            "the square roots of the base point",
+            sqrt.iter().chain(inv_sqrt.iter()),
+        )?;
         Ok(Self {
             p: p.clone(),
             sqrt,
@@ -533,7 +598,7 @@ impl BasePoint {
         check_spd(q, 1)?;
         same_dims(&self.p, q)?;
         let inner = sym_apply(&congruence(&self.inv_sqrt, q), f64::ln);
-        Ok(congruence(&self.sqrt, &inner))
+        finite_result("log_map", congruence(&self.sqrt, &inner))
     }
 
     /// $\mathrm{Exp}_P(H)$ (eq. 2), SPD for any symmetric `h` (checked as matrix 1).
@@ -541,7 +606,7 @@ impl BasePoint {
         check_symmetric(h, 1)?;
         same_dims(&self.p, h)?;
         let inner = sym_apply(&congruence(&self.inv_sqrt, h), f64::exp);
-        Ok(congruence(&self.sqrt, &inner))
+        finite_result("exp_map", congruence(&self.sqrt, &inner))
     }
 }
 
@@ -580,9 +645,7 @@ pub fn bounded_exp_map(
     same_dims(p, &tangent)?;
     let (s, _) = sqrt_and_inv_sqrt(p);
     let e = sym_apply(&tangent, |w| w.clamp(-max_log_ratio, max_log_ratio).exp());
-    let k = congruence(&s, &e);
-    crate::error::check_finite("bounded_exp_map result", k.iter())?;
-    Ok(k)
+    finite_result("bounded_exp_map", congruence(&s, &e))
 }
 
 /// Checks an eigenvalue range `0 < low < high < ∞`.
