@@ -23,8 +23,6 @@ import numpy as np
 from agents.common import ENV_ID, EVAL_SEED, evaluation_contexts, wilson_interval
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 
-Policy = Callable[[Any, Any], dict[str, Any]]
-
 
 def run_method(
     env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any]
@@ -60,23 +58,33 @@ def run_method(
     }
 
 
-def load_model(path: Path) -> Any:
-    """Loads an SB3 model, choosing the algorithm from the policy class stored in the zip
-    (``PPO.load`` would accept a SAC file and silently build a fresh policy)."""
-    import zipfile
+ALGORITHM_KEYS = {"sac": ("target_entropy", "gradient_steps"), "ppo": ("n_epochs", "gae_lambda")}
+"""Attributes that only that algorithm saves in its zip's ``data``: they identify it whatever
+the policy class (PPO's ``ActorCriticPolicy`` lives in ``stable_baselines3.common``)."""
 
-    from stable_baselines3 import PPO, SAC
+
+def algorithm_of(path: Path) -> str:
+    """``"sac"`` or ``"ppo"``: the algorithm that saved the SB3 zip at ``path``."""
+    import zipfile
 
     try:
         with zipfile.ZipFile(path) as z:
             data = json.loads(z.read("data"))
-        module = data["policy_class"]["__module__"]
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise SystemExit(f"{path}: not a Stable-Baselines3 model ({e})") from e
-    for name, cls in (("sac", SAC), ("ppo", PPO)):
-        if f".{name}." in module:
-            return cls.load(path, device="cpu")
-    raise SystemExit(f"{path}: unsupported algorithm ({module}); kmpgym trains PPO or SAC")
+    matches = [name for name, keys in ALGORITHM_KEYS.items() if all(k in data for k in keys)]
+    if len(matches) != 1:
+        module = data.get("policy_class", {}).get("__module__", "?")
+        raise SystemExit(f"{path}: unsupported algorithm ({module}); kmpgym trains PPO or SAC")
+    return matches[0]
+
+
+def load_model(path: Path) -> Any:
+    """Loads an SB3 model with the algorithm that saved it (``PPO.load`` would accept a SAC
+    file and silently build a fresh policy)."""
+    from agents.train import algo_class
+
+    return algo_class(algorithm_of(path)).load(path, device="cpu")
 
 
 def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Callable[..., Any]]:

@@ -27,6 +27,9 @@ from agents.common import ENV_ID, MAKE_ID, FixedContexts, evaluation_contexts, l
 
 ALGOS = ("ppo", "sac")
 VEC_ENVS = ("native", "subproc", "dummy")
+MONITOR_KEYWORDS = ("is_success", "required_force")
+"""``info`` entries the monitor CSVs record per episode (the context's force too: a resumed
+run can be checked not to repeat earlier contexts)."""
 
 
 def algo_class(name: str) -> Any:
@@ -35,14 +38,62 @@ def algo_class(name: str) -> Any:
     return {"ppo": PPO, "sac": SAC}[name]
 
 
-def latest_checkpoint(folder: Path) -> tuple[Path, int] | None:
-    """Newest ``model_<steps>_steps.zip`` in ``folder``."""
-    best = None
+def checkpoints(folder: Path) -> list[tuple[Path, int]]:
+    """``model_<steps>_steps.zip`` in ``folder``, newest first."""
+    found = []
     for p in folder.glob("model_*_steps.zip"):
         m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
-        if m and (best is None or int(m.group(1)) > best[1]):
-            best = (p, int(m.group(1)))
-    return best
+        if m:
+            found.append((p, int(m.group(1))))
+    return sorted(found, key=lambda c: -c[1])
+
+
+def latest_checkpoint(folder: Path) -> tuple[Path, int] | None:
+    """Newest ``model_<steps>_steps.zip`` in ``folder``."""
+    found = checkpoints(folder)
+    return found[0] if found else None
+
+
+def load_latest_valid(cls: Any, folder: Path, verbose: int) -> tuple[Any, Path, int] | None:
+    """The newest checkpoint that loads; a corrupt one (e.g. truncated by a kill while it was
+    written) is skipped with a warning, falling back to the one before."""
+    for path, steps in checkpoints(folder):
+        try:
+            return cls.load(path, device="cpu"), path, steps
+        except Exception as e:
+            warnings.warn(
+                f"checkpoint {path} is unreadable ({type(e).__name__}: {e}); "
+                "falling back to the previous one",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return None
+
+
+def rng_state_path(folder: Path, steps: int) -> Path:
+    return folder / f"env_rng_{steps}_steps.json"
+
+
+def save_env_rng(env: Any, path: Path) -> None:
+    """The training envs' random generators (their context streams), as JSON."""
+    states = [g.bit_generator.state for g in env.get_attr("np_random")]
+    path.write_text(json.dumps(states))
+
+
+def restore_env_rng(env: Any, path: Path) -> bool:
+    """Continues the training envs' context streams from ``path``; False if absent."""
+    import numpy as np
+
+    if not path.exists():
+        return False
+    states = json.loads(path.read_text())
+    if len(states) != env.num_envs:
+        raise SystemExit(f"{path} holds {len(states)} env streams, the run has {env.num_envs}")
+    for i, state in enumerate(states):
+        g = np.random.Generator(getattr(np.random, state["bit_generator"])())
+        g.bit_generator.state = state
+        env.set_attr("np_random", g, indices=[i])
+    return True
 
 
 def make_eval_env(n_episodes: int, seed: int) -> Any:
@@ -60,27 +111,41 @@ def make_eval_env(n_episodes: int, seed: int) -> Any:
     return env
 
 
-def make_train_env(vec_env: str, n_envs: int, seed: int, monitor_dir: Path) -> Any:
-    """The training ``VecEnv``: native (default), subprocess or in-process, monitored."""
+def make_train_env(
+    vec_env: str, n_envs: int, seed: int, monitor_dir: Path, append: bool = False
+) -> Any:
+    """The training ``VecEnv``: native (default), subprocess or in-process, monitored;
+    ``append`` continues the monitor CSVs of an earlier run instead of truncating them."""
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     if vec_env not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     monitor_dir.mkdir(parents=True, exist_ok=True)
+    keywords = MONITOR_KEYWORDS
     if vec_env == "native":
         from agents.vec_env import NativeVecEnv
 
         env = NativeVecEnv(ENV_ID, n_envs)
-        env.seed(seed)
-        return VecMonitor(env, str(monitor_dir / "monitor"), info_keywords=("is_success",))
+        if not append:  # a resumed run continues the saved streams instead
+            env.seed(seed)
+        monitored = VecMonitor(env, None, info_keywords=keywords)
+        # VecMonitor always truncates its file: open the writer here, appending on resume.
+        monitored.results_writer = ResultsWriter(
+            str(monitor_dir / "monitor"),
+            header={"t_start": monitored.t_start, "env_id": ENV_ID},
+            extra_keys=keywords,
+            override_existing=not append,
+        )
+        return monitored
     return make_vec_env(
         MAKE_ID,
         n_envs=n_envs,
-        seed=seed,
+        seed=None if append else seed,
         vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(monitor_dir),
-        monitor_kwargs={"info_keywords": ("is_success",)},
+        monitor_kwargs={"info_keywords": keywords, "override_existing": not append},
     )
 
 
@@ -97,9 +162,39 @@ def train(
     verbose: int = 1,
     vec_env: str = "native",
 ) -> dict[str, Any]:
-    """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``."""
+    """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
+
+    Resuming loads the newest readable checkpoint (skipping corrupt ones with a warning),
+    continues the training envs' context streams saved with it, stops at ``n_timesteps`` in
+    total, and appends to the monitor CSVs and the evaluation log instead of overwriting them.
+    """
+    import numpy as np
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+
+    class CheckpointWithRng(CheckpointCallback):
+        """Saves the envs' random generators next to each model checkpoint."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                save_env_rng(self.training_env, rng_state_path(ckpt_dir, self.num_timesteps))
+            return super()._on_step()
+
+    class ContinuingEvalCallback(EvalCallback):
+        """Keeps the evaluations of the run being resumed in ``evaluations.npz``."""
+
+        def _init_callback(self) -> None:
+            super()._init_callback()
+            old = Path(self.log_path + ".npz") if self.log_path else None
+            if resume and old is not None and old.exists():
+                with np.load(old) as f:
+                    # Evaluations after the checkpoint resumed from are redone: drop them.
+                    keep = [i for i, t in enumerate(f["timesteps"]) if t <= done]
+                    self.evaluations_timesteps = [int(f["timesteps"][i]) for i in keep]
+                    self.evaluations_results = [list(f["results"][i]) for i in keep]
+                    self.evaluations_length = [list(f["ep_lengths"][i]) for i in keep]
+                    if "successes" in f:
+                        self.evaluations_successes = [list(f["successes"][i]) for i in keep]
 
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
@@ -113,31 +208,46 @@ def train(
     log_folder.mkdir(parents=True, exist_ok=True)
     ckpt_dir = log_folder / "checkpoints"
 
-    env = make_train_env(vec_env, envs, seed, log_folder / "monitor")
-    eval_env = make_eval_env(eval_episodes, seed)
     cls = algo_class(algo)
     done = 0
-    found = latest_checkpoint(ckpt_dir) if resume else None
+    # Load before touching any log: a failed resume must not truncate the monitor files.
+    found = load_latest_valid(cls, ckpt_dir, verbose) if resume else None
+    env = make_train_env(vec_env, envs, seed, log_folder / "monitor", append=found is not None)
+    eval_env = make_eval_env(eval_episodes, seed)
     if found is not None:
-        path, done = found
-        model = cls.load(path, env=env, tensorboard_log=str(log_folder / "tb"))
+        model, path, _ = found
+        done = int(model.num_timesteps)
+        model.set_env(env)
+        model.tensorboard_log = str(log_folder / "tb")
         buffer = ckpt_dir / f"model_replay_buffer_{done}_steps.pkl"
         if algo == "sac" and buffer.exists():
             model.load_replay_buffer(buffer)
+        restored = restore_env_rng(env, rng_state_path(ckpt_dir, done))
         if verbose:
-            print(f"resuming from {path} ({done} steps done)")
+            print(
+                f"resuming from {path} ({done} steps done"
+                + (", env streams continued)" if restored else ", no saved env streams)")
+            )
     else:
+        if resume and verbose:
+            print(f"no readable checkpoint in {ckpt_dir}: starting afresh")
         model = cls(policy, env, seed=seed, verbose=0, tensorboard_log=str(log_folder / "tb"), **hp)
     save_every = max(envs, (eval_freq or max(total // 10, 100)) // envs)
+    if "n_steps" in hp:
+        # On-policy algorithms learn in whole rollouts (n_steps calls): checkpoints fall on
+        # rollout boundaries, so a resumed run stops at the same total as an uninterrupted one
+        # (a total that is no multiple of n_steps × n_envs is rounded up, as SB3 does).
+        n_steps = int(hp["n_steps"])
+        save_every = max(n_steps, save_every // n_steps * n_steps)
     callbacks = CallbackList(
         [
-            CheckpointCallback(
+            CheckpointWithRng(
                 save_freq=save_every,
                 save_path=str(ckpt_dir),
                 name_prefix="model",
                 save_replay_buffer=algo == "sac",
             ),
-            EvalCallback(
+            ContinuingEvalCallback(
                 eval_env,
                 n_eval_episodes=eval_episodes,
                 eval_freq=save_every,
@@ -151,6 +261,7 @@ def train(
     t0 = time.perf_counter()
     remaining = max(0, total - done)
     if remaining:
+        # With reset_num_timesteps=False, SB3 counts total_timesteps on top of the steps done.
         model.learn(
             total_timesteps=remaining,
             callback=callbacks,

@@ -22,3 +22,10 @@ def random_spd(rng: np.random.Generator, m: int, n: int | None = None, spread: f
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True)
+def _run_in_a_scratch_folder(tmp_path, monkeypatch):
+    """Tests never write into the checkout: MuJoCo writes ``MUJOCO_LOG.TXT`` into the working
+    directory when a simulation goes unstable (as some tests make it on purpose)."""
+    monkeypatch.chdir(tmp_path)

@@ -61,41 +61,107 @@ def tensorboard_scalars(folder) -> dict[str, list[float]]:
     return out
 
 
-def test_short_training_logs_success_rate_and_resumes(tmp_path):
-    log = tmp_path / "run"
-    first = train(
-        "ppo",
-        128,
+def monitor_rows(folder) -> list[dict[str, str]]:
+    import csv
+
+    rows: list[dict[str, str]] = []
+    for f in sorted(folder.glob("*monitor.csv")):
+        lines = f.read_text().splitlines()[1:]  # the first line is a JSON header
+        rows.extend(csv.DictReader(lines))
+    return rows
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_train_then_evaluate_works_for_every_algorithm(tmp_path, algo):
+    from agents.evaluate import algorithm_of
+
+    log = tmp_path / algo
+    steps = 128  # one PPO rollout (64 steps x 2 envs); SAC stops exactly there too
+    s = train(
+        algo,
+        steps,
         seed=1,
         log_folder=log,
-        eval_episodes=4,
-        eval_freq=64,
+        eval_episodes=2,
+        eval_freq=10_000,
         progress_bar=False,
         verbose=0,
     )
-    assert first["num_timesteps"] == 128
-    scalars = tensorboard_scalars(log / "tb")
-    assert "eval/success_rate" in scalars and len(scalars["eval/success_rate"]) >= 1
-    found = latest_checkpoint(log / "checkpoints")
-    assert found is not None and found[1] == 128
-    # Interrupted at 128 of 256: --resume continues from the checkpoint, no steps lost.
-    second = train(
+    assert s["num_timesteps"] == steps
+    assert algorithm_of(log / "model.zip") == algo
+    report = evaluate(log / "model.zip", {"agent"}, 2, 1, tmp_path / "eval")
+    assert 0.0 <= report["methods"]["agent"]["success_rate"] <= 1.0
+
+
+def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path):
+    log = tmp_path / "run"
+    first = train(
         "ppo",
         256,
         seed=1,
         log_folder=log,
-        resume=True,
         eval_episodes=4,
-        eval_freq=64,
+        eval_freq=128,  # one PPO rollout (64 steps x 2 envs): a checkpoint per rollout
         progress_bar=False,
         verbose=0,
     )
-    assert second["resumed_from"] == 128 and second["num_timesteps"] == 256
+    assert first["num_timesteps"] == 256
+    scalars = tensorboard_scalars(log / "tb")
+    assert "eval/success_rate" in scalars and len(scalars["eval/success_rate"]) >= 1
+    found = latest_checkpoint(log / "checkpoints")
+    assert found is not None and found[1] == 256
+    rows_before = monitor_rows(log / "monitor")
+    with np.load(log / "eval" / "evaluations.npz") as f:
+        assert list(f["timesteps"]) == [128, 256]
+    # A kill while writing the newest checkpoint leaves it truncated: fall back to 128.
+    newest = found[0]
+    newest.write_bytes(newest.read_bytes()[:100])
+    with pytest.warns(RuntimeWarning, match="unreadable"):
+        second = train(
+            "ppo",
+            512,
+            seed=1,
+            log_folder=log,
+            resume=True,
+            eval_episodes=4,
+            eval_freq=128,
+            progress_bar=False,
+            verbose=0,
+        )
+    assert second["resumed_from"] == 128
+    assert second["num_timesteps"] == 512  # the requested total, not 128 + 512
+    rows_after = monitor_rows(log / "monitor")
+    assert rows_after[: len(rows_before)] == rows_before  # appended, not overwritten
+    resumed = [r["required_force"] for r in rows_after[len(rows_before) :]]
+    # The env streams continue: the resumed run does not replay the first run's contexts.
+    first_run = [r["required_force"] for r in rows_before]
+    assert resumed[:8] != first_run[:8]
+    with np.load(log / "eval" / "evaluations.npz") as f:
+        assert list(f["timesteps"]) == [128, 256, 384, 512]  # 256 redone once, not twice
+
+
+def test_resume_without_a_readable_checkpoint_starts_afresh(tmp_path):
+    log = tmp_path / "run"
+    (log / "checkpoints").mkdir(parents=True)
+    (log / "checkpoints" / "model_64_steps.zip").write_bytes(b"not a zip")
+    with pytest.warns(RuntimeWarning, match="unreadable"):
+        s = train(
+            "ppo",
+            128,
+            seed=1,
+            log_folder=log,
+            resume=True,
+            eval_episodes=2,
+            eval_freq=10_000,
+            progress_bar=False,
+            verbose=0,
+        )
+    assert s["resumed_from"] == 0 and s["num_timesteps"] == 128
 
 
 def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
     log = tmp_path / "learn"
-    # 1000 steps (~2.5 min on 2 cores): the same seed and settings as the main job's first
+    # 1000 steps (~15 s on 2 cores): the same seed and settings as the main job's first
     # 1000 steps, where eval/success_rate had passed 60 %.
     train(
         "sac",
@@ -113,3 +179,12 @@ def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
     assert agent["mean_reward"] > random["mean_reward"] + 0.2
     assert agent["success_rate"] > random["success_rate"]
     assert np.isfinite(agent["mean_peak_force"])
+
+
+@pytest.mark.expensive
+def test_the_default_budget_reaches_95_percent_on_held_out_contexts(tmp_path):
+    """The main job's training (SAC, default budget, ~1.2 min on 2 cores) against 200
+    held-out contexts: ``pytest -m expensive``."""
+    train("sac", None, seed=0, log_folder=tmp_path / "run", progress_bar=False, verbose=0)
+    report = evaluate(tmp_path / "run" / "model.zip", {"agent"}, 200, 20_241_213, tmp_path / "e")
+    assert report["methods"]["agent"]["success_rate"] >= 0.95

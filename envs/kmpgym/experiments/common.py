@@ -13,11 +13,6 @@ F64 = NDArray[np.float64]
 METRICS = ("log_euclidean", "affine_invariant", "jbld")
 
 
-def mean_distance(demos: F64, profile: F64, metric: str) -> float:
-    """Mean over demonstrations and steps of ``distance(demo_t, profile_t)``."""
-    return float(np.mean([np.asarray(spd.distance(d, profile, metric)) for d in demos]))
-
-
 def per_demo_distance(demos: F64, profiles: Sequence[F64], metric: str) -> list[float]:
     """Mean distance of each demonstration to its own reproduction."""
     return [

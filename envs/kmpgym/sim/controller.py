@@ -18,7 +18,6 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym.errors import NotSpdError
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 
 F64 = NDArray[np.float64]
@@ -118,22 +117,6 @@ class CartesianImpedanceController:
         self._xmat = data.site_xmat[self.site]
         self._bias = data.qfrc_bias[self.dofs]
         self._j = self._jac6[:, self.dofs]
-
-    @staticmethod
-    def check_stiffness(stiffness: F64) -> None:
-        """Raises :class:`NotSpdError` unless ``stiffness`` (3×3) is finite, symmetric, SPD."""
-        k = np.asarray(stiffness)
-        if k.shape != (3, 3) or not np.all(np.isfinite(k)):
-            raise NotSpdError(f"stiffness must be a finite 3x3 matrix, got shape {k.shape}")
-        if np.abs(k - k.T).max() > 1e-8 * max(1.0, np.abs(k).max()):
-            raise NotSpdError("stiffness is not symmetric")
-        w = np.linalg.eigvalsh(k)
-        if w[0] <= 0:
-            err = NotSpdError(
-                f"stiffness is not positive definite (smallest eigenvalue {w[0]:.3g})"
-            )
-            err.index, err.min_eigenvalue = 0, float(w[0])
-            raise err
 
     def _refresh_inertia(self, data: mujoco.MjData) -> None:
         m = self.model

@@ -10,21 +10,11 @@ use crate::convert::{array, matrix, out_matrix, out_stack, shape_err, square_mat
 use crate::errors::{to_py, IntoPy};
 
 pub fn parse_init(name: &str) -> PyResult<GmmInit> {
-    match name {
-        "equal_bins" => Ok(GmmInit::EqualBins),
-        "kmeans++" => Ok(GmmInit::KMeansPlusPlus),
-        other => Err(to_py(Error::InvalidParameter {
-            name: "init".into(),
-            reason: format!("unknown initialisation {other:?}; use \"equal_bins\" or \"kmeans++\""),
-        })),
-    }
+    GmmInit::parse(name).py()
 }
 
 pub fn init_name(init: GmmInit) -> &'static str {
-    match init {
-        GmmInit::EqualBins => "equal_bins",
-        GmmInit::KMeansPlusPlus => "kmeans++",
-    }
+    init.name()
 }
 
 /// Gaussian mixture with full covariances fitted by EM.

@@ -1,11 +1,11 @@
 //! `kmpgym.Kmp`.
 
 use pyo3::prelude::*;
-use spdkmp::{Error, InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
+use spdkmp::{InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
 
 use crate::args::Name;
 use crate::convert::{array, covariances, matrix, matrix_or_column, out_matrix, out_stack};
-use crate::errors::{to_py, IntoPy};
+use crate::errors::IntoPy;
 
 pub fn kmp_params(
     sigma_f2: Option<f64>,
@@ -14,16 +14,7 @@ pub fn kmp_params(
     lambda_c: Option<f64>,
     insert_mode: &str,
 ) -> PyResult<KmpParams> {
-    let mode = match insert_mode {
-        "append" => InsertMode::Append,
-        "replace_nearest" => InsertMode::ReplaceNearest,
-        other => {
-            return Err(to_py(Error::InvalidParameter {
-                name: "insert_mode".into(),
-                reason: format!("unknown mode {other:?}; use \"append\" or \"replace_nearest\""),
-            }))
-        }
-    };
+    let mode = InsertMode::parse(insert_mode).py()?;
     let p = KmpParams::new()
         .sigma_f2(sigma_f2.map_or(KernelVariance::MeanSquaredOutput, KernelVariance::Fixed))
         .r(r.map_or(KernelScale::FromSpacing, KernelScale::Fixed))
@@ -35,10 +26,7 @@ pub fn kmp_params(
 }
 
 pub fn insert_mode_name(m: InsertMode) -> &'static str {
-    match m {
-        InsertMode::Append => "append",
-        InsertMode::ReplaceNearest => "replace_nearest",
-    }
+    m.name()
 }
 
 /// Reads `(inputs [k, b], means [k, n], covariances)`.

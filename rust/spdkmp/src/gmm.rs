@@ -13,9 +13,9 @@ use nalgebra::{Cholesky, DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_finite, Error, Result};
+use crate::numerics::{exp_or_zero, LN_2PI};
 use crate::rng::SplitMix64;
 
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 /// A Gaussian mixture: weights $\pi_g$, means $\mu_g$ and full covariances $\Sigma_g$.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,13 +29,38 @@ pub struct Gmm {
 }
 
 /// How EM is initialised.
+/// Serialised as in the API (`"kmeans++"`, `"equal_bins"`); files of format 1 that spelled
+/// the Rust names (`"KMeansPlusPlus"`, `"EqualBins"`) still load.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum GmmInit {
     /// k-means++ seeding followed by Lloyd iterations (seeded).
+    #[serde(rename = "kmeans++", alias = "KMeansPlusPlus")]
     KMeansPlusPlus,
     /// Equal-size bins along the first dimension (the input, e.g. time), as in pbdlib's
     /// `init_GMM_timeBased`; deterministic.
+    #[serde(rename = "equal_bins", alias = "EqualBins")]
     EqualBins,
+}
+
+impl GmmInit {
+    /// Parses `"equal_bins"` or `"kmeans++"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "equal_bins" => Ok(Self::EqualBins),
+            "kmeans++" => Ok(Self::KMeansPlusPlus),
+            other => Err(Error::param(
+                "init",
+                format!("unknown initialisation {other:?}; use \"equal_bins\" or \"kmeans++\""),
+            )),
+        }
+    }
+    /// The API spelling.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::EqualBins => "equal_bins",
+            Self::KMeansPlusPlus => "kmeans++",
+        }
+    }
 }
 
 /// Validated parameters of an EM fit (linfa-style builder with seeded defaults).
@@ -244,7 +269,7 @@ fn e_step_dyn(xt: &DMatrix<f64>, comps: &[Factored], exponentiate: bool) -> (DMa
         }
         let mut sum = 0.0;
         for v in col.iter_mut() {
-            *v = crate::gmr::exp_or_zero(*v - max);
+            *v = exp_or_zero(*v - max);
             sum += *v;
         }
         let lse = max + sum.ln();
@@ -407,7 +432,7 @@ fn e_step_fixed<const D: usize>(
         }
         let mut sum = 0.0;
         for v in col.iter_mut() {
-            *v = crate::gmr::exp_or_zero(*v - max);
+            *v = exp_or_zero(*v - max);
             sum += *v;
         }
         total += max + sum.ln();

@@ -12,6 +12,7 @@
 use nalgebra::{Cholesky, DMatrix};
 
 use crate::error::{check_finite, Error, Result};
+use crate::numerics::{exp_or_zero, LN_2PI};
 use crate::gmm::Gmm;
 
 /// GMR output at `Q` inputs.
@@ -109,18 +110,6 @@ fn condition(model: &Gmm, in_dims: &[usize], out_dims: &[usize]) -> Result<Vec<C
             })
         })
         .collect()
-}
-
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
-
-/// `exp(x)` for `x <= 0`, flushing what would underflow to 0 without libm's slow error path.
-#[inline]
-pub(crate) fn exp_or_zero(x: f64) -> f64 {
-    if x < -708.0 {
-        0.0
-    } else {
-        x.exp()
-    }
 }
 
 /// Conditions `model` on `inputs` (`[Q, len(in_dims)]`) and returns the moment-matched

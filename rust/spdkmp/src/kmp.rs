@@ -25,7 +25,7 @@ use faer::reborrow::{Reborrow, ReborrowMut};
 use std::sync::{Arc, OnceLock};
 
 use faer::{Accum, Mat, Par};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_finite, check_result, Error, Result};
@@ -50,13 +50,37 @@ pub enum KernelScale {
     FromSpacing,
 }
 
-/// Where inserted points go.
+/// Where inserted points go. Serialised as in the API (`"append"`, `"replace_nearest"`);
+/// the Rust names of format-1 files still load.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum InsertMode {
     /// Append to the reference (eq. 15); block-extends the factor.
+    #[serde(rename = "append", alias = "Append")]
     Append,
     /// Replace the reference point whose input is nearest (refactors the system).
+    #[serde(rename = "replace_nearest", alias = "ReplaceNearest")]
     ReplaceNearest,
+}
+
+impl InsertMode {
+    /// Parses `"append"` or `"replace_nearest"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "append" => Ok(Self::Append),
+            "replace_nearest" => Ok(Self::ReplaceNearest),
+            other => Err(Error::param(
+                "insert_mode",
+                format!("unknown mode {other:?}; use \"append\" or \"replace_nearest\""),
+            )),
+        }
+    }
+    /// The API spelling.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Append => "append",
+            Self::ReplaceNearest => "replace_nearest",
+        }
+    }
 }
 
 /// Validated KMP hyperparameters.
@@ -942,10 +966,6 @@ pub fn refit_all(params: KmpParams, kmp: &Kmp) -> Result<Kmp> {
 }
 
 /// Column vector helper for callers building single points.
-pub fn point(values: &[f64]) -> DVector<f64> {
-    DVector::from_column_slice(values)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,6 +21,7 @@ pub mod error;
 pub mod gmm;
 pub mod gmr;
 pub mod kmp;
+mod numerics;
 mod rng;
 pub mod skill;
 pub mod spd;
