@@ -16,7 +16,6 @@ use crate::error::{check_finite, Error, Result};
 use crate::numerics::{exp_or_zero, LN_2PI};
 use crate::rng::SplitMix64;
 
-
 /// A Gaussian mixture: weights $\pi_g$, means $\mu_g$ and full covariances $\Sigma_g$.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gmm {

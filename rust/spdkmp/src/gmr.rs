@@ -12,8 +12,8 @@
 use nalgebra::{Cholesky, DMatrix};
 
 use crate::error::{check_finite, Error, Result};
-use crate::numerics::{exp_or_zero, LN_2PI};
 use crate::gmm::Gmm;
+use crate::numerics::{exp_or_zero, LN_2PI};
 
 /// GMR output at `Q` inputs.
 #[derive(Debug, Clone)]
