@@ -207,3 +207,12 @@ def test_env_arguments_and_options_are_checked() -> None:
     env = gym.make("kmpgym/PushButtonViaSPD-v0")
     with pytest.raises(kmpgym.InvalidContextError):
         env.reset(options={"context": "x"})
+
+
+def test_skill_files_use_the_api_spellings_and_old_files_still_load(skill_json) -> None:
+    text = json.dumps(skill_json)
+    assert '"equal_bins"' in text and '"append"' in text
+    assert "EqualBins" not in text and '"Append"' not in text
+    old = text.replace('"equal_bins"', '"EqualBins"').replace('"append"', '"Append"')
+    skill = SpdSkill.from_json(old)
+    assert json.loads(skill.to_json())["params"] == skill_json["params"]

@@ -48,20 +48,57 @@ _Mapping = Literal["cholesky", "riemannian"]
 _Init = Literal["equal_bins", "kmeans++"]
 _InsertMode = Literal["append", "replace_nearest"]
 
-def chol_vec(x: _Array) -> _F64: ...
-def chol_unvec(v: _Array) -> _F64: ...
-def mandel(s: _Array) -> _F64: ...
-def unmandel(v: _Array) -> _F64: ...
-def log_map(p: _Array, q: _Array) -> _F64: ...
-def exp_map(p: _Array, h: _Array) -> _F64: ...
-def logm(x: _Array) -> _F64: ...
-def expm(x: _Array) -> _F64: ...
-def sqrtm(x: _Array) -> _F64: ...
-def nearest_spd(x: _Array, min_eigenvalue: float = 1e-9) -> _F64: ...
-def check_spd(x: _Array) -> None: ...
-def is_spd(x: _Array) -> bool | npt.NDArray[np.bool_]: ...
-def karcher_mean(xs: _Array, tol: float = 1e-10, max_iter: int = 200) -> tuple[_F64, int]: ...
-def distance(a: _Array, b: _Array, metric: _Metric | str = "affine_invariant") -> float | _F64: ...
+def chol_vec(x: _Array) -> _F64:
+    """Cholesky vector (eq. 1) of [m, m] or [N, m, m] SPD matrices: the upper triangle of A
+    (X = AᵀA) row by row, [n] or [N, n]. NotSpdError, NotSymmetricError, ShapeError."""
+
+def chol_unvec(v: _Array) -> _F64:
+    """Inverse of chol_vec: [n] or [N, n] → AᵀA, [m, m] or [N, m, m]. ShapeError when n is
+    not m(m+1)/2; NonFiniteError."""
+
+def mandel(s: _Array) -> _F64:
+    """Mandel vector (eq. 5) of symmetric matrices: diagonal, then √2 × off-diagonals by
+    offset, so ‖vec(S)‖ = ‖S‖_F. NotSymmetricError, ShapeError."""
+
+def unmandel(v: _Array) -> _F64:
+    """Inverse of mandel: [n] or [N, n] → symmetric [m, m] or [N, m, m]."""
+
+def log_map(p: _Array, q: _Array) -> _F64:
+    """Log_P(Q) = P^½ logm(P^-½ Q P^-½) P^½ (eq. 3), base point first; batches broadcast.
+    NotSpdError (index 0: P, 1: Q), NumericalOverflowError."""
+
+def exp_map(p: _Array, h: _Array) -> _F64:
+    """Exp_P(H) = P^½ expm(P^-½ H P^-½) P^½ (eq. 2), base point first; SPD for symmetric H.
+    NotSpdError, NotSymmetricError, NumericalOverflowError."""
+
+def logm(x: _Array) -> _F64:
+    """Principal matrix logarithm of SPD matrices. NotSpdError."""
+
+def expm(x: _Array) -> _F64:
+    """Matrix exponential of symmetric matrices (SPD). NumericalOverflowError above e^709."""
+
+def sqrtm(x: _Array) -> _F64:
+    """SPD square root of SPD matrices. NotSpdError."""
+
+def nearest_spd(x: _Array, min_eigenvalue: float = 1e-9) -> _F64:
+    """Nearest SPD matrix (Frobenius) with eigenvalues ≥ min_eigenvalue and ≥ 2·10⁻¹⁴ ρ:
+    the result always passes check_spd. An explicit, opt-in projection."""
+
+def check_spd(x: _Array) -> None:
+    """Raises NotSpdError (index, min_eigenvalue) unless λ_min > 10⁻¹⁴ ρ(X) for every
+    matrix, NotSymmetricError, NonFiniteError, ShapeError."""
+
+def is_spd(x: _Array) -> bool | npt.NDArray[np.bool_]:
+    """check_spd as a bool (or [N] bools); never raises."""
+
+def karcher_mean(xs: _Array, tol: float = 1e-10, max_iter: int = 200) -> tuple[_F64, int]:
+    """Affine-invariant mean of [N, m, m] SPD matrices and the iterations it took (iterated
+    to tol). ConvergenceError after max_iter."""
+
+def distance(a: _Array, b: _Array, metric: _Metric | str = "affine_invariant") -> float | _F64:
+    """Distance between SPD matrices (batches broadcast): "log_euclidean",
+    "affine_invariant", "jbld" or "jbld_squared". InvalidParameterError for other names."""
+
 def gmr(
     weights: _Array,
     means: _Array,
@@ -69,10 +106,15 @@ def gmr(
     inputs: _Array,
     in_dims: list[int],
     out_dims: list[int],
-) -> tuple[_F64, _F64]: ...
+) -> tuple[_F64, _F64]:
+    """GMR (eqs. 7–10) of a mixture given by its parameters: the conditional mean [Q, O] and
+    covariance [Q, O, O] of out_dims given inputs [Q, len(in_dims)]. NumericalOverflowError
+    where every component's density underflows."""
 
 @final
 class Gmm:
+    """Gaussian mixture with full covariances fitted by EM (log-sum-exp, regularised)."""
+
     def __new__(
         cls,
         n_components: int,
@@ -83,12 +125,15 @@ class Gmm:
         init: _Init | str = "equal_bins",
         seed: int = 0,
     ) -> Gmm: ...
-    def fit(self, data: _Array) -> Gmm: ...
+    def fit(self, data: _Array) -> Gmm:
+        """Fits to data [N, D]; returns self. ConvergenceError if a component collapses."""
     def fit_from(
         self, data: _Array, weights: _Array, means: _Array, covariances: _Array
     ) -> Gmm: ...
-    def score(self, data: _Array) -> float: ...
-    def predict_proba(self, data: _Array) -> _F64: ...
+    def score(self, data: _Array) -> float:
+        """Mean per-sample log-likelihood of data [N ≥ 1, D]."""
+    def predict_proba(self, data: _Array) -> _F64:
+        """Posterior responsibilities [N, G]."""
     def regress(
         self, inputs: _Array, in_dims: list[int], out_dims: list[int]
     ) -> tuple[_F64, _F64]: ...
@@ -109,6 +154,10 @@ class Gmm:
 
 @final
 class Kmp:
+    """Kernelized Movement Primitive over reference points (inputs [N, b], means [N, n],
+    covariances [N, n, n]); None for sigma_f2 / r means "from the data". A system of more than
+    32768 rows (points × outputs) is a ProblemTooLargeError before any allocation."""
+
     def __new__(
         cls,
         inputs: _Array,
@@ -121,10 +170,10 @@ class Kmp:
         lambda_c: float | None = None,
         insert_mode: _InsertMode | str = "append",
     ) -> Kmp: ...
-    def add_points(
-        self, inputs: _Array, means: _Array, covariances: _Array | None = None
-    ) -> None: ...
-    def clear_points(self) -> None: ...
+    def add_points(self, inputs: _Array, means: _Array, covariances: _Array | None = None) -> None:
+        """Inserts desired points (eq. 15): the stored factor is block-extended, not refit."""
+    def clear_points(self) -> None:
+        """Drops the inserted points; back to the prior without a solve."""
     @overload
     def predict(self, queries: _Array, return_cov: Literal[False] = False) -> _F64: ...
     @overload
@@ -152,6 +201,8 @@ class Kmp:
 
 @final
 class SpdSkill:
+    """Algorithm 1 over SPD outputs: SPD → R^n (Cholesky or Riemannian), GMM/GMR, KMP."""
+
     @staticmethod
     def learn(
         inputs: _Array,
@@ -220,6 +271,8 @@ class SpdSkill:
 
 @final
 class TrajectorySkill:
+    """Algorithm 1 over vector outputs (e.g. positions over time)."""
+
     @staticmethod
     def learn(
         inputs: _Array,
