@@ -216,3 +216,16 @@ def test_skill_files_use_the_api_spellings_and_old_files_still_load(skill_json) 
     old = text.replace('"equal_bins"', '"EqualBins"').replace('"append"', '"Append"')
     skill = SpdSkill.from_json(old)
     assert json.loads(skill.to_json())["params"] == skill_json["params"]
+
+
+def test_learn_options_have_one_set_of_defaults_and_unknown_ones_are_refused() -> None:
+    assert kmpgym.LEARN_DEFAULTS["n_components"] == 5
+    assert kmpgym.LEARN_DEFAULTS["mapping"] == "riemannian"
+    demos = rotating_stiffness(n_demos=2, n_steps=20, seed=0)
+    a = SpdSkill.learn(demos.inputs, demos.spd, n_components=2)
+    b = SpdSkill.learn(demos.inputs, demos.spd, **{**kmpgym.LEARN_DEFAULTS, "n_components": 2})
+    assert a.to_json() == b.to_json()
+    with pytest.raises(kmpgym.InvalidParameterError, match="unknown option"):
+        SpdSkill.learn(demos.inputs, demos.spd, n_component=2)
+    with pytest.raises(kmpgym.InvalidParameterError, match="unknown option"):
+        TrajectorySkill.learn(demos.inputs, demos.inputs, mapping="cholesky")

@@ -5,7 +5,15 @@ re-exports it and adds the MuJoCo push-button task and Gymnasium environments.
 """
 
 from kmpgym import spd
-from kmpgym._spdkmp import SKILL_FORMAT_VERSION, Gmm, Kmp, SpdSkill, TrajectorySkill, gmr
+from kmpgym._spdkmp import (
+    LEARN_DEFAULTS,
+    SKILL_FORMAT_VERSION,
+    Gmm,
+    Kmp,
+    SpdSkill,
+    TrajectorySkill,
+    gmr,
+)
 from kmpgym._spdkmp import __version__ as _core_version
 from kmpgym.errors import (
     ConvergenceError,
@@ -32,6 +40,7 @@ register_envs()
 
 __all__ = [
     "ENV_IDS",
+    "LEARN_DEFAULTS",
     "SKILL_FORMAT_VERSION",
     "ConvergenceError",
     "Gmm",

@@ -1,12 +1,13 @@
 # Hand-written stub of the Rust extension; `python -m mypy.stubtest kmpgym._spdkmp` keeps it honest.
 from collections.abc import Sequence
 from os import PathLike
-from typing import Any, Literal, final, overload
+from typing import Any, Literal, TypedDict, Unpack, final, overload
 
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "LEARN_DEFAULTS",
     "MUJOCO_HEADER_VERSION",
     "SKILL_FORMAT_VERSION",
     "Gmm",
@@ -47,6 +48,30 @@ _Metric = Literal["log_euclidean", "affine_invariant", "jbld", "jbld_squared"]
 _Mapping = Literal["cholesky", "riemannian"]
 _Init = Literal["equal_bins", "kmeans++"]
 _InsertMode = Literal["append", "replace_nearest"]
+
+class _LearnOptions(TypedDict, total=False):
+    """Keyword options of ``learn``; their defaults are the core's, in ``LEARN_DEFAULTS``."""
+
+    n_components: int
+    sigma_f2: float | None
+    r: float | None
+    lam: float
+    lambda_c: float | None
+    insert_mode: _InsertMode | str
+    reg_covar: float
+    init: _Init | str
+    seed: int
+    max_iter: int
+    tol: float
+    center_outputs: bool
+    output_noise: float
+    reference_inputs: _Array | None
+
+class _SpdLearnOptions(_LearnOptions, total=False):
+    mapping: _Mapping | str
+
+LEARN_DEFAULTS: dict[str, Any]
+"""The defaults of ``SpdSkill.learn``/``TrajectorySkill.learn`` options (from the Rust core)."""
 
 def chol_vec(x: _Array) -> _F64:
     """Cholesky vector (eq. 1) of [m, m] or [N, m, m] SPD matrices: the upper triangle of A
@@ -204,26 +229,9 @@ class SpdSkill:
     """Algorithm 1 over SPD outputs: SPD → R^n (Cholesky or Riemannian), GMM/GMR, KMP."""
 
     @staticmethod
-    def learn(
-        inputs: _Array,
-        spd: _Array,
-        *,
-        mapping: _Mapping | str = "riemannian",
-        n_components: int = 5,
-        sigma_f2: float | None = None,
-        r: float | None = None,
-        lam: float = 1.0,
-        lambda_c: float | None = None,
-        insert_mode: _InsertMode | str = "append",
-        reg_covar: float = 1e-6,
-        init: _Init | str = "equal_bins",
-        seed: int = 0,
-        max_iter: int = 100,
-        tol: float = 1e-6,
-        center_outputs: bool = True,
-        output_noise: float = 0.0,
-        reference_inputs: _Array | None = None,
-    ) -> SpdSkill: ...
+    def learn(inputs: _Array, spd: _Array, **options: Unpack[_SpdLearnOptions]) -> SpdSkill:
+        """Learns from inputs [L, T, b] and SPD matrices [L, T, m, m]; options and their
+        defaults: LEARN_DEFAULTS."""
     def adapt(self, inputs: _Array, spd: _Array, covariances: _Array | None = None) -> None: ...
     def clear_adaptation(self) -> None: ...
     def predict(self, inputs: _Array) -> _F64: ...
@@ -274,25 +282,9 @@ class TrajectorySkill:
     """Algorithm 1 over vector outputs (e.g. positions over time)."""
 
     @staticmethod
-    def learn(
-        inputs: _Array,
-        outputs: _Array,
-        *,
-        n_components: int = 5,
-        sigma_f2: float | None = None,
-        r: float | None = None,
-        lam: float = 1.0,
-        lambda_c: float | None = None,
-        insert_mode: _InsertMode | str = "append",
-        reg_covar: float = 1e-6,
-        init: _Init | str = "equal_bins",
-        seed: int = 0,
-        max_iter: int = 100,
-        tol: float = 1e-6,
-        center_outputs: bool = True,
-        output_noise: float = 0.0,
-        reference_inputs: _Array | None = None,
-    ) -> TrajectorySkill: ...
+    def learn(inputs: _Array, outputs: _Array, **options: Unpack[_LearnOptions]) -> TrajectorySkill:
+        """Learns from inputs [L, T, b] and outputs [L, T, n]; options and their defaults:
+        LEARN_DEFAULTS (without mapping)."""
     def adapt(self, inputs: _Array, outputs: _Array, covariances: _Array | None = None) -> None: ...
     def clear_adaptation(self) -> None: ...
     def predict(self, inputs: _Array) -> _F64: ...

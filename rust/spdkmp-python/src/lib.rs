@@ -20,6 +20,7 @@ fn _spdkmp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     gmm::register(m)?;
     kmp::register(m)?;
     skill::register(m)?;
+    m.add("LEARN_DEFAULTS", skill::learn_defaults(m.py())?)?;
     sim::register(m)?;
     Ok(())
 }

@@ -4,7 +4,10 @@ use nalgebra::DMatrix;
 use numpy::IntoPyArray;
 use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
-use spdkmp::{GmmParams, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
+use pyo3::types::PyDict;
+use spdkmp::{
+    InsertMode, KernelScale, KernelVariance, SkillParams, SpdMapping, SpdSkill, TrajectorySkill,
+};
 
 use crate::args::{Name, NonNegative};
 use crate::convert::{
@@ -13,38 +16,123 @@ use crate::convert::{
 };
 use crate::errors::IntoPy;
 use crate::gmm::{init_name, parse_init};
-use crate::kmp::{insert_mode_name, kmp_params};
+use crate::kmp::insert_mode_name;
 
-#[allow(clippy::too_many_arguments)]
-fn skill_params(
-    n_components: usize,
-    sigma_f2: Option<f64>,
-    r: Option<f64>,
-    lam: f64,
-    lambda_c: Option<f64>,
-    insert_mode: &str,
-    reg_covar: f64,
-    init: &str,
-    seed: u64,
-    max_iter: usize,
-    tol: f64,
-    center_outputs: bool,
-    output_noise: f64,
-) -> PyResult<SkillParams> {
-    let gmm = GmmParams::new(n_components)
-        .reg_covar(reg_covar)
-        .init(parse_init(init)?)
-        .seed(seed)
-        .max_iter(max_iter)
-        .tol(tol);
-    gmm.validate().py()?;
-    let params = SkillParams::new(n_components)
-        .gmm(gmm)
-        .kmp(kmp_params(sigma_f2, r, lam, lambda_c, insert_mode)?)
-        .center_outputs(center_outputs)
-        .output_noise(output_noise);
-    params.validate().py()?;
-    Ok(params)
+/// The keyword options of `learn` (see `LEARN_DEFAULTS`).
+const LEARN_OPTIONS: &[&str] = &[
+    "n_components",
+    "sigma_f2",
+    "r",
+    "lam",
+    "lambda_c",
+    "insert_mode",
+    "reg_covar",
+    "init",
+    "seed",
+    "max_iter",
+    "tol",
+    "center_outputs",
+    "output_noise",
+    "reference_inputs",
+];
+
+/// What `learn(..., **options)` parses into.
+struct LearnOptions<'py> {
+    params: SkillParams,
+    mapping: SpdMapping,
+    reference_inputs: Option<Bound<'py, PyAny>>,
+}
+
+/// Parses `learn`'s keyword options onto the core's defaults (`SkillParams::default()`,
+/// `SpdMapping::default()`): the one place the defaults live. `lambda_c` follows `lam` unless
+/// given; `sigma_f2`/`r` of `None` mean "from the data".
+fn learn_options<'py>(
+    options: Option<&Bound<'py, PyDict>>,
+    with_mapping: bool,
+) -> PyResult<LearnOptions<'py>> {
+    let mut p = SkillParams::default();
+    let mut mapping = SpdMapping::default();
+    let mut reference_inputs = None;
+    let mut lambda_c = None;
+    let Some(options) = options else {
+        return Ok(LearnOptions {
+            params: p,
+            mapping,
+            reference_inputs,
+        });
+    };
+    for (key, value) in options.iter() {
+        let key: String = key.extract()?;
+        let float = |v: &Bound<'py, PyAny>| -> PyResult<f64> { v.extract::<f64>() };
+        let maybe = |v: &Bound<'py, PyAny>| -> PyResult<Option<f64>> { v.extract::<Option<f64>>() };
+        match key.as_str() {
+            "n_components" => {
+                let n = value.extract::<NonNegative>()?.usize();
+                p.gmm.n_components = n;
+            }
+            "sigma_f2" => {
+                p.kmp.sigma_f2 =
+                    maybe(&value)?.map_or(KernelVariance::MeanSquaredOutput, KernelVariance::Fixed)
+            }
+            "r" => p.kmp.r = maybe(&value)?.map_or(KernelScale::FromSpacing, KernelScale::Fixed),
+            "lam" => p.kmp.lambda = float(&value)?,
+            "lambda_c" => lambda_c = maybe(&value)?,
+            "insert_mode" => {
+                p.kmp.insert_mode = InsertMode::parse(&value.extract::<Name>()?.0).py()?
+            }
+            "reg_covar" => p.gmm.reg_covar = float(&value)?,
+            "init" => p.gmm.init = parse_init(&value.extract::<Name>()?.0)?,
+            "seed" => p.gmm.seed = value.extract::<NonNegative>()?.0,
+            "max_iter" => p.gmm.max_iter = value.extract::<NonNegative>()?.usize(),
+            "tol" => p.gmm.tol = float(&value)?,
+            "center_outputs" => p.center_outputs = value.extract::<bool>()?,
+            "output_noise" => p.output_noise = float(&value)?,
+            "reference_inputs" if !value.is_none() => reference_inputs = Some(value.clone()),
+            "reference_inputs" => {}
+            "mapping" if with_mapping => {
+                mapping = SpdMapping::parse(&value.extract::<Name>()?.0).py()?
+            }
+            other => {
+                return Err(crate::errors::to_py(spdkmp::Error::InvalidParameter {
+                    name: other.into(),
+                    reason: format!(
+                        "unknown option; learn takes {}{}",
+                        if with_mapping { "mapping, " } else { "" },
+                        LEARN_OPTIONS.join(", ")
+                    ),
+                }))
+            }
+        }
+    }
+    p.kmp.lambda_c = lambda_c.unwrap_or(p.kmp.lambda);
+    p.validate().py()?;
+    Ok(LearnOptions {
+        params: p,
+        mapping,
+        reference_inputs,
+    })
+}
+
+/// `LEARN_DEFAULTS`: the defaults of `learn`'s options, read from the core.
+pub fn learn_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let p = SkillParams::default();
+    let d = PyDict::new(py);
+    d.set_item("mapping", SpdMapping::default().name())?;
+    d.set_item("n_components", p.gmm.n_components)?;
+    d.set_item("sigma_f2", py.None())?;
+    d.set_item("r", py.None())?;
+    d.set_item("lam", p.kmp.lambda)?;
+    d.set_item("lambda_c", py.None())?;
+    d.set_item("insert_mode", insert_mode_name(p.kmp.insert_mode))?;
+    d.set_item("reg_covar", p.gmm.reg_covar)?;
+    d.set_item("init", init_name(p.gmm.init))?;
+    d.set_item("seed", p.gmm.seed)?;
+    d.set_item("max_iter", p.gmm.max_iter)?;
+    d.set_item("tol", p.gmm.tol)?;
+    d.set_item("center_outputs", p.center_outputs)?;
+    d.set_item("output_noise", p.output_noise)?;
+    d.set_item("reference_inputs", py.None())?;
+    Ok(d)
 }
 
 fn read_reference_inputs(
@@ -122,55 +210,25 @@ impl PySpdSkill {
 
 #[pymethods]
 impl PySpdSkill {
-    /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`.
+    /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`; options (and
+    /// their defaults) as in `LEARN_DEFAULTS`.
     #[staticmethod]
-    #[pyo3(signature = (inputs, spd, *, mapping = Name("riemannian".into()), n_components = NonNegative(5),
-        sigma_f2 = None, r = None, lam = 1.0, lambda_c = None, insert_mode = Name("append".into()),
-        reg_covar = 1e-6, init = Name("equal_bins".into()), seed = NonNegative(0),
-        max_iter = NonNegative(100), tol = 1e-6, center_outputs = true, output_noise = 0.0,
-        reference_inputs = None),
-        text_signature = "(inputs, spd, *, mapping='riemannian', n_components=5, sigma_f2=None, r=None, lam=1.0, lambda_c=None, insert_mode='append', reg_covar=1e-6, init='equal_bins', seed=0, max_iter=100, tol=1e-6, center_outputs=True, output_noise=0.0, reference_inputs=None)")]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (inputs, spd, **options))]
     fn learn(
         py: Python<'_>,
         inputs: &Bound<'_, PyAny>,
         spd: &Bound<'_, PyAny>,
-        mapping: Name,
-        n_components: NonNegative,
-        sigma_f2: Option<f64>,
-        r: Option<f64>,
-        lam: f64,
-        lambda_c: Option<f64>,
-        insert_mode: Name,
-        reg_covar: f64,
-        init: Name,
-        seed: NonNegative,
-        max_iter: NonNegative,
-        tol: f64,
-        center_outputs: bool,
-        output_noise: f64,
-        reference_inputs: Option<&Bound<'_, PyAny>>,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let mapping = SpdMapping::parse(&mapping.0).py()?;
-        let params = skill_params(
-            n_components.usize(),
-            sigma_f2,
-            r,
-            lam,
-            lambda_c,
-            &insert_mode.0,
-            reg_covar,
-            &init.0,
-            seed.0,
-            max_iter.usize(),
-            tol,
-            center_outputs,
-            output_noise,
-        )?;
+        let LearnOptions {
+            params,
+            mapping,
+            reference_inputs,
+        } = learn_options(options, true)?;
         let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
         let s = stacked_square(&array(spd, "spd")?, "spd")?;
         let b = x.first().map_or(1, |m| m.ncols());
-        let refs = read_reference_inputs(reference_inputs, b)?;
+        let refs = read_reference_inputs(reference_inputs.as_ref(), b)?;
         let inner = py
             .detach(|| SpdSkill::learn(params, mapping, &x, &s, refs))
             .py()?;
@@ -400,52 +458,25 @@ pub struct PyTrajectorySkill {
 
 #[pymethods]
 impl PyTrajectorySkill {
-    /// Learns from demonstrations: `inputs [L, T, b]`, `outputs [L, T, n]`.
+    /// Learns from demonstrations: `inputs [L, T, b]`, `outputs [L, T, n]`; options (and
+    /// their defaults) as in `LEARN_DEFAULTS`, without `mapping`.
     #[staticmethod]
-    #[pyo3(signature = (inputs, outputs, *, n_components = NonNegative(5), sigma_f2 = None, r = None,
-        lam = 1.0, lambda_c = None, insert_mode = Name("append".into()), reg_covar = 1e-6,
-        init = Name("equal_bins".into()), seed = NonNegative(0), max_iter = NonNegative(100),
-        tol = 1e-6, center_outputs = true, output_noise = 0.0, reference_inputs = None),
-        text_signature = "(inputs, outputs, *, n_components=5, sigma_f2=None, r=None, lam=1.0, lambda_c=None, insert_mode='append', reg_covar=1e-6, init='equal_bins', seed=0, max_iter=100, tol=1e-6, center_outputs=True, output_noise=0.0, reference_inputs=None)")]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (inputs, outputs, **options))]
     fn learn(
         py: Python<'_>,
         inputs: &Bound<'_, PyAny>,
         outputs: &Bound<'_, PyAny>,
-        n_components: NonNegative,
-        sigma_f2: Option<f64>,
-        r: Option<f64>,
-        lam: f64,
-        lambda_c: Option<f64>,
-        insert_mode: Name,
-        reg_covar: f64,
-        init: Name,
-        seed: NonNegative,
-        max_iter: NonNegative,
-        tol: f64,
-        center_outputs: bool,
-        output_noise: f64,
-        reference_inputs: Option<&Bound<'_, PyAny>>,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let params = skill_params(
-            n_components.usize(),
-            sigma_f2,
-            r,
-            lam,
-            lambda_c,
-            &insert_mode.0,
-            reg_covar,
-            &init.0,
-            seed.0,
-            max_iter.usize(),
-            tol,
-            center_outputs,
-            output_noise,
-        )?;
+        let LearnOptions {
+            params,
+            reference_inputs,
+            ..
+        } = learn_options(options, false)?;
         let x = stacked_matrices(&array(inputs, "inputs")?, "inputs")?;
         let y = stacked_matrices(&array(outputs, "outputs")?, "outputs")?;
         let b = x.first().map_or(1, |m| m.ncols());
-        let refs = read_reference_inputs(reference_inputs, b)?;
+        let refs = read_reference_inputs(reference_inputs.as_ref(), b)?;
         let inner = py
             .detach(|| TrajectorySkill::learn(params, &x, &y, refs))
             .py()?;

@@ -23,13 +23,15 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Value of the `format` field of a skill file.
 pub const FORMAT_NAME: &str = "kmpgym-skill";
 
-/// How SPD matrices are mapped to Euclidean vectors.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How SPD matrices are mapped to Euclidean vectors (Riemannian by default: its prior decays
+/// towards the Karcher mean, which stays SPD).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SpdMapping {
     /// Cholesky vector (section 4.1).
     Cholesky,
     /// Mandel vector of the log map at the Karcher mean (section 4.2).
+    #[default]
     Riemannian,
 }
 
@@ -66,6 +68,17 @@ pub struct SkillParams {
     /// neighbourhood. A positive value says how far the demonstrated outputs may be left.
     #[serde(default)]
     pub output_noise: f64,
+}
+
+/// Gaussians of the GMM by default (the paper uses five).
+pub const DEFAULT_COMPONENTS: usize = 5;
+
+impl Default for SkillParams {
+    /// The defaults of `learn`: [`DEFAULT_COMPONENTS`] Gaussians, default EM and KMP settings,
+    /// centred outputs, no output noise. The bindings read their defaults from here.
+    fn default() -> Self {
+        Self::new(DEFAULT_COMPONENTS)
+    }
 }
 
 impl SkillParams {
