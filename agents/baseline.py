@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 
 from kmpgym.pushbutton import (
+    BASELINE_VIA_POINTS,
     SAFETY_FORCE_LIMIT,
     PushButtonTask,
     run_baseline,
@@ -99,12 +100,19 @@ def main(argv: list[str] | None = None) -> None:
 
     task = PushButtonTask()
     nominal = {name: m(task, record=True) for name, m in METHODS.items()}
-    try:
-        from kmpgym.plots import plot_push_button
+    from kmpgym.plots import have_matplotlib, plot_push_button
 
-        fig = plot_push_button(nominal, args.out / "push_button_nominal.png", "nominal context")
+    if have_matplotlib():
+        fig = plot_push_button(
+            nominal,
+            args.out / "push_button_nominal.png",
+            f"nominal context: {task.context.required_force:.0f} N to press",
+            {"reproduction": [], "baseline": list(BASELINE_VIA_POINTS)},
+            task.context.required_force,
+            SAFETY_FORCE_LIMIT,
+        )
         print(f"figure: {fig}")
-    except ImportError:
+    else:
         print("matplotlib not installed: no figure (pip install 'kmpgym[plot]')")
     if args.video:
         from kmpgym.render import render_frames, save_mp4

@@ -5,7 +5,9 @@
 
 All methods run on the same fixed seeded contexts (no flag: every method available). For each:
 success rate with a 95 % Wilson interval, mean reward, mean peak force and mean stiffness.
-Writes ``DIR/evaluate.json``, ``DIR/evaluate.md`` and ``DIR/success_vs_force.png``.
+Writes ``DIR/evaluate.json``, ``DIR/evaluate.md``, ``DIR/success_vs_force.png`` (with the
+training run's learning curve when the model's ``eval/evaluations.npz`` is found or given with
+``--evaluations``) and ``DIR/push_button_episodes.png`` (Figs. 9–10 style, one context).
 """
 
 from __future__ import annotations
@@ -127,35 +129,78 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot(results: dict[str, Any], path: Path) -> Path | None:
-    try:
-        import matplotlib
+def plot(results: dict[str, Any], path: Path, evaluations: Path | None = None) -> Path | None:
+    """Success rate against the required press force per method; with a training run's
+    ``eval/evaluations.npz``, its learning curve beside it. None without matplotlib."""
+    from kmpgym.plots import have_matplotlib, plot_learning_curve, pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    if not have_matplotlib():
         return None
+    plt = pyplot()
     edges = np.linspace(6, 30, 7)
     centres = 0.5 * (edges[1:] + edges[:-1])
-    fig, ax = plt.subplots(figsize=(6, 4))
+    curve = evaluations is not None and evaluations.exists()
+    fig, axes = plt.subplots(1, 2 if curve else 1, figsize=(11 if curve else 6, 4), squeeze=False)
+    if curve:
+        assert evaluations is not None
+        plot_learning_curve(axes[0, 0], evaluations)
+    ax = axes[0, -1]
     for name, r in results.items():
         f = np.array([e["required_force"] for e in r["episodes"]])
         s = np.array([e["is_success"] for e in r["episodes"]], float)
         idx = np.clip(np.digitize(f, edges) - 1, 0, len(centres) - 1)
         rate = [s[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(centres))]
-        ax.plot(centres, rate, marker="o", label=name)
-    ax.set(xlabel="required press force (N)", ylabel="success rate", ylim=(-0.05, 1.05))
-    ax.legend()
+        ax.plot(centres, 100 * np.array(rate), marker="o", label=name)
+    n = len(next(iter(results.values()))["episodes"]) if results else 0
+    ax.set(
+        xlabel="required press force (N)",
+        ylabel="success rate (%)",
+        ylim=(-5, 105),
+        title=f"success against the button's force ({n} held-out contexts)",
+    )
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80, bbox_inches="tight")
     plt.close(fig)
     return path
 
 
+def plot_episodes(model: Path | None, seed: int, path: Path) -> Path | None:
+    """Figs. 9–10 style figure of one held-out context (the first evaluation context):
+    reproduction, hand-set baseline and, with a model, the agent's via-points, side by side."""
+    from kmpgym.plots import have_matplotlib, plot_push_button
+
+    if not have_matplotlib():
+        return None
+    context = evaluation_contexts(1, seed)[0]
+    env: Any = gym.make(ENV_ID).unwrapped
+    obs, _ = env.reset(options={"context": context})
+    chosen: dict[str, list[Any]] = {"reproduction": [], "baseline": list(BASELINE_VIA_POINTS)}
+    if model is not None:
+        action, _ = load_model(model).predict(obs, deterministic=True)
+        chosen["agent"] = env.via_points(action)
+    outcomes = {name: env.task.attempt(pts, record=True).outcome for name, pts in chosen.items()}
+    title = (
+        f"one held-out context: button at ({', '.join(f'{v:.3f}' for v in context.button_pos)}) m, "
+        f"{context.required_force:.1f} N to press"
+    )
+    return plot_push_button(
+        outcomes, path, title, chosen, context.required_force, env.safety_force_limit
+    )
+
+
 def evaluate(
-    model: Path | None, want: set[str], episodes: int, seed: int, out: Path
+    model: Path | None,
+    want: set[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    evaluations: Path | None = None,
 ) -> dict[str, Any]:
+    """Runs the methods on ``episodes`` fixed contexts; writes ``evaluate.json``,
+    ``evaluate.md``, ``success_vs_force.png`` (with the learning curve of ``evaluations``,
+    a training run's ``eval/evaluations.npz``, beside it) and ``push_button_episodes.png``."""
     contexts = evaluation_contexts(episodes, seed)
     env = gym.make(ENV_ID)
     results: dict[str, Any] = {}
@@ -168,7 +213,8 @@ def evaluate(
     report = {"env_id": ENV_ID, "episodes": episodes, "seed": seed, "methods": results}
     (out / "evaluate.json").write_text(json.dumps(report, indent=2))
     (out / "evaluate.md").write_text(markdown(results) + "\n")
-    plot(results, out / "success_vs_force.png")
+    plot(results, out / "success_vs_force.png", evaluations)
+    plot_episodes(model if "agent" in want else None, seed, out / "push_button_episodes.png")
     return report
 
 
@@ -181,13 +227,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=EVAL_SEED)
     parser.add_argument("--out", type=Path, default=Path("runs/evaluate"))
+    parser.add_argument(
+        "--evaluations",
+        type=Path,
+        default=None,
+        help="a training run's eval/evaluations.npz: its learning curve goes in the figure",
+    )
     args = parser.parse_args(argv)
     want = {n for n in ("baseline", "reproduction", "random") if getattr(args, n)}
     if args.model is not None:
         want.add("agent")
     if not want:
         want = {"baseline", "reproduction", "random"} | ({"agent"} if args.model else set())
-    report = evaluate(args.model, want, args.episodes, args.seed, args.out)
+    evaluations = args.evaluations
+    if evaluations is None and args.model is not None:
+        guess = args.model.parent / "eval" / "evaluations.npz"
+        evaluations = guess if guess.exists() else None
+    report = evaluate(args.model, want, args.episodes, args.seed, args.out, evaluations)
     print(f"{ENV_ID}: {args.episodes} fixed contexts (seed {args.seed})")
     print(markdown(report["methods"]))
     print(f"written: {args.out / 'evaluate.json'}, {args.out / 'evaluate.md'}")

@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> None:
         args.episodes,
         EVAL_SEED,
         args.out / "evaluate",
+        evaluations=args.out / "train" / "eval" / "evaluations.npz",
     )
     report["train"] = summary
     report["total_seconds"] = time.perf_counter() - t0

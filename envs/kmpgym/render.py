@@ -21,13 +21,16 @@ def render_frames(
     height: int = 240,
     camera: str = "side",
 ) -> list[U8]:
-    """RGB frames ``[height, width, 3]`` of a recorded execution at ``fps``."""
+    """RGB frames ``[height, width, 3]`` of a recorded execution at ``fps``: the state at
+    t = 1/fps, 2/fps, ... (a 4 s execution at 30 fps is 120 frames)."""
     data = mujoco.MjData(model)
-    dt = float(traces.t[1] - traces.t[0]) if len(traces.t) > 1 else model.opt.timestep
-    every = max(1, round(1.0 / (fps * dt)))
+    if len(traces.t) == 0:
+        return []
+    times = np.arange(1, round(float(traces.t[-1]) * fps) + 1) / fps
+    rows = np.clip(np.searchsorted(traces.t, times - 1e-9), 0, len(traces.t) - 1)
     frames: list[U8] = []
     with mujoco.Renderer(model, height, width) as renderer:
-        for q in traces.qpos[::every]:
+        for q in traces.qpos[rows]:
             data.qpos[:] = q
             mujoco.mj_forward(model, data)
             renderer.update_scene(data, camera=camera)

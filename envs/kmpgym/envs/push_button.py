@@ -305,16 +305,17 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         return self._frames
 
     def render(self) -> Any:
-        if self.render_mode == "rgb_array_list":
-            return list(self._render_last())
-        if self.render_mode == "rgb_array":
-            frames = self._render_last()
-            if frames:
-                return frames[-1]
+        """``rgb_array``: the last frame of the last execution (the start state before one);
+        ``rgb_array_list``: every frame of the last execution at ``render_fps`` (the start
+        state alone before one). ``kmpgym.wrappers.RecordVideo`` records whole executions."""
+        if self.render_mode not in ("rgb_array", "rgb_array_list"):
+            return None
+        frames = self._render_last()
+        if not frames:
             from kmpgym.render import render_state
 
-            return render_state(self.task.sim.model, self.task.sim.data)
-        return None
+            frames = [render_state(self.task.sim.model, self.task.sim.data)]
+        return list(frames) if self.render_mode == "rgb_array_list" else frames[-1]
 
     @property
     def frames(self) -> list[NDArray[np.uint8]]:

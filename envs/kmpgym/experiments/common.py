@@ -8,6 +8,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kmpgym import spd
+from kmpgym.plots import draw_ellipse, pyplot
+
+__all__ = ["F64", "METRICS", "draw_ellipse", "per_demo_distance", "pyplot", "roughness"]
 
 F64 = NDArray[np.float64]
 METRICS = ("log_euclidean", "affine_invariant", "jbld")
@@ -26,20 +29,3 @@ def roughness(profile: F64) -> float:
     (Mandel vectors of logm), per step. Lower is smoother."""
     v = np.asarray(spd.mandel(spd.logm(profile)))
     return float(np.sqrt(np.mean(np.sum(np.diff(v, n=2, axis=0) ** 2, axis=1))))
-
-
-def draw_ellipse(ax, center, matrix, scale, **kw):  # type: ignore[no-untyped-def]
-    """Draws the ellipse {c + scale · M^½ u : |u| = 1} of a 2×2 SPD matrix."""
-    w, v = np.linalg.eigh(matrix)
-    t = np.linspace(0, 2 * np.pi, 50)
-    pts = v @ (np.sqrt(np.maximum(w, 0))[:, None] * np.stack([np.cos(t), np.sin(t)])) * scale
-    ax.plot(center[0] + pts[0], center[1] + pts[1], **kw)
-
-
-def pyplot():  # type: ignore[no-untyped-def]
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt

@@ -34,6 +34,7 @@ import numpy as np
 from kmpgym import SpdSkill, spd
 from kmpgym.datasets import rotation_2d
 from kmpgym.experiments.common import F64, draw_ellipse, pyplot
+from kmpgym.plots import have_matplotlib
 
 TEACHER_LINKS = np.array([1.0, 1.0, 1.0])
 LEARNER_LINKS = np.array([0.6, 0.6, 0.6, 0.6, 0.6])
@@ -146,10 +147,10 @@ TEACHER_Q0 = np.array([0.3, 1.2, 0.9])
 LEARNER_Q0 = np.array([0.2, 0.6, 0.6, 0.5, 0.4])
 
 
-def demonstrations(n_demos: int, steps: int, seed: int) -> tuple[F64, F64]:
-    """Teacher positions [L, T, 2] and manipulabilities [L, T, 2, 2]."""
+def demonstrations(n_demos: int, steps: int, seed: int) -> tuple[F64, F64, F64]:
+    """Teacher positions [L, T, 2], manipulabilities [L, T, 2, 2] and joint angles [L, T, 3]."""
     rng = np.random.default_rng(seed)
-    positions, ups = [], []
+    positions, ups, joint_angles = [], [], []
     for _ in range(n_demos):
         base = l_path(steps)
         wobble = 0.02 * rng.normal(size=2)[None, :] * np.sin(np.linspace(0, np.pi, steps))[:, None]
@@ -158,7 +159,8 @@ def demonstrations(n_demos: int, steps: int, seed: int) -> tuple[F64, F64]:
         qs, up = track(path, TEACHER_LINKS, q0, posture=q0)
         positions.append(np.array([fk(q, TEACHER_LINKS) for q in qs]))
         ups.append(up)
-    return np.stack(positions), np.stack(ups)
+        joint_angles.append(qs)
+    return np.stack(positions), np.stack(ups), np.stack(joint_angles)
 
 
 def via_targets(skill: SpdSkill, points: F64) -> F64:
@@ -203,7 +205,7 @@ def scenario(skill: SpdSkill, path: F64, via_idx: list[int], q0: F64) -> dict[st
 
 
 def run(steps: int = 80, seed: int = 0, out: Path | None = None) -> dict[str, Any]:
-    positions, ups = demonstrations(4, steps, seed)
+    positions, ups, teacher_joints = demonstrations(4, steps, seed)
     skill = SpdSkill.learn(positions, ups, mapping="cholesky", **PAPER)
     path = positions.mean(axis=0)
     q0 = ik(path[0], LEARNER_LINKS, LEARNER_Q0)
@@ -225,52 +227,91 @@ def run(steps: int = 80, seed: int = 0, out: Path | None = None) -> dict[str, An
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "manipulability.json").write_text(json.dumps(results, indent=2))
-        try:
-            figures(positions, ups, path, new_path, arrays, out)
-        except ImportError:
-            pass
+        if have_matplotlib():
+            figures(positions, ups, path, new_path, arrays, out, teacher_joints)
     return results
 
 
-def figures(positions, ups, path, new_path, arrays, out: Path) -> None:  # type: ignore[no-untyped-def]
+SHAPE_SCALE = 0.08
+"""m per √(m²) of the manipulability ellipses: {ṡ : ṡᵀ(JJᵀ)⁻¹ṡ ≤ 1} drawn at 0.08 m per m/s."""
+
+
+def _arm(ax, q, links, color, alpha):  # type: ignore[no-untyped-def]
+    j = joints(q, links)
+    return ax.plot(j[:, 0], j[:, 1], "-o", color=color, lw=1.4, ms=3, alpha=alpha)[0]
+
+
+def figures(positions, ups, path, new_path, arrays, out: Path, teacher_joints) -> None:  # type: ignore[no-untyped-def]
+    from matplotlib.lines import Line2D
+
+    from kmpgym.plots import add_scale_bar
+
     plt = pyplot()
-    names = ["reproduction", "via_1", "via_3", "via_5", "new_path_5_via"]
-    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4 * (len(names) + 1), 4.2))
+    names = ["reproduction", "via_3", "via_5", "new_path_5_via"]
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(3.3 * (len(names) + 1), 3.9))
     ax = axes[0]
     for p, u in zip(positions, ups, strict=True):
         ax.plot(p[:, 0], p[:, 1], color="0.6", lw=0.8)
-        for i in range(0, len(p), 8):
-            draw_ellipse(ax, p[i], u[i], 0.08, color="0.7", lw=0.7)
-    ax.set(title="(a) teacher demonstrations", aspect="equal")
+        for i in range(0, len(p), 10):
+            draw_ellipse(ax, p[i], u[i], SHAPE_SCALE, color="0.55", lw=0.7)
+    for i in range(0, len(teacher_joints[0]), 26):
+        _arm(ax, teacher_joints[0][i], TEACHER_LINKS, "tab:brown", 0.7)
+    ax.set(
+        title="(a) 3-DoF teacher: demonstrations", aspect="equal", xlabel="x (m)", ylabel="y (m)"
+    )
     for ax, name in zip(axes[1:], names, strict=True):
         a = arrays[name]
         pth = new_path if name.startswith("new") else path
         qs, actual = a["runs"]["tracking"]
         ax.plot(pth[:, 0], pth[:, 1], color="0.6", lw=0.8)
-        for i in range(0, len(pth), 8):
-            draw_ellipse(ax, pth[i], a["desired"][i], 0.08, color="tab:purple", lw=0.8)
-            draw_ellipse(ax, pth[i], actual[i], 0.08, color="tab:green", lw=0.8)
+        for i in range(0, len(pth), 10):
+            draw_ellipse(ax, pth[i], a["desired"][i], SHAPE_SCALE, color="tab:purple", lw=0.8)
+            draw_ellipse(ax, pth[i], actual[i], SHAPE_SCALE, color="tab:green", lw=0.8)
         if a["vias"] is not None:
             for i, v in zip(a["via_idx"], a["vias"], strict=True):
-                draw_ellipse(ax, pth[i], v, 0.08, color="tab:red", lw=1.5)
-        for i in range(0, len(pth), 20):
-            j = joints(qs[i], LEARNER_LINKS)
-            ax.plot(j[:, 0], j[:, 1], "-o", color="0.3", lw=0.8, ms=2, alpha=0.5)
-        ax.set(title=name.replace("_", " "), aspect="equal")
-    fig.suptitle("Fig. 3 style: desired (violet), actual (green), via (red) manipulability")
-    fig.tight_layout()
-    fig.savefig(out / "manipulability_fig3.png", dpi=90)
+                draw_ellipse(ax, pth[i], v, SHAPE_SCALE, color="tab:red", lw=2.0)
+        for i in range(0, len(pth), 26):
+            _arm(ax, qs[i], LEARNER_LINKS, "0.25", 0.55)
+        ax.set(title=f"(b) 5-DoF learner: {name.replace('_', ' ')}", aspect="equal", xlabel="x (m)")
+    add_scale_bar(axes[-1], SHAPE_SCALE, "1 m/s", loc="lower right")
+    legend = [
+        Line2D([], [], color="0.55", label="demonstrated (teacher)"),
+        Line2D([], [], color="tab:purple", label="desired (KMP)"),
+        Line2D([], [], color="tab:green", label="actual (learner, with tracking)"),
+        Line2D([], [], color="tab:red", lw=2, label="via ellipsoids"),
+        Line2D([], [], color="0.25", marker="o", ms=3, label="arm (links, joints)"),
+    ]
+    fig.legend(handles=legend, loc="lower center", ncol=5, fontsize=8)
+    fig.suptitle("Fig. 3: manipulability transfer (ellipses: velocities reachable with |q̇| ≤ 1)")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.savefig(out / "manipulability_fig3.png", dpi=80, bbox_inches="tight")
     plt.close(fig)
 
     a = arrays["via_5"]
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3.5))
+    fig, axes = plt.subplots(1, 4, figsize=(12, 3.0))
     for d, ax in enumerate(axes):
-        for i, v in zip(a["via_idx"], a["vias"], strict=True):
-            draw_ellipse(ax, (i / 10, 0), ups[d, i], 0.3, color="0.6", lw=1)
-            draw_ellipse(ax, (i / 10, 0), v, 0.3, color="tab:red", lw=1.2)
-        ax.set(title=f"Fig. 4: demonstration {d + 1}", aspect="equal", xlabel="step / 10")
-    fig.tight_layout()
-    fig.savefig(out / "manipulability_fig4.png", dpi=90)
+        for k, (i, v) in enumerate(zip(a["via_idx"], a["vias"], strict=True)):
+            draw_ellipse(ax, (k, 0), ups[d, i], 0.3, color="0.5", lw=1)
+            draw_ellipse(ax, (k, 0), v, 0.3, color="tab:red", lw=1.4)
+        ax.set(
+            title=f"demonstration {d + 1}",
+            aspect="equal",
+            xlabel="via point",
+            yticks=[],
+            xticks=range(len(a["via_idx"])),
+        )
+    fig.legend(
+        handles=[
+            Line2D([], [], color="0.5", label="demonstrated manipulability"),
+            Line2D([], [], color="tab:red", label="via ellipsoid (turned 60°, rounder)"),
+        ],
+        loc="lower center",
+        ncol=2,
+        fontsize=8,
+    )
+    fig.suptitle("Fig. 4: the via ellipsoids against the demonstrations at the same points")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.savefig(out / "manipulability_fig4.png", dpi=80, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -31,6 +31,7 @@ from kmpgym.experiments.common import (
     pyplot,
     roughness,
 )
+from kmpgym.plots import have_matplotlib
 
 DURATION = 2.0
 EIGENVALUES = (150.0, 30.0)
@@ -165,10 +166,8 @@ def run(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "msd.json").write_text(json.dumps(results, indent=2))
-        try:
+        if have_matplotlib():
             figures(demos, fits, adapted, (start, end), out)
-        except ImportError:
-            pass
     return results
 
 
@@ -189,32 +188,58 @@ def claims(acc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+TIME_SCALE = 4e-4
+"""Seconds of the time axis per N/m of an ellipse semi-axis in Figs. 5 and 8 (100 N/m = 0.04 s):
+ellipse sizes are the stiffness itself, so a stiffer matrix is a larger ellipse."""
+
+
+def _along_time(ax, t, profile, every, y=0.0, **kw):  # type: ignore[no-untyped-def]
+    line = None
+    for i in range(0, len(t), every):
+        line = draw_ellipse(ax, (t[i], y), profile[i], TIME_SCALE, sqrt=False, **kw)
+    return line
+
+
+def _time_axes(ax, title: str) -> None:  # type: ignore[no-untyped-def]
+    from kmpgym.plots import add_scale_bar
+
+    ax.set(title=title, xlabel="t (s)", aspect="equal", yticks=[])
+    add_scale_bar(ax, 100 * TIME_SCALE, "100 N/m", loc="lower right")
+
+
+ROW_GAP = 0.085
+"""Vertical distance (time-axis units) between the rows of Fig. 5."""
+
+
 def figures(demos: MsdDemos, fits: dict, adapted: F64, targets: tuple[F64, F64], out: Path) -> None:  # type: ignore[type-arg]
     plt = pyplot()
     t = demos.time
     fit = fits[("paper", "force", "cholesky")]
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6))
-    for i in range(0, len(t), 6):
-        for d in demos.stiffness:
-            draw_ellipse(axes[0], (t[i] * 40, 0), d[i], 0.08, color="0.75", lw=0.8)
-        draw_ellipse(axes[0], (t[i] * 40, 0), fit["gmr"][0][i], 0.08, color="tab:green", lw=1)
-        draw_ellipse(axes[0], (t[i] * 40, 0), fit["kmp"][0][i], 0.08, color="tab:red", lw=1)
-        p = demos.position[0, i]
-        for d in demos.stiffness:
-            draw_ellipse(axes[1], p, d[i], 2e-4, color="0.75", lw=0.8)
-        draw_ellipse(axes[1], p, fit["kmp"][0][i], 2e-4, color="tab:red", lw=1)
-    axes[0].set(
-        title="Fig. 5: stiffness over time (gray demos, green GMR, red KMP)",
-        aspect="equal",
-        xlabel="t × 40",
-    )
-    axes[1].plot(demos.position[0, :, 0], demos.position[0, :, 1], color="k", lw=0.5)
-    axes[1].set(title="along the MSD trajectory", aspect="equal", xlabel="x (m)", ylabel="y (m)")
+    every = max(1, len(t) // 16)
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    handles = []
+    for row, (label, key, color) in enumerate(
+        [("demonstrations", None, "0.45"), ("GMR", "gmr", "tab:green"), ("KMP", "kmp", "tab:red")]
+    ):
+        y = -row * ROW_GAP
+        if key is None:
+            for d in demos.stiffness:
+                line = _along_time(ax, t, d, every, y, color=color, lw=0.7)
+        else:
+            for d in demos.stiffness:  # the demonstrations, faint, under each reproduction
+                _along_time(ax, t, d, every, y, color="0.85", lw=0.7)
+            line = _along_time(ax, t, fit[key][0], every, y, color=color, lw=1.4)
+        line.set_label(label)
+        handles.append(line)
+        ax.text(t[0] - 0.1, y, label, ha="right", va="center", fontsize=9, color=color)
+    ax.set_xlim(t[0] - 0.42, t[-1] + 0.1)
+    ax.legend(handles=handles, fontsize=8, loc="upper center", ncol=3, bbox_to_anchor=(0.5, -0.5))
+    _time_axes(ax, "Fig. 5: MSD stiffness along time (force input, Cholesky, paper settings)")
     fig.tight_layout()
-    fig.savefig(out / "msd_fig5.png", dpi=100)
+    fig.savefig(out / "msd_fig5.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 3.6))
     width = 0.35
     for j, mapping in enumerate(("cholesky", "riemannian")):
         vals = [
@@ -228,34 +253,54 @@ def figures(demos: MsdDemos, fits: dict, adapted: F64, targets: tuple[F64, F64],
             )
             for m in METRICS
         ]
-        ax.bar(np.arange(3) + j * width, vals, width, label=mapping)
+        ax.bar(np.arange(3) + j * width, vals, width, label=f"{mapping} mapping")
     ax.set_xticks(np.arange(3) + width / 2, METRICS)
-    ax.set(title="Fig. 6: mean distance to the demonstrations (KMP, paper settings)")
+    ax.set(
+        title="Fig. 6: KMP's mean distance to the demonstrations (paper settings)",
+        ylabel="distance (dimensionless)",
+        xlabel="metric",
+    )
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "msd_fig6.png", dpi=100)
+    fig.savefig(out / "msd_fig6.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 3.6))
     for method, color in (("gmr", "tab:green"), ("kmp", "tab:red")):
         d = per_demo_distance(demos.stiffness, fit[method], "log_euclidean")
         ax.plot(np.arange(1, len(d) + 1), d, "o-", color=color, label=method.upper())
-    ax.set(title="Fig. 7: per-demonstration log-Euclidean distance", xlabel="demonstration")
+    ax.set(
+        title="Fig. 7: log-Euclidean distance to each demonstration",
+        xlabel="demonstration",
+        ylabel="mean distance (dimensionless)",
+    )
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "msd_fig7.png", dpi=100)
+    fig.savefig(out / "msd_fig7.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(10, 3))
-    for i in range(0, len(t), 5):
-        for d in demos.stiffness:
-            draw_ellipse(ax, (t[i] * 40, 0), d[i], 0.08, color="0.75", lw=0.8)
-        draw_ellipse(ax, (t[i] * 40, 0), adapted[i], 0.08, color="tab:red", lw=1)
+    fig, ax = plt.subplots(figsize=(10, 2.8))
+    grey = None
+    for d in demos.stiffness:
+        grey = _along_time(ax, t, d, every, color="0.75", lw=0.7)
+    red = _along_time(ax, t, adapted, every, color="tab:red", lw=1.3)
+    gold = None
     for tt, k in zip((t[0], t[-1]), targets, strict=True):
-        draw_ellipse(ax, (tt * 40, 0), k, 0.08, color="gold", lw=2)
-    ax.set(title="Fig. 8: adaptation to new start and end stiffness (yellow)", aspect="equal")
+        gold = draw_ellipse(ax, (tt, 0.0), k, TIME_SCALE, sqrt=False, color="goldenrod", lw=2.4)
+    assert grey is not None and gold is not None
+    grey.set_label("demonstrations")
+    red.set_label("KMP adapted (time input, Cholesky)")
+    gold.set_label("new start and end stiffness")
+    ax.legend(
+        handles=[grey, red, gold],
+        fontsize=8,
+        loc="upper center",
+        ncol=3,
+        bbox_to_anchor=(0.5, -0.35),
+    )
+    _time_axes(ax, "Fig. 8: adaptation to a new start and end stiffness")
     fig.tight_layout()
-    fig.savefig(out / "msd_fig8.png", dpi=100)
+    fig.savefig(out / "msd_fig8.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
