@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kmpgym._spdkmp import NativeEpisode, run_native_batch, solve_ik_native
-from kmpgym.errors import InvalidParameterError, NotSpdError, NotSymmetricError
+from kmpgym.errors import InvalidParameterError
 from kmpgym.sim.controller import CartesianImpedanceController
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 from kmpgym.sim.scene import (
@@ -159,20 +159,12 @@ def contact_force_on(model: mujoco.MjModel, data: mujoco.MjData, geom_a: int, ge
 
 
 def check_stiffness_profile(stiffness: F64) -> None:
-    """Raises :class:`NotSpdError` (naming the step) unless every K(t) is symmetric SPD."""
-    asym = np.abs(stiffness - np.swapaxes(stiffness, 1, 2)).max(axis=(1, 2))
-    scale = np.maximum(1.0, np.abs(stiffness).max(axis=(1, 2)))
-    bad = np.flatnonzero(asym > 1e-8 * scale)
-    if bad.size:
-        raise NotSymmetricError(f"stiffness at step {bad[0]} is not symmetric")
-    w = np.linalg.eigvalsh(stiffness)[:, 0]
-    if w.min() <= 0:
-        i = int(np.argmin(w))
-        err = NotSpdError(
-            f"stiffness at step {i} is not positive definite (smallest eigenvalue {w[i]:.3g} N/m)"
-        )
-        err.index, err.min_eigenvalue = i, float(w[i])
-        raise err
+    """Raises :class:`NotSpdError` / :class:`NotSymmetricError` (``index`` = the step) unless
+    every K(t) is symmetric positive definite: the core's ``spd.check_spd``, one rule for
+    the whole library."""
+    from kmpgym import spd
+
+    spd.check_spd(stiffness)
 
 
 class _PythonExecution:
