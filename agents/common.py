@@ -26,6 +26,9 @@ MAKE_ID = f"kmpgym:{ENV_ID}"
 """``module:id`` form: gym.make imports kmpgym first, as subprocess workers need."""
 EVAL_SEED = 20_241_213
 """Seed of the fixed evaluation contexts (shared by training, evaluation and CI)."""
+HELD_OUT_SEED = 20_261_213
+"""Seed of the held-out contexts of studies (``agents.sweep``): never seen in training or in
+its periodic evaluations."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
 
 

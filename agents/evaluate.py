@@ -197,12 +197,15 @@ def evaluate(
     seed: int,
     out: Path,
     evaluations: Path | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    figures: bool = True,
 ) -> dict[str, Any]:
     """Runs the methods on ``episodes`` fixed contexts; writes ``evaluate.json``,
-    ``evaluate.md``, ``success_vs_force.png`` (with the learning curve of ``evaluations``,
-    a training run's ``eval/evaluations.npz``, beside it) and ``push_button_episodes.png``."""
+    ``evaluate.md`` and (``figures``) ``success_vs_force.png`` (with the learning curve of
+    ``evaluations``, a training run's ``eval/evaluations.npz``, beside it) and
+    ``push_button_episodes.png``. ``env_kwargs`` configure the env (e.g. ``n_via``)."""
     contexts = evaluation_contexts(episodes, seed)
-    env = gym.make(ENV_ID)
+    env = gym.make(ENV_ID, **(env_kwargs or {}))
     results: dict[str, Any] = {}
     for name, act in methods(model, want, seed).items():
         t0 = time.perf_counter()
@@ -213,8 +216,9 @@ def evaluate(
     report = {"env_id": ENV_ID, "episodes": episodes, "seed": seed, "methods": results}
     (out / "evaluate.json").write_text(json.dumps(report, indent=2))
     (out / "evaluate.md").write_text(markdown(results) + "\n")
-    plot(results, out / "success_vs_force.png", evaluations)
-    plot_episodes(model if "agent" in want else None, seed, out / "push_button_episodes.png")
+    if figures:
+        plot(results, out / "success_vs_force.png", evaluations)
+        plot_episodes(model if "agent" in want else None, seed, out / "push_button_episodes.png")
     return report
 
 

@@ -96,7 +96,7 @@ def restore_env_rng(env: Any, path: Path) -> bool:
     return True
 
 
-def make_eval_env(n_episodes: int, seed: int) -> Any:
+def make_eval_env(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -104,7 +104,8 @@ def make_eval_env(n_episodes: int, seed: int) -> Any:
     contexts = evaluation_contexts(n_episodes)
 
     def thunk() -> gym.Env:  # type: ignore[type-arg]
-        return Monitor(FixedContexts(gym.make(MAKE_ID), contexts), info_keywords=("is_success",))
+        env = gym.make(MAKE_ID, **(env_kwargs or {}))
+        return Monitor(FixedContexts(env, contexts), info_keywords=("is_success",))
 
     env = DummyVecEnv([thunk])
     env.seed(seed)
@@ -112,7 +113,12 @@ def make_eval_env(n_episodes: int, seed: int) -> Any:
 
 
 def make_train_env(
-    vec_env: str, n_envs: int, seed: int, monitor_dir: Path, append: bool = False
+    vec_env: str,
+    n_envs: int,
+    seed: int,
+    monitor_dir: Path,
+    append: bool = False,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Any:
     """The training ``VecEnv``: native (default), subprocess or in-process, monitored;
     ``append`` continues the monitor CSVs of an earlier run instead of truncating them."""
@@ -127,7 +133,7 @@ def make_train_env(
     if vec_env == "native":
         from agents.vec_env import NativeVecEnv
 
-        env = NativeVecEnv(ENV_ID, n_envs)
+        env = NativeVecEnv(ENV_ID, n_envs, env_kwargs)
         if not append:  # a resumed run continues the saved streams instead
             env.seed(seed)
         monitored = VecMonitor(env, None, info_keywords=keywords)
@@ -143,6 +149,7 @@ def make_train_env(
         MAKE_ID,
         n_envs=n_envs,
         seed=None if append else seed,
+        env_kwargs=env_kwargs,
         vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(monitor_dir),
         monitor_kwargs={"info_keywords": keywords, "override_existing": not append},
@@ -161,6 +168,7 @@ def train(
     progress_bar: bool = True,
     verbose: int = 1,
     vec_env: str = "native",
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
 
@@ -212,8 +220,10 @@ def train(
     done = 0
     # Load before touching any log: a failed resume must not truncate the monitor files.
     found = load_latest_valid(cls, ckpt_dir, verbose) if resume else None
-    env = make_train_env(vec_env, envs, seed, log_folder / "monitor", append=found is not None)
-    eval_env = make_eval_env(eval_episodes, seed)
+    env = make_train_env(
+        vec_env, envs, seed, log_folder / "monitor", append=found is not None, env_kwargs=env_kwargs
+    )
+    eval_env = make_eval_env(eval_episodes, seed, env_kwargs)
     if found is not None:
         model, path, _ = found
         done = int(model.num_timesteps)
@@ -276,6 +286,7 @@ def train(
     summary = {
         "algo": algo,
         "vec_env": vec_env,
+        "env_kwargs": env_kwargs or {},
         "seed": seed,
         "n_timesteps": total,
         "resumed_from": done,

@@ -1,0 +1,74 @@
+"""Multi-seed studies: aggregation against values computed by hand, a 2-trial local Ray sweep
+(resume, a crashing trial), and bad input refused before any trial."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray")
+pytest.importorskip("rliable")
+
+from agents.sweep import (
+    aggregate,
+    expand_grid,
+    main,
+    probability_of_improvement,
+)
+
+
+def test_aggregates_match_values_computed_by_hand() -> None:
+    a = np.array([0.0, 0.1, 0.2, 0.9, 1.0, 1.0, 1.0, 1.0])[:, None]
+    b = np.full((8, 1), 0.5)
+    agg = aggregate({"a": a, "b": b}, reps=300)
+    assert agg["a"]["mean"]["point"] == pytest.approx(5.2 / 8)
+    assert agg["a"]["median"]["point"] == pytest.approx(0.95)
+    # IQM: the mean of the middle 50 % (drop the 2 lowest and 2 highest of 8).
+    assert agg["a"]["iqm"]["point"] == pytest.approx((0.2 + 0.9 + 1.0 + 1.0) / 4)
+    lo, hi = agg["a"]["mean"]["ci95"]
+    assert 0.0 <= lo < 5.2 / 8 < hi <= 1.0
+    assert agg["b"]["mean"]["ci95"] == pytest.approx([0.5, 0.5])  # no spread, no interval
+    # P(X > Y), ties counted half: a beats 0.5 in 5 of 8 runs, loses in 3.
+    poi = probability_of_improvement({"a": a, "b": b}, reps=300)
+    assert poi["a > b"]["point"] == pytest.approx(5 / 8)
+    assert poi["b > a"]["point"] == pytest.approx(3 / 8)
+
+
+def test_bad_grids_and_addresses_are_refused_before_any_trial(tmp_path) -> None:
+    with pytest.raises(SystemExit, match="unknown algorithm"):
+        expand_grid(["dqn"], ["kmpgym/PushButtonViaSPD-v0"], {}, [None], [0])
+    with pytest.raises(SystemExit, match="unknown env id"):
+        expand_grid(["sac"], ["kmpgym/Nope-v0"], {}, [None], [0])
+    with pytest.raises(SystemExit, match="no trial"):
+        expand_grid(["sac"], ["kmpgym/PushButtonViaSPD-v0"], {"n_via": []}, [None], [0])
+    with pytest.raises(SystemExit, match="no Ray cluster answers"):
+        main(["--address", "127.0.0.1:9", "--seeds", "1", "--out", str(tmp_path)])
+    assert not (tmp_path / "study").exists()
+
+
+def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) -> None:
+    args = [
+        "--algos", "sac",
+        "--seeds", "1",
+        "--env-kwargs", '{"n_via": [0, 1]}',  # n_via = 0 is refused by the env: that trial fails
+        "--n-timesteps", "64",
+        "--eval-episodes", "4",
+        "--cpus-per-trial", "1",
+        "--n-envs", "1",
+        "--out", str(tmp_path),
+        "--no-progress",
+    ]  # fmt: skip
+    main(args)
+    study = tmp_path / "study"
+    summary = json.loads((study / "sweep.json").read_text())
+    assert summary["trials"] == 2 and summary["failed"] == 1
+    assert "error.txt" in summary["failed_logs"][0] or "trial.log" in summary["failed_logs"][0]
+    (name,) = summary["configs"]
+    assert "n_via=1" in name and summary["configs"][name]["n_seeds"] == 1
+    assert "1 failed" in (study / "sweep.md").read_text()
+    finished = next(study.glob("trials/*n_via-1*/result.json"))
+    stamp = finished.stat().st_mtime_ns
+    main(args)  # restarted: the finished trial is skipped, not rerun
+    assert finished.stat().st_mtime_ns == stamp
