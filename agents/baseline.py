@@ -27,28 +27,29 @@ from kmpgym.pushbutton import (
     run_reproduction,
     sample_context,
 )
-from kmpgym.pushbutton.baseline import is_success
 from kmpgym.sim.scene import TaskContext
 
 METHODS = {"reproduction": run_reproduction, "baseline": run_baseline}
+METHOD_VIA_POINTS = {"reproduction": (), "baseline": BASELINE_VIA_POINTS}
 
 
 def evaluate(n_contexts: int, seed: int) -> dict[str, object]:
     """Outcomes of both methods on the nominal and ``n_contexts`` random contexts."""
     rng = np.random.default_rng(seed)
     contexts = [TaskContext()] + [sample_context(rng) for _ in range(n_contexts)]
-    task = PushButtonTask()
+    prior = PushButtonTask().prior
+    # One task (simulation) per context: the executions of a method run in parallel threads.
+    tasks = [PushButtonTask(prior, ctx) for ctx in contexts]
     results: dict[str, list[dict[str, object]]] = {name: [] for name in METHODS}
-    for ctx in contexts:
-        task.set_context(ctx)
-        for name, method in METHODS.items():
-            o = method(task)
+    for name, points in METHOD_VIA_POINTS.items():
+        attempts = PushButtonTask.attempt_many(tasks, [points] * len(tasks))
+        for ctx, a in zip(contexts, attempts, strict=True):
             results[name].append(
                 {
                     "button_pos": list(ctx.button_pos),
                     "required_force": ctx.required_force,
-                    "success": is_success(o),
-                    **o.as_dict(),
+                    "success": a.success,
+                    **a.outcome.as_dict(),
                 }
             )
     summary = {

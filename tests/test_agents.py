@@ -188,3 +188,15 @@ def test_the_default_budget_reaches_95_percent_on_held_out_contexts(tmp_path):
     train("sac", None, seed=0, log_folder=tmp_path / "run", progress_bar=False, verbose=0)
     report = evaluate(tmp_path / "run" / "model.zip", {"agent"}, 200, 20_241_213, tmp_path / "e")
     assert report["methods"]["agent"]["success_rate"] >= 0.95
+
+
+def test_baseline_cli_scores_every_context_through_the_batch(tmp_path):
+    from agents.baseline import evaluate as evaluate_baseline
+    from agents.baseline import main as baseline_main
+
+    report = evaluate_baseline(4, 0)
+    assert report["reproduction"]["success_rate"] == 0.0
+    assert report["baseline"]["nominal_success"] is True
+    assert len(report["baseline"]["contexts"]) == 5  # nominal + 4
+    baseline_main(["--contexts", "2", "--out", str(tmp_path)])
+    assert (tmp_path / "baseline.json").exists()

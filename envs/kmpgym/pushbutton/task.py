@@ -168,38 +168,21 @@ class PushButtonTask:
         """:meth:`attempt` for each task (each with its own simulation); the native
         executions run in parallel threads with the GIL released."""
         results: list[Attempt | None] = [None] * len(tasks)
-        pending: list[tuple[int, tuple[F64, float]]] = []
+        pending: list[tuple[int, F64, float]] = []
         for i, (task, points) in enumerate(zip(tasks, via_points, strict=True)):
             got = task.profile_or_failure(points)
             if isinstance(got, Attempt):
                 results[i] = got
             else:
-                pending.append((i, got))
-        done = PushButtonTask.execute_profiles(
-            [tasks[i] for i, _ in pending], [p for _, p in pending], record, threads
-        )
-        for (i, _), attempt in zip(pending, done, strict=True):
-            results[i] = attempt
-        return [r for r in results if r is not None]
-
-    @staticmethod
-    def execute_profiles(
-        tasks: Sequence[PushButtonTask],
-        profiles: Sequence[tuple[F64, float]],
-        record: bool = False,
-        threads: int | None = None,
-    ) -> list[Attempt]:
-        """Executes and scores an executed profile (from :meth:`executed_profile`) per task,
-        all at once: native executions on parallel threads with the GIL released."""
+                pending.append((i, *got))
         outcomes = run_batch(
-            [t.sim for t in tasks],
-            [t.desired_path for t in tasks],
-            [k for k, _ in profiles],
+            [tasks[i].sim for i, _, _ in pending],
+            [tasks[i].desired_path for i, _, _ in pending],
+            [k for _, k, _ in pending],
             record=record,
             threads=threads,
             spd_checked=True,
         )
-        return [
-            t._score(o, k, saturated)
-            for t, o, (k, saturated) in zip(tasks, outcomes, profiles, strict=True)
-        ]
+        for (i, k, saturated), outcome in zip(pending, outcomes, strict=True):
+            results[i] = tasks[i]._score(outcome, k, saturated)
+        return [r for r in results if r is not None]

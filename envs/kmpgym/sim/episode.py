@@ -170,7 +170,7 @@ def check_stiffness_profile(stiffness: F64) -> None:
 class _PythonExecution:
     """The NumPy reference of one execution, run in segments (see :class:`Execution`)."""
 
-    def __init__(self, sim: PushButtonSim, record: bool, total_steps: int) -> None:
+    def __init__(self, sim: PushButtonSim, record: bool) -> None:
         self.sim = sim
         self.record = record
         self.step = 0
@@ -261,9 +261,8 @@ class Execution:
     result so far. Both runners give the same numbers (``tests/test_native_runner.py``).
     """
 
-    def __init__(self, sim: PushButtonSim, record: bool, total_steps: int) -> None:
+    def __init__(self, sim: PushButtonSim, record: bool) -> None:
         self.sim = sim
-        self.total_steps = total_steps
         self._p_d: list[F64] = []
         self._stiffness: list[F64] = []
         self._record = record
@@ -285,7 +284,7 @@ class Execution:
                 record=record,
             )
         else:
-            self._impl = _PythonExecution(sim, record, total_steps)
+            self._impl = _PythonExecution(sim, record)
 
     @property
     def native(self) -> NativeEpisode | None:
@@ -421,11 +420,11 @@ class PushButtonSim:
         mujoco.mj_forward(self.model, self.data)
         self.controller.reset(self.data)
 
-    def begin(self, start: F64, record: bool = False, total_steps: int = 0) -> Execution:
+    def begin(self, start: F64, record: bool = False) -> Execution:
         """Resets the robot at rest at ``start`` and returns an :class:`Execution` to run in
         segments from there."""
         self.reset(start)
-        return Execution(self, record, total_steps)
+        return Execution(self, record)
 
     def run(
         self, p_d: F64, stiffness: F64, record: bool = False, spd_checked: bool = False
@@ -436,7 +435,7 @@ class PushButtonSim:
         p_d, stiffness, failed = self.check_inputs(p_d, stiffness, spd_checked)
         if failed is not None:
             return failed
-        execution = self.begin(p_d[0], record, len(p_d))
+        execution = self.begin(p_d[0], record)
         execution.run(p_d, desired_velocity(p_d, self.dt), stiffness)
         return execution.outcome()
 
@@ -482,7 +481,7 @@ def run_batch(
         if sim.runner != "native":
             outcomes[i] = sim.run(p_d, k, record=record, spd_checked=True)
             continue
-        execution = sim.begin(p_d[0], record, len(p_d))
+        execution = sim.begin(p_d[0], record)
         native.append((i, execution, *execution.prepare(p_d, desired_velocity(p_d, sim.dt), k)))
     if native:
         run_native_batch(
