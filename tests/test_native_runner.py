@@ -89,6 +89,10 @@ def test_batch_equals_serial_runs() -> None:
 
 
 def _native(sim: PushButtonSim, **kw: object) -> NativeEpisode:
+    return _episode(sim.model, sim.data, **kw)
+
+
+def _episode(model: object, data: object, **kw: object) -> NativeEpisode:
     args: dict[str, object] = dict(
         press_threshold=0.008,
         hold_time=0.2,
@@ -101,7 +105,7 @@ def _native(sim: PushButtonSim, **kw: object) -> NativeEpisode:
         posture=(0.0,) * 7,
     )
     args.update(kw)
-    return NativeEpisode(sim.model, sim.data, mujoco_library(), **args)  # type: ignore[arg-type]
+    return NativeEpisode(model, data, mujoco_library(), **args)  # type: ignore[arg-type]
 
 
 def test_struct_layout_matches_the_python_binding() -> None:
@@ -131,35 +135,9 @@ def test_struct_layout_matches_the_python_binding() -> None:
 def test_bad_models_and_inputs_are_typed_errors() -> None:
     bare = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
     with pytest.raises(InvalidModelError, match="joint1"):
-        NativeEpisode(
-            bare,
-            mujoco.MjData(bare),
-            mujoco_library(),
-            press_threshold=0.008,
-            hold_time=0.2,
-            travel_limit=0.024,
-            max_joint_speed=20.0,
-            damping_ratio=1.0,
-            rotational_stiffness=40.0,
-            posture_stiffness=5.0,
-            inertia_every=10,
-            posture=(0.0,) * 7,
-        )
+        _episode(bare, mujoco.MjData(bare))
     with pytest.raises(InvalidModelError, match="MjModel"):
-        NativeEpisode(
-            object(),
-            object(),
-            mujoco_library(),
-            press_threshold=0.008,
-            hold_time=0.2,
-            travel_limit=0.024,
-            max_joint_speed=20.0,
-            damping_ratio=1.0,
-            rotational_stiffness=40.0,
-            posture_stiffness=5.0,
-            inertia_every=10,
-            posture=(0.0,) * 7,
-        )
+        _episode(object(), object())
     sim = PushButtonSim(TaskContext())
     sim.reset(np.array([0.4, 0.0, 0.4]))
     ep = _native(sim)

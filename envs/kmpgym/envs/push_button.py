@@ -106,11 +106,15 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     progress_weight=0.3, force_penalty_weight=1.0, effort_weight=0.1,
     safety_force_limit=40.0, stiffness_range=(10, 3000), tangent_scale=2.5,
     max_log_ratio=2.0, via_covariance=1e-6, mapping="cholesky",
-    render_mode=None)``.
+    render_mode=None, prior=None, runner="native")``; ``runner="python"`` executes with the
+    NumPy reference controller (same numbers to ~1e-13, 4–5× slower). N envs in one process:
+    ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``.
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; executions native (Rust) since the native runner, same task and
+      numbers to rounding; executed profiles saturated before the SPD check, so every in-Box
+      action executes.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
