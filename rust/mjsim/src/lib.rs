@@ -9,8 +9,10 @@
 //! instance already loaded by Python) and refused unless `mj_version()` equals the version
 //! whose headers produced [`bindings`].
 //!
-//! All `unsafe` of kmpgym lives in this crate: [`library`] (symbols) and [`sim`] (reads and
-//! writes through the raw `mjModel*`/`mjData*`, bounds-checked against the model's sizes).
+//! The `unsafe` of kmpgym lives in this crate — [`library`] (symbols) and [`sim`] (reads and
+//! writes through the raw `mjModel*`/`mjData*`, bounds-checked against the model's sizes) —
+//! plus the bindings' calls of the one unsafe constructor, [`SimHandle::from_raw`], where the
+//! Python objects that own the pointers are held. `spdkmp` has none.
 
 pub mod batch;
 #[allow(
