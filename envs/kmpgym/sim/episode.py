@@ -230,7 +230,8 @@ class _PythonExecution:
                 self._travel.append(travel)
         return done
 
-    def state(self) -> tuple[bool, float, float, float, str | None, int]:
+    def outcome(self) -> tuple[bool, float, float, float, str | None, int]:
+        """As ``NativeEpisode.outcome``: (pressed, max_travel, hold_time, peak, failure, steps)."""
         pressed = self.failure is None and self.hold_best >= self.sim.context.hold_time - 1e-9
         return pressed, self.travel_max, self.hold_best, self.peak, self.failure, self.step
 
@@ -292,7 +293,7 @@ class Execution:
 
     @property
     def steps_done(self) -> int:
-        return self._impl.outcome()[5] if self.native else self._impl.state()[5]  # type: ignore[union-attr]
+        return self._impl.outcome()[5]
 
     def prepare(self, p_d: F64, v_d: F64, stiffness: F64) -> tuple[F64, F64, F64]:
         """Checks a segment's shapes and remembers it for the traces; returns the arrays."""
@@ -308,8 +309,7 @@ class Execution:
 
     def outcome(self) -> Outcome:
         """The outcome so far (with the traces when recording)."""
-        raw = self._impl.outcome() if self.native else self._impl.state()  # type: ignore[union-attr]
-        pressed, travel, hold, peak, failure, _ = raw
+        pressed, travel, hold, peak, failure, _ = self._impl.outcome()
         traces = None
         if self._record:
             tr = self._impl.traces()
