@@ -120,11 +120,16 @@ def markdown(results: dict[str, Any]) -> str:
         "| mean stiffness (N/m) |",
         "|---|---|---|---|---|---|",
     ]
+
+    def num(r: dict[str, Any], key: str, fmt: str) -> str:
+        return format(r[key], fmt) if key in r else "-"
+
     for name, r in results.items():
         lo, hi = r["success_ci95"]
         lines.append(
             f"| {name} | {100 * r['success_rate']:.0f}% | [{100 * lo:.0f}, {100 * hi:.0f}]% | "
-            f"{r['mean_reward']:.3f} | {r['mean_peak_force']:.1f} | {r['mean_stiffness']:.0f} |"
+            f"{num(r, 'mean_reward', '.3f')} | {num(r, 'mean_peak_force', '.1f')} | "
+            f"{num(r, 'mean_stiffness', '.0f')} |"
         )
     return "\n".join(lines)
 
@@ -222,6 +227,20 @@ def evaluate(
     return report
 
 
+def add_optimizer_rows(report: dict[str, Any], path: Path, episodes: int, seed: int) -> None:
+    """Adds the CMA-ES oracle and blind rows of an ``agents.optimize`` report, which must have
+    been scored on the same contexts (seed and count) as this evaluation."""
+    opt = json.loads(path.read_text())
+    if (opt.get("contexts_seed"), opt.get("contexts")) != (seed, episodes):
+        raise SystemExit(
+            f"{path} was scored on {opt.get('contexts')} contexts of seed "
+            f"{opt.get('contexts_seed')}; evaluate with --seed {opt.get('contexts_seed')} "
+            f"--episodes {opt.get('contexts')} to compare on the same contexts"
+        )
+    for name in ("oracle", "blind"):
+        report["methods"][f"CMA-ES {name}"] = opt[name]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None)
@@ -231,6 +250,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=EVAL_SEED)
     parser.add_argument("--out", type=Path, default=Path("runs/evaluate"))
+    parser.add_argument(
+        "--optimize",
+        type=Path,
+        default=None,
+        help="an agents.optimize report: its CMA-ES oracle/blind rows join the table",
+    )
     parser.add_argument(
         "--evaluations",
         type=Path,
@@ -248,6 +273,8 @@ def main(argv: list[str] | None = None) -> None:
         guess = args.model.parent / "eval" / "evaluations.npz"
         evaluations = guess if guess.exists() else None
     report = evaluate(args.model, want, args.episodes, args.seed, args.out, evaluations)
+    if args.optimize is not None:
+        add_optimizer_rows(report, args.optimize, args.episodes, args.seed)
     print(f"{ENV_ID}: {args.episodes} fixed contexts (seed {args.seed})")
     print(markdown(report["methods"]))
     print(f"written: {args.out / 'evaluate.json'}, {args.out / 'evaluate.md'}")

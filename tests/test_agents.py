@@ -200,3 +200,18 @@ def test_baseline_cli_scores_every_context_through_the_batch(tmp_path):
     assert len(report["baseline"]["contexts"]) == 5  # nominal + 4
     baseline_main(["--contexts", "2", "--out", str(tmp_path)])
     assert (tmp_path / "baseline.json").exists()
+
+
+def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path):
+    pytest.importorskip("cma")
+    from agents.optimize import main as optimize_main
+
+    optimize_main(
+        ["--contexts", "2", "--budget", "16", "--blind-train", "2", "--blind-generations", "2",
+         "--out", str(tmp_path)]
+    )  # fmt: skip
+    report = json.loads((tmp_path / "optimize.json").read_text())
+    for name in ("oracle", "blind"):
+        assert report[name]["n_contexts"] == 2 and report[name]["episodes"] > 0
+        assert 0.0 <= report[name]["success_rate"] <= 1.0
+    assert len(report["blind"]["action"]) == 14
