@@ -275,6 +275,8 @@ def main(argv: list[str] | None = None) -> None:
     report = evaluate(args.model, want, args.episodes, args.seed, args.out, evaluations)
     if args.optimize is not None:
         add_optimizer_rows(report, args.optimize, args.episodes, args.seed)
+        (args.out / "evaluate.json").write_text(json.dumps(report, indent=2))
+        (args.out / "evaluate.md").write_text(markdown(report["methods"]) + "\n")
     print(f"{ENV_ID}: {args.episodes} fixed contexts (seed {args.seed})")
     print(markdown(report["methods"]))
     print(f"written: {args.out / 'evaluate.json'}, {args.out / 'evaluate.md'}")

@@ -215,3 +215,17 @@ def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path):
         assert report[name]["n_contexts"] == 2 and report[name]["episodes"] > 0
         assert 0.0 <= report[name]["success_rate"] <= 1.0
     assert len(report["blind"]["action"]) == 14
+
+
+def test_optimizer_rows_join_only_on_the_same_contexts(tmp_path):
+    from agents.evaluate import add_optimizer_rows, markdown
+
+    row = {"success_rate": 1.0, "success_ci95": [0.9, 1.0], "n_contexts": 4, "episodes": 9}
+    path = tmp_path / "optimize.json"
+    path.write_text(json.dumps({"contexts_seed": 5, "contexts": 4, "oracle": row, "blind": row}))
+    report = {"methods": {}}
+    with pytest.raises(SystemExit, match="same contexts"):
+        add_optimizer_rows(report, path, 4, 6)
+    add_optimizer_rows(report, path, 4, 5)
+    assert set(report["methods"]) == {"CMA-ES oracle", "CMA-ES blind"}
+    assert "| CMA-ES blind | 100% | [90, 100]% | - | - | - |" in markdown(report["methods"])
