@@ -135,3 +135,23 @@ def test_bad_arguments():
         PushButtonViaSPDEnv(n_via=0)
     with pytest.raises(ValueError):
         PushButtonViaSPDEnv(render_mode="human-ish")
+
+
+def test_the_fragile_uncertain_family():
+    import gymnasium as gym
+    import numpy as np
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+
+    env = gym.make("kmpgym/PushButtonFragileViaSPD-v0")
+    assert env.observation_space.shape == (3,)  # the spring is not observed
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    obs_a, _ = env.reset(seed=3)
+    obs_b, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs_a, obs_b)  # the perception noise is seeded
+    u = env.unwrapped
+    true = (np.asarray(u.context.button_pos) - np.array([0.5, 0.0, 0.2])) / 0.03
+    assert 0 < np.abs(np.clip(true, -1, 1) - obs_a).max() < 1.5  # ~1 cm noise, in units of 3 cm
+    assert u.task.force_limit == min(40.0, u.context.required_force + 8.0)
+    _, _, _, _, info = env.step(np.zeros(14, np.float32))
+    success = info["pressed"] and info["peak_force"] <= u.task.force_limit
+    assert info["is_success"] == success

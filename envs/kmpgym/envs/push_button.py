@@ -100,6 +100,14 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     peak tip force stayed within ``safety_force_limit``. An execution that becomes
     numerically unstable ends as a failure (``info["failure"]`` says why).
 
+    ## Uncertain, fragile buttons
+
+    ``force_margin`` (N): success also needs the peak force within the context's required
+    force plus the margin (``kmpgym/PushButtonFragileViaSPD-v0``: 8 N). ``position_noise``
+    (m): the observed button position is the true one plus N(0, σ²) per axis, drawn from
+    ``self.np_random`` at reset (the fragile id: 1 cm). ``observe_force=False`` drops the
+    required force from the observation (then ``Box(-1, 1, (3,))``).
+
     ## Arguments
 
     ``gymnasium.make("kmpgym/PushButtonViaSPD-v0", n_via=2, success_bonus=1.0,
@@ -138,6 +146,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
         runner: str = "native",
+        force_margin: float | None = None,
+        position_noise: float = 0.0,
+        observe_force: bool = True,
     ) -> None:
         if n_via < 1:
             raise ValueError(f"n_via must be >= 1, got {n_via}")
@@ -162,24 +173,35 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.max_log_ratio = max_log_ratio
         self.via_covariance = via_covariance
         self.render_mode = render_mode
+        if not (np.isfinite(position_noise) and position_noise >= 0):
+            raise ValueError(f"position_noise must be >= 0 and finite, got {position_noise!r}")
+        self.position_noise = float(position_noise)
+        self.observe_force = bool(observe_force)
         self.task = PushButtonTask(
             prior or PushButtonPrior(mapping=mapping),
             runner=runner,
             stiffness_range=stiffness_range,
             safety_force_limit=safety_force_limit,
+            force_margin=force_margin,
         )
+        self._perceived = np.zeros(3)
         self.stiffness_range = self.task.stiffness_range
         self.context = TaskContext()
         self.action_space = spaces.Box(-1.0, 1.0, (VIA_POINT_WIDTH * n_via,), dtype=np.float32)
-        self.observation_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+        obs_dim = 4 if self.observe_force else 3
+        self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self._last_outcome: Outcome | None = None
         self._frames: list[NDArray[np.uint8]] = []
 
     # -- helpers ---------------------------------------------------------------------------
 
     def observe(self, context: TaskContext) -> F32:
-        """The normalised observation of ``context``."""
-        offset = (np.asarray(context.button_pos) - TaskContext().button_pos) / POSITION_RANGE
+        """The normalised observation of ``context`` (with this episode's perception error of
+        the button position; without the force when it is not observed)."""
+        pos = np.asarray(context.button_pos) + self._perceived
+        offset = (pos - TaskContext().button_pos) / POSITION_RANGE
+        if not self.observe_force:
+            return np.clip(offset, -1.0, 1.0).astype(np.float32)
         lo, hi = FORCE_RANGE
         force = (context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
         return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
@@ -226,9 +248,8 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
         )
         # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
-        over = min(
-            1.0, max(0.0, outcome.peak_force - self.safety_force_limit) / self.safety_force_limit
-        )
+        limit = self.task.force_limit
+        over = min(1.0, max(0.0, outcome.peak_force - limit) / limit)
         return {
             "reward_success": self.success_bonus * float(attempt.success),
             "reward_progress": self.progress_weight * float(max(progress, 0.0)),
@@ -252,6 +273,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         else:
             self.context = sample_context(self.np_random)
         self.task.set_context(self.context)
+        self._perceived = (
+            self.np_random.normal(0.0, self.position_noise, 3)
+            if self.position_noise
+            else np.zeros(3)
+        )
         self._last_outcome = None
         self._frames = []
         return self.observe(self.context), {"required_force": self.context.required_force}

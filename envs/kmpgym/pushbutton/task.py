@@ -84,6 +84,9 @@ class PushButtonTask:
         Eigenvalue range (N/m) the executed profile is saturated to.
     safety_force_limit
         Peak force (N) above which a press is not a success.
+    force_margin
+        Fragile buttons: when given, the peak force must also stay within the context's
+        required force plus this margin (N).
     controller_kwargs
         Passed on to the impedance controller (e.g. ``damping_ratio``).
     """
@@ -95,8 +98,12 @@ class PushButtonTask:
         runner: str = "native",
         stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
         safety_force_limit: float = SAFETY_FORCE_LIMIT,
+        force_margin: float | None = None,
         **controller_kwargs: Any,
     ) -> None:
+        if force_margin is not None and not (np.isfinite(force_margin) and force_margin > 0):
+            raise ValueError(f"force_margin must be positive and finite, got {force_margin}")
+        self.force_margin = force_margin
         if not 0 < stiffness_range[0] < stiffness_range[1] < float("inf"):
             raise ValueError(f"stiffness_range must be 0 < low < high, got {stiffness_range}")
         if not safety_force_limit > 0:
@@ -128,8 +135,16 @@ class PushButtonTask:
             self._path, tuple(via_points), *self.stiffness_range
         )
 
+    @property
+    def force_limit(self) -> float:
+        """The peak force (N) a success may reach in the current context: the safety limit,
+        or (fragile buttons) the required force plus the margin when that is lower."""
+        if self.force_margin is None:
+            return self.safety_force_limit
+        return min(self.safety_force_limit, self.context.required_force + self.force_margin)
+
     def is_success(self, outcome: Outcome) -> bool:
-        return is_success(outcome, self.safety_force_limit)
+        return is_success(outcome, self.force_limit)
 
     def _score(self, outcome: Outcome, profile: F64 | None, saturated: float) -> Attempt:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)
