@@ -135,6 +135,16 @@ pub fn learn_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(d)
 }
 
+/// Outputs `[k, n]` (or one `[n]`) of inserted points.
+fn read_outputs(outputs: &Bound<'_, PyAny>, n: usize) -> PyResult<DMatrix<f64>> {
+    let oa = array(outputs, "outputs")?;
+    if oa.ndim() == 1 && oa.shape()[0] == n {
+        Ok(DMatrix::from_iterator(1, n, oa.data.iter().copied()))
+    } else {
+        matrix(&oa, "outputs", Some(n))
+    }
+}
+
 fn read_reference_inputs(
     obj: Option<&Bound<'_, PyAny>>,
     b: usize,
@@ -493,13 +503,8 @@ impl PyTrajectorySkill {
         covariances: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
         let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", self.inner.input_dim())?;
-        let oa = array(outputs, "outputs")?;
         let n = self.inner.output_dim();
-        let y = if oa.ndim() == 1 && oa.shape()[0] == n {
-            DMatrix::from_iterator(1, n, oa.data.iter().copied())
-        } else {
-            matrix(&oa, "outputs", Some(n))?
-        };
+        let y = read_outputs(outputs, n)?;
         let c = covariances_or_default(py, covariances, x.nrows(), n)?;
         let inner = &mut self.inner;
         py.detach(|| inner.adapt(x, y, c)).py()
@@ -523,13 +528,8 @@ impl PyTrajectorySkill {
         let b = self.inner.input_dim();
         let x = matrix_or_column(&array(inputs, "inputs")?, "inputs", b)?;
         let q = matrix_or_column(&array(queries, "queries")?, "queries", b)?;
-        let oa = array(outputs, "outputs")?;
         let n = self.inner.output_dim();
-        let y = if oa.ndim() == 1 && oa.shape()[0] == n {
-            DMatrix::from_iterator(1, n, oa.data.iter().copied())
-        } else {
-            matrix(&oa, "outputs", Some(n))?
-        };
+        let y = read_outputs(outputs, n)?;
         let c = covariances_or_default(py, covariances, x.nrows(), n)?;
         let inner = &self.inner;
         let m = py.detach(|| inner.predict_adapted(x, y, c, &q)).py()?;

@@ -529,6 +529,12 @@ impl SpdSkill {
         spd: &[DMatrix<f64>],
         covariances: Vec<DMatrix<f64>>,
     ) -> Result<()> {
+        let outputs = self.point_outputs(&inputs, spd)?;
+        self.inner.adapt(inputs, outputs, covariances)
+    }
+
+    /// Euclidean outputs of SPD points, one per input row.
+    fn point_outputs(&self, inputs: &DMatrix<f64>, spd: &[DMatrix<f64>]) -> Result<DMatrix<f64>> {
         if spd.len() != inputs.nrows() {
             return Err(Error::shape(
                 "spd",
@@ -536,8 +542,7 @@ impl SpdSkill {
                 format!("{} matrices", spd.len()),
             ));
         }
-        let outputs = euclidean_rows(self.mapping, self.base.as_ref(), self.m, spd)?;
-        self.inner.adapt(inputs, outputs, covariances)
+        euclidean_rows(self.mapping, self.base.as_ref(), self.m, spd)
     }
 
     pub fn clear_adaptation(&mut self) {
@@ -568,14 +573,7 @@ impl SpdSkill {
         if let Some((low, high)) = eigenvalue_range {
             spd::check_eigenvalue_range(low, high)?;
         }
-        if spd.len() != inputs.nrows() {
-            return Err(Error::shape(
-                "spd",
-                format!("({}, m, m), one per input", inputs.nrows()),
-                format!("{} matrices", spd.len()),
-            ));
-        }
-        let outputs = euclidean_rows(self.mapping, self.base.as_ref(), self.m, spd)?;
+        let outputs = self.point_outputs(&inputs, spd)?;
         let e = self
             .inner
             .predict_adapted(inputs, outputs, covariances, queries)?;
