@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import yaml  # noqa: E402
 import kmpgym  # noqa: E402, F401  (registers the environments)
 from kmpgym.pushbutton.task import sample_context  # noqa: E402
 from kmpgym.sim.scene import TaskContext  # noqa: E402
+from kmpgym.stats import wilson_interval  # noqa: E402, F401  (re-exported for the agents)
 
 ENV_ID = "kmpgym/PushButtonViaSPD-v0"
 MAKE_ID = f"kmpgym:{ENV_ID}"
@@ -59,14 +59,3 @@ def load_hyperparams(algo: str, env_id: str = ENV_ID) -> dict[str, Any]:
     if env_id not in table:
         raise KeyError(f"{path} has no entry for {env_id}")
     return dict(table[env_id])
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))

@@ -30,7 +30,7 @@ def test_vector_env_equals_single_envs_with_the_same_seeds(venv) -> None:
     assert obs.shape == (3, 4) and info["_required_force"].all()
     singles = [gym.make(ENV_ID) for _ in range(3)]
     single_obs = [e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]
-    np.testing.assert_array_equal(obs, np.stack(single_obs))
+    np.testing.assert_array_equal(obs, np.stack(single_obs))  # same machine, same code
     for actions in _actions(3, 2):
         obs, rewards, terminated, truncated, info = venv.step(actions)
         assert terminated.all() and not truncated.any()

@@ -203,14 +203,12 @@ def plot_learning_curve(ax: Any, evaluations: str | Path, episodes_per_step: int
         if "successes" not in f:
             raise ValueError(f"{evaluations} has no successes (not an is_success env)")
         succ = np.asarray(f["successes"], float)
+    from kmpgym.stats import wilson_interval
+
     n = succ.shape[1]
     p = succ.mean(axis=1)
-    z = 1.96
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    ax.fill_between(
-        steps, 100 * (centre - half), 100 * (centre + half), alpha=0.25, label="95 % interval"
-    )
+    band = np.array([wilson_interval(round(k * n), n) for k in p])
+    ax.fill_between(steps, 100 * band[:, 0], 100 * band[:, 1], alpha=0.25, label="95 % interval")
     ax.plot(steps, 100 * p, "o-", label=f"success on {n} fixed contexts")
     ax.set(
         xlabel="training episodes (one step each)",
