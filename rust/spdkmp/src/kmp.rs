@@ -583,6 +583,78 @@ impl Factor {
         Ok(())
     }
 
+    /// Appends the points `new` after those the factor already holds, by one more block:
+    /// with the current factor $\begin{bmatrix} L_{11} & 0 \\ X^\top & L_{22}
+    /// \end{bmatrix}$, the new rows are
+    ///
+    /// $$ X_n = L_{11}^{-1} C_{pn},\quad Y = L_{22}^{-1}(C_{an} - X^\top X_n),\quad
+    ///    L_{33} = \operatorname{chol}(K_{nn} + \lambda\Sigma_n - X_n^\top X_n - Y^\top Y), $$
+    ///
+    /// so that $X \leftarrow [X \; X_n]$ and $L_{22} \leftarrow \begin{bmatrix} L_{22} & 0
+    /// \\ Y^\top & L_{33} \end{bmatrix}$. Neither the prior nor the earlier points are
+    /// factorised again: a decision of a closed-loop caller costs $O(N^2 k)$ for its $k$
+    /// new points, not $O(N^2 K)$ for all $K$ inserted so far.
+    fn append(
+        &mut self,
+        cross_prior: &Mat<f64>,
+        cross_added: &DMatrix<f64>,
+        new_kmat: &DMatrix<f64>,
+        new: &RefPoints,
+        n: usize,
+    ) -> Result<()> {
+        let Some((x_old, l22)) = &self.ext else {
+            return self.extend(cross_prior, new_kmat, new, n);
+        };
+        let mut x_new = cross_prior.clone();
+        let par = par_for(x_new.nrows());
+        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x_new.as_mut(), par);
+        let mut y = cross_block(cross_added, n);
+        matmul(
+            y.as_mut(),
+            Accum::Add,
+            x_old.transpose(),
+            x_new.as_ref(),
+            -1.0,
+            Par::Seq,
+        );
+        solve_lower_triangular_in_place(l22.as_ref(), y.as_mut(), Par::Seq);
+        let mut s = system_block(new_kmat, &new.covariances, n, self.lambda);
+        matmul(
+            s.as_mut(),
+            Accum::Add,
+            x_new.transpose(),
+            x_new.as_ref(),
+            -1.0,
+            Par::Seq,
+        );
+        matmul(
+            s.as_mut(),
+            Accum::Add,
+            y.transpose(),
+            y.as_ref(),
+            -1.0,
+            Par::Seq,
+        );
+        let l33 = cholesky(s, "the Schur complement of the inserted points")?;
+        let (na, nb) = (l22.nrows(), l33.nrows());
+        let np = x_old.nrows();
+        let x = Mat::<f64>::from_fn(np, na + nb, |i, j| {
+            if j < na {
+                x_old[(i, j)]
+            } else {
+                x_new[(i, j - na)]
+            }
+        });
+        let l = Mat::<f64>::from_fn(na + nb, na + nb, |i, j| match (i < na, j < na) {
+            (true, true) => l22[(i, j)],
+            (true, false) => 0.0,
+            (false, true) => y[(j, i - na)],
+            (false, false) => l33[(i - na, j - na)],
+        });
+        self.ext = Some((x, l));
+        Ok(())
+    }
+
     /// Forward solve with the full lower factor, in place on `rhs` (`[n·N_total, cols]`).
     fn forward(&self, rhs: &mut Mat<f64>) {
         let np = Mat::nrows(&self.prior);
@@ -736,13 +808,7 @@ impl Kmp {
             return Ok(());
         }
         match self.params.insert_mode {
-            InsertMode::Append => {
-                let mut all = self.added.clone();
-                all.inputs = vstack(&all.inputs, &points.inputs);
-                all.means = vstack(&all.means, &points.means);
-                all.covariances.extend(points.covariances);
-                self.extend_with(all)
-            }
+            InsertMode::Append => self.append_points(points),
             InsertMode::ReplaceNearest => {
                 let mut prior = self.prior.clone();
                 for i in 0..points.len() {
@@ -769,13 +835,23 @@ impl Kmp {
         }
     }
 
-    fn extend_with(&mut self, all: RefPoints) -> Result<()> {
+    /// Append mode: the factor grows by the block of `points` alone (see `Factor::append`);
+    /// on an error `self` is unchanged.
+    fn append_points(&mut self, points: RefPoints) -> Result<()> {
+        let mut all = self.added.clone();
+        all.inputs = vstack(&all.inputs, &points.inputs);
+        all.means = vstack(&all.means, &points.means);
+        all.covariances.extend(points.covariances.iter().cloned());
         check_system_size(self.prior.len() + all.len(), self.output_dim())?;
-        let (mean_factor, alpha) = self.extended(&all)?;
-        self.mean_factor = mean_factor;
+        let n = self.output_dim();
+        let (cross_prior, new_kmat) = self.extension_blocks(&points);
+        let cross_added = kernel_matrix(self.sigma_f2, self.r, &self.added.inputs, &points.inputs);
+        let mut factor = self.mean_factor.clone();
+        factor.append(&cross_prior, &cross_added, &new_kmat, &points, n)?;
+        self.alpha = solve_alpha(&factor, &self.prior, &all);
+        self.mean_factor = factor;
         self.cov_factor = OnceLock::new();
         self.added = all;
-        self.alpha = alpha;
         Ok(())
     }
 
@@ -1010,6 +1086,51 @@ mod tests {
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert_eq!(exp_nonpositive(-300.5), 0.0);
         assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn points_appended_decision_by_decision_equal_one_insertion_and_a_refit() {
+        let params = KmpParams::paper(20.0).lambda_c(5.0);
+        let base = Kmp::fit(params, reference(50)).unwrap();
+        let q = DMatrix::from_fn(41, 1, |i, _| i as f64 / 40.0);
+        let decisions: Vec<RefPoints> = (0..6)
+            .map(|d| via(0.1 + 0.15 * d as f64, [d as f64 - 2.0, 0.5 * d as f64]))
+            .collect();
+        let mut incremental = base.clone();
+        let mut all = RefPoints::empty(1, 2);
+        for points in &decisions {
+            incremental.add_points(points.clone()).unwrap();
+            all.inputs = vstack(&all.inputs, &points.inputs);
+            all.means = vstack(&all.means, &points.means);
+            all.covariances.extend(points.covariances.iter().cloned());
+        }
+        let mut at_once = base.clone();
+        at_once.add_points(all).unwrap();
+        let refit = refit_all(params, &incremental).unwrap();
+        let (m_inc, c_inc) = incremental.predict(&q).unwrap();
+        let (m_one, _) = at_once.predict(&q).unwrap();
+        let (m_ref, c_ref) = refit.predict(&q).unwrap();
+        assert!((&m_inc - &m_one).amax() <= 1e-9 * m_one.amax());
+        assert!((&m_inc - &m_ref).amax() <= 1e-7 * m_ref.amax());
+        for (a, b) in c_inc.iter().zip(&c_ref) {
+            assert!((a - b).amax() < 1e-8, "{a} vs {b}");
+        }
+        // The stored extension holds every point once, in insertion order.
+        let (x, l22) = incremental.mean_factor.ext.as_ref().unwrap();
+        assert_eq!((x.ncols(), l22.nrows()), (12, 12));
+    }
+
+    #[test]
+    fn a_failed_append_leaves_the_kmp_as_it_was() {
+        let mut kmp = Kmp::fit(KmpParams::paper(20.0), reference(30)).unwrap();
+        kmp.add_points(via(0.5, [1.0, 1.0])).unwrap();
+        let q = DMatrix::from_fn(9, 1, |i, _| i as f64 / 8.0);
+        let before = kmp.predict_mean(&q).unwrap();
+        let mut bad = via(0.5, [1.0, 1.0]);
+        bad.covariances[0] = DMatrix::identity(2, 2) * -1.0;
+        assert!(kmp.add_points(bad).is_err());
+        assert_eq!(kmp.predict_mean(&q).unwrap(), before);
+        assert_eq!(kmp.added.len(), 1);
     }
 
     #[test]
