@@ -33,9 +33,9 @@ from agents.common import ENV_ID, HELD_OUT_SEED, evaluation_contexts, wilson_int
 class Scorer:
     """Episodes of (action, context) pairs on a native vector env, ``n`` at a time."""
 
-    def __init__(self, n: int, env_kwargs: dict[str, Any]) -> None:
+    def __init__(self, n: int, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> None:
         self.venv = gym.make_vec(
-            ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs
+            env_id, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs
         )
         self.n = n
         self.episodes = 0
@@ -59,7 +59,13 @@ class Scorer:
             _, rewards, _, _, info = self.venv.step(batch)
             final = info["final_info"]
             for i in range(k):
-                out.append({"reward": float(rewards[i]), "success": bool(final["is_success"][i])})
+                out.append(
+                    {
+                        "reward": float(rewards[i]),
+                        "success": bool(final["is_success"][i]),
+                        "peak_force": float(final["peak_force"][i]),
+                    }
+                )
             self.episodes += k
         return out
 
@@ -85,10 +91,10 @@ def _cma(dim: int, budget: int, seed: int, popsize: int) -> Any:
 
 def oracle(scorer: Scorer, contexts: list[Any], budget: int, seed: int, popsize: int) -> dict:
     """CMA-ES per context, the true context known; the best action's success per context."""
-    successes = []
+    successes, per_context = [], []
     for c, ctx in enumerate(contexts):
         es = _cma(scorer.dim, budget, seed + c, popsize)
-        best, best_reward, best_success = None, -np.inf, False
+        best, best_reward, best_success, best_peak = None, -np.inf, False, 0.0
         while not es.stop():
             xs = es.ask()
             res = scorer.run(xs, [ctx] * len(xs))
@@ -96,9 +102,18 @@ def oracle(scorer: Scorer, contexts: list[Any], budget: int, seed: int, popsize:
             for x, r in zip(xs, res, strict=True):
                 if r["reward"] > best_reward:
                     best, best_reward, best_success = x, r["reward"], r["success"]
+                    best_peak = r["peak_force"]
         successes.append(best_success)
+        per_context.append(
+            {
+                "required_force": ctx.required_force,
+                "success": best_success,
+                "peak_force": best_peak,
+                "reward": best_reward,
+            }
+        )
         assert best is not None
-    return summarise(successes)
+    return {**summarise(successes), "per_context": per_context}
 
 
 def blind(
@@ -148,13 +163,14 @@ def optimize(
     env_kwargs: dict[str, Any] | None = None,
     popsize: int = 8,
     n_envs: int = 2,
+    env_id: str = ENV_ID,
 ) -> dict[str, Any]:
     """Runs both baselines on ``contexts`` held-out contexts; writes ``optimize.json``."""
     env_kwargs = env_kwargs or {}
     held_out = evaluation_contexts(contexts, HELD_OUT_SEED)
-    scorer = Scorer(n_envs, env_kwargs)
+    scorer = Scorer(n_envs, env_kwargs, env_id)
     report: dict[str, Any] = {
-        "env_id": ENV_ID,
+        "env_id": env_id,
         "env_kwargs": env_kwargs,
         "seed": seed,
         "contexts_seed": HELD_OUT_SEED,
@@ -176,6 +192,11 @@ def optimize(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--env",
+        default=ENV_ID,
+        help="a one-shot env id (default: %(default)s; kmpgym/PushButtonFragileViaSPD-v0)",
+    )
     parser.add_argument("--contexts", type=int, default=100, help="held-out contexts")
     parser.add_argument("--budget", type=int, default=160, help="oracle episodes per context")
     parser.add_argument("--blind-train", type=int, default=16, help="contexts per generation")
@@ -194,6 +215,7 @@ def main(argv: list[str] | None = None) -> None:
         args.seed,
         args.out,
         args.env_kwargs,
+        env_id=args.env,
     )
     for name in ("oracle", "blind"):
         m = r[name]

@@ -1,12 +1,14 @@
-"""Train an SB3 agent on ``kmpgym/PushButtonViaSPD-v0``.
+"""Train an SB3 agent on a kmpgym push-button env (``kmpgym/PushButtonViaSPD-v0`` by default).
 
-    python -m agents.train [--algo sac|ppo] [--vec-env native|subproc|dummy]
+    python -m agents.train [--env ID] [--algo sac|ppo] [--vec-env native|subproc|dummy]
                            [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
-envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel native
-threads; ``subproc`` and ``dummy`` select SB3's ``SubprocVecEnv``/``DummyVecEnv``) and are
+envs of the one-shot envs run in kmpgym's native vector env (``--vec-env native``, one
+process, parallel native threads; ``subproc`` and ``dummy`` select SB3's
+``SubprocVecEnv``/``DummyVecEnv``; the closed-loop ``kmpgym/PushButtonReplanSPD-v0`` has no
+vector entry point and defaults to ``dummy``) and are
 monitored with ``info_keywords=("is_success",)``; an
 ``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
 TensorBoard logs go to ``DIR/tb``; checkpoints (with the replay buffer for SAC) go to
@@ -23,7 +25,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from agents.common import ENV_ID, MAKE_ID, FixedContexts, evaluation_contexts, load_hyperparams
+from agents.common import ENV_ID, FixedContexts, evaluation_contexts, load_hyperparams
 
 ALGOS = ("ppo", "sac")
 VEC_ENVS = ("native", "subproc", "dummy")
@@ -96,7 +98,16 @@ def restore_env_rng(env: Any, path: Path) -> bool:
     return True
 
 
-def make_eval_env(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None) -> Any:
+def default_vec_env(env_id: str) -> str:
+    """``native`` for the envs with kmpgym's vector entry point, ``dummy`` otherwise."""
+    import gymnasium as gym
+
+    return "native" if gym.spec(env_id).vector_entry_point else "dummy"
+
+
+def make_eval_env(
+    n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, env_id: str = ENV_ID
+) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -104,7 +115,7 @@ def make_eval_env(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None 
     contexts = evaluation_contexts(n_episodes)
 
     def thunk() -> gym.Env:  # type: ignore[type-arg]
-        env = gym.make(MAKE_ID, **(env_kwargs or {}))
+        env = gym.make(f"kmpgym:{env_id}", **(env_kwargs or {}))
         return Monitor(FixedContexts(env, contexts), info_keywords=("is_success",))
 
     env = DummyVecEnv([thunk])
@@ -119,6 +130,7 @@ def make_train_env(
     monitor_dir: Path,
     append: bool = False,
     env_kwargs: dict[str, Any] | None = None,
+    env_id: str = ENV_ID,
 ) -> Any:
     """The training ``VecEnv``: native (default), subprocess or in-process, monitored;
     ``append`` continues the monitor CSVs of an earlier run instead of truncating them."""
@@ -133,20 +145,20 @@ def make_train_env(
     if vec_env == "native":
         from agents.vec_env import NativeVecEnv
 
-        env = NativeVecEnv(ENV_ID, n_envs, env_kwargs)
+        env = NativeVecEnv(env_id, n_envs, env_kwargs)
         if not append:  # a resumed run continues the saved streams instead
             env.seed(seed)
         monitored = VecMonitor(env, None, info_keywords=keywords)
         # VecMonitor always truncates its file: open the writer here, appending on resume.
         monitored.results_writer = ResultsWriter(
             str(monitor_dir / "monitor"),
-            header={"t_start": monitored.t_start, "env_id": ENV_ID},
+            header={"t_start": monitored.t_start, "env_id": env_id},
             extra_keys=keywords,
             override_existing=not append,
         )
         return monitored
     return make_vec_env(
-        MAKE_ID,
+        f"kmpgym:{env_id}",
         n_envs=n_envs,
         seed=None if append else seed,
         env_kwargs=env_kwargs,
@@ -167,8 +179,9 @@ def train(
     n_envs: int | None = None,
     progress_bar: bool = True,
     verbose: int = 1,
-    vec_env: str = "native",
+    vec_env: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    env_id: str = ENV_ID,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
 
@@ -207,7 +220,8 @@ def train(
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-    hp = load_hyperparams(algo)  # keyed by the registered id
+    vec_env = vec_env or default_vec_env(env_id)
+    hp = load_hyperparams(algo, env_id)  # keyed by the registered id
     total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
     envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
@@ -221,9 +235,15 @@ def train(
     # Load before touching any log: a failed resume must not truncate the monitor files.
     found = load_latest_valid(cls, ckpt_dir, verbose) if resume else None
     env = make_train_env(
-        vec_env, envs, seed, log_folder / "monitor", append=found is not None, env_kwargs=env_kwargs
+        vec_env,
+        envs,
+        seed,
+        log_folder / "monitor",
+        append=found is not None,
+        env_kwargs=env_kwargs,
+        env_id=env_id,
     )
-    eval_env = make_eval_env(eval_episodes, seed, env_kwargs)
+    eval_env = make_eval_env(eval_episodes, seed, env_kwargs, env_id)
     if found is not None:
         model, path, _ = found
         done = int(model.num_timesteps)
@@ -285,6 +305,7 @@ def train(
     eval_env.close()
     summary = {
         "algo": algo,
+        "env_id": env_id,
         "vec_env": vec_env,
         "env_kwargs": env_kwargs or {},
         "seed": seed,
@@ -301,8 +322,11 @@ def train(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=ENV_ID, help="registered id (default: %(default)s)")
     parser.add_argument("--algo", choices=ALGOS, default="sac")
-    parser.add_argument("--vec-env", choices=VEC_ENVS, default="native")
+    parser.add_argument(
+        "--vec-env", choices=VEC_ENVS, default=None, help="default: native where available"
+    )
     parser.add_argument("--n-timesteps", type=int, default=None, help="default: from the YAML")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--log-folder", type=Path, default=Path("runs/train"))
@@ -323,6 +347,7 @@ def main(argv: list[str] | None = None) -> None:
         args.n_envs,
         progress_bar=not args.no_progress,
         vec_env=args.vec_env,
+        env_id=args.env,
     )
     print(json.dumps(summary, indent=2))
 

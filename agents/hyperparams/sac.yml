@@ -14,3 +14,19 @@ kmpgym/PushButtonViaSPD-v0:
   ent_coef: auto
   policy_kwargs:
     net_arch: [64, 64]
+# Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
+kmpgym/PushButtonReplanSPD-v0:
+  n_timesteps: 120000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.95            # a decision's effect on the press shows within a few decisions
+  tau: 0.01
+  train_freq: 2
+  gradient_steps: 1
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [128, 128]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -20,13 +21,16 @@ def render_frames(
     width: int = 320,
     height: int = 240,
     camera: str = "side",
+    since: float = 0.0,
 ) -> list[U8]:
     """RGB frames ``[height, width, 3]`` of a recorded execution at ``fps``: the state at
-    t = 1/fps, 2/fps, ... (a 4 s execution at 30 fps is 120 frames)."""
+    t = 1/fps, 2/fps, ... (a 4 s execution at 30 fps is 120 frames); with ``since``, only
+    those after that time (one replanning segment; segments in order give the whole video)."""
     data = mujoco.MjData(model)
     if len(traces.t) == 0:
         return []
-    times = np.arange(1, round(float(traces.t[-1]) * fps) + 1) / fps
+    times = np.arange(1, math.floor(float(traces.t[-1]) * fps + 1e-6) + 1) / fps
+    times = times[times > since + 1e-9]
     rows = np.clip(np.searchsorted(traces.t, times - 1e-9), 0, len(traces.t) - 1)
     frames: list[U8] = []
     with mujoco.Renderer(model, height, width) as renderer:

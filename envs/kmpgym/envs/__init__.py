@@ -2,7 +2,11 @@
 
 from gymnasium.envs.registration import register
 
-ENV_IDS = ("kmpgym/PushButtonViaSPD-v0", "kmpgym/PushButtonFragileViaSPD-v0")
+ENV_IDS = (
+    "kmpgym/PushButtonViaSPD-v0",
+    "kmpgym/PushButtonFragileViaSPD-v0",
+    "kmpgym/PushButtonReplanSPD-v0",
+)
 FRAGILE_KWARGS = {"force_margin": 8.0, "position_noise": 0.01, "observe_force": False}
 """The uncertain, fragile family (preliminary, see the replanning issue): the peak force must
 stay within the required force + 8 N, the button position is perceived with 1 cm noise, the
@@ -25,4 +29,9 @@ def register_envs() -> None:
             entry_point="kmpgym.envs.push_button:PushButtonViaSPDEnv",
             vector_entry_point="kmpgym.envs.push_button_vector:make_vector_env",
             kwargs=dict(FRAGILE_KWARGS),
+        )
+    if "kmpgym/PushButtonReplanSPD-v0" not in registry:
+        register(
+            id="kmpgym/PushButtonReplanSPD-v0",
+            entry_point="kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv",
         )

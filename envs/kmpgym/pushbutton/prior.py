@@ -81,6 +81,9 @@ class PushButtonPrior:
         Gaussians of both GMMs (the paper uses five).
     seed
         Seed of the GMM initialisation.
+    stiffness_length_scale
+        Kernel length scale (m) of the stiffness skill over positions (default
+        ``STIFFNESS_LENGTH_SCALE``); replanning during the press needs a shorter one.
     """
 
     def __init__(
@@ -90,7 +93,12 @@ class PushButtonPrior:
         n_components: int = 5,
         seed: int = 0,
         timestep: float = TIMESTEP,
+        stiffness_length_scale: float = STIFFNESS_LENGTH_SCALE,
     ) -> None:
+        if not (np.isfinite(stiffness_length_scale) and stiffness_length_scale > 0):
+            raise ValueError(
+                f"stiffness_length_scale must be positive and finite, got {stiffness_length_scale}"
+            )
         self.demos = demos if demos is not None else load_demos()
         self.mapping = mapping
         self.timestep = timestep
@@ -110,7 +118,7 @@ class PushButtonPrior:
             mapping=mapping,
             n_components=n_components,
             seed=seed,
-            r=1.0 / (2.0 * STIFFNESS_LENGTH_SCALE**2),
+            r=1.0 / (2.0 * stiffness_length_scale**2),
             output_noise=STIFFNESS_OUTPUT_NOISE,
         )
         self.nominal_button = np.asarray(self.demos.button_pos, float)

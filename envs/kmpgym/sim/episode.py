@@ -307,6 +307,15 @@ class Execution:
         """Executes ``len(p_d)`` control steps (fewer if the simulation becomes unstable)."""
         return self._impl.run(*self.prepare(p_d, v_d, stiffness))
 
+    def recorded_since(self, step: int) -> dict[str, F64]:
+        """The recorded rows (``p``, ``contact_force``, ...) from control step ``step`` on: what
+        a closed-loop caller's sensors saw during the last segment (``record`` must be set)."""
+        if not self._record:
+            raise ValueError("recorded_since needs an execution begun with record=True")
+        tr = self._impl.traces()
+        assert tr is not None
+        return {k: v[step:] for k, v in tr.items()}
+
     def outcome(self) -> Outcome:
         """The outcome so far (with the traces when recording)."""
         pressed, travel, hold, peak, failure, _ = self._impl.outcome()

@@ -1,0 +1,495 @@
+"""``kmpgym/PushButtonReplanSPD-v0``: replan the stiffness with one via-SPD point per decision,
+from what the robot senses, while the press runs."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from kmpgym import SpdSkill, spd
+from kmpgym.errors import InvalidContextError, KmpgymError
+from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
+from kmpgym.pushbutton.prior import PushButtonPrior
+from kmpgym.pushbutton.task import (
+    POSITION_RANGE,
+    SAFETY_FORCE_LIMIT,
+    STIFFNESS_RANGE,
+    PushButtonTask,
+    sample_context,
+)
+from kmpgym.sim.episode import Execution, Outcome, desired_velocity
+from kmpgym.sim.scene import TaskContext
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+OBSERVATION_DIM = 19
+CONTACT_FORCE_THRESHOLD = 1.0
+"""Measured force (N) from which the robot counts the peg as in contact (onset of the press
+depth)."""
+FORCE_FILTER_STEPS = 10
+"""The force sensor reading is the mean over the last 10 control steps (20 ms)."""
+NOMINAL_STIFFNESS = 200.0
+"""N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
+
+
+class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
+    """Press an uncertain, fragile button by replanning the stiffness while pressing.
+
+    ## Description
+
+    The push-button task of Abu-Dakka et al. (RAS 2021, section 6.4) as a closed-loop,
+    multi-decision problem on the uncertain, fragile family: the required force (spring)
+    is unobserved, the button position is perceived with noise, and a success must keep
+    the peak tip force within the required force plus ``force_margin``. From the approach on
+    (``first_decision`` = 1.4 s) the agent decides every ``decision_period`` = 0.25 s: it
+    places **one via-SPD point** ahead of the current time on the stiffness KMP, and the
+    current stiffness is pinned as a tight point at the current input (the paper's
+    start-point adaptation), so the executed K(t) is continuous. The KMP takes both points
+    **incrementally**: its stored factor is block-extended decision after decision (never
+    refit); steps already executed are never rewritten. The simulation continues from the
+    current state (segment execution of the native runner).
+
+    ## Action Space
+
+    ``Box(-1, 1, (7,), float32)``:
+
+    | index | meaning |
+    |---|---|
+    | 0 | via-point ahead of now by Δ = lo + (hi − lo)(a + 1)/2 s (``offset_range``) |
+    | 1..6 | tangent coordinates at the **executed** stiffness K₀: K = K₀^½ expm(S) K₀^½ |
+
+    S = unmandel(``tangent_scale`` · a) with eigenvalues clipped to ±``max_log_ratio``
+    (defaults 1.0, 1.0): SPD by construction, a zero tangent holds the current stiffness,
+    one decision scales the stiffness along an axis by at most e ≈ 2.7.
+
+    ## Observation Space
+
+    ``Box(-1, 1, (19,), float32)``, what the robot senses (each entry clipped):
+
+    | index | meaning | scale |
+    |---|---|---|
+    | 0..2 | perceived button offset from the nominal position (true + noise) | / 3 cm |
+    | 3 | phase 2t/T − 1 | |
+    | 4..6 | tcp tracking error p_d − p | / 3 cm |
+    | 7..9 | tcp velocity | / 0.2 m/s |
+    | 10 | measured contact force (mean of the last 20 ms + N(0, ``force_noise``²)) | / 40 N |
+    | 11 | peak measured force so far | / 40 N |
+    | 12 | press depth: tcp descent since the measured contact onset (> 1 N) | / 15 mm |
+    | 13..15 | log of the executed diagonal stiffness, ln(K_ii / 200 N/m) | / ln 15 |
+    | 16..18 | executed stiffness correlations K_xy, K_xz, K_yz / √(K_ii K_jj) | |
+
+    The spring and the button travel are not observed.
+
+    ## Rewards
+
+    Per decision (each in ``info``; the sums over an episode equal the one-shot env's terms):
+
+    * ``reward_progress = progress_weight · Δ[min(1, travel/threshold) · min(1, hold/hold time)]``;
+    * ``reward_force = −force_penalty_weight · Δ[min(1, max(0, peak − budget) / budget)]``;
+    * ``reward_effort = −effort_weight · Σ_segment (tr K / 3) / (steps · 1000 N/m)``;
+    * ``reward_success = success_bonus`` on the final step of a success.
+
+    ## Starting State
+
+    A context from ``self.np_random`` (button within ±3 cm, required force uniform in
+    [6, 30] N), a perception error N(0, ``position_noise``²) per axis; the prior stiffness runs
+    from rest until the first decision.
+
+    ## Episode End
+
+    ``terminated`` after the decision whose segment reaches t = 4 s (11 decisions with the
+    defaults) or when the simulation becomes unstable. ``info["is_success"]`` on the final
+    step: pressed (travel past the threshold for the hold time) with the peak force within
+    the budget min(``safety_force_limit``, required + ``force_margin``).
+
+    ## Arguments
+
+    ``gymnasium.make("kmpgym/PushButtonReplanSPD-v0", decision_period=0.25,
+    first_decision=1.4, offset_range=(0.25, 0.5), min_spacing=0.002, tangent_scale=1.0,
+    max_log_ratio=1.0,
+    via_covariance=1e-6, pin_covariance=1e-8, force_margin=8.0, position_noise=0.01,
+    force_noise=0.5, success_bonus=1.0, progress_weight=0.3, force_penalty_weight=1.0,
+    effort_weight=0.1, safety_force_limit=40.0, stiffness_range=(10, 3000),
+    mapping="cholesky", render_mode=None, prior=None, runner="native")``.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
+        "render_modes": ["rgb_array", "rgb_array_list"],
+        "render_fps": 30,
+    }
+
+    def __init__(
+        self,
+        decision_period: float = 0.25,
+        first_decision: float = PHASE_TIMES[0],
+        offset_range: tuple[float, float] = (0.25, 0.5),
+        min_spacing: float = 0.002,
+        tangent_scale: float = 1.0,
+        max_log_ratio: float = 1.0,
+        via_covariance: float = 1e-6,
+        pin_covariance: float = 1e-8,
+        force_margin: float = 8.0,
+        position_noise: float = 0.01,
+        force_noise: float = 0.5,
+        success_bonus: float = 1.0,
+        progress_weight: float = 0.3,
+        force_penalty_weight: float = 1.0,
+        effort_weight: float = 0.1,
+        safety_force_limit: float = SAFETY_FORCE_LIMIT,
+        stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
+        mapping: str = "cholesky",
+        stiffness_length_scale: float = 0.005,
+        render_mode: str | None = None,
+        prior: PushButtonPrior | None = None,
+        runner: str = "native",
+    ) -> None:
+        positive = {
+            "decision_period": decision_period,
+            "tangent_scale": tangent_scale,
+            "max_log_ratio": max_log_ratio,
+            "via_covariance": via_covariance,
+            "pin_covariance": pin_covariance,
+            "min_spacing": min_spacing,
+        }
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        for name, value in {"position_noise": position_noise, "force_noise": force_noise}.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0 and finite, got {value!r}")
+        if not 0.0 < first_decision < DURATION:
+            raise ValueError(f"first_decision must be in (0, {DURATION}) s, got {first_decision}")
+        lo, hi = offset_range
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"offset_range must be 0 < low <= high s, got {offset_range}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.decision_period = float(decision_period)
+        self.first_decision = float(first_decision)
+        self.offset_range = (float(lo), float(hi))
+        self.tangent_scale = float(tangent_scale)
+        self.max_log_ratio = float(max_log_ratio)
+        self.via_covariance = float(via_covariance)
+        self.pin_covariance = float(pin_covariance)
+        self.min_spacing = float(min_spacing)
+        self.position_noise = float(position_noise)
+        self.force_noise = float(force_noise)
+        self.success_bonus = success_bonus
+        self.progress_weight = progress_weight
+        self.force_penalty_weight = force_penalty_weight
+        self.effort_weight = effort_weight
+        self.task = PushButtonTask(
+            prior
+            or PushButtonPrior(mapping=mapping, stiffness_length_scale=stiffness_length_scale),
+            runner=runner,
+            stiffness_range=stiffness_range,
+            safety_force_limit=safety_force_limit,
+            force_margin=force_margin,
+        )
+        self.stiffness_range = self.task.stiffness_range
+        # The episode's own copy of the stiffness skill: decisions adapt it in place (block by
+        # block) and reset clears them; the shared prior is never changed.
+        self.skill = SpdSkill.from_json(self.task.prior.stiffness.to_json())
+        self.dt = self.task.sim.dt
+        self.steps = self.task.prior.steps
+        self.period_steps = max(1, round(self.decision_period / self.dt))
+        self.first_step = round(self.first_decision / self.dt)
+        self.n_decisions = math.ceil((self.steps - self.first_step) / self.period_steps)
+        self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
+        self.observation_space = spaces.Box(-1.0, 1.0, (OBSERVATION_DIM,), dtype=np.float32)
+        self.context = TaskContext()
+        self._tcp = self.task.sim.model.site("tcp").id
+        self._jacp = np.zeros((3, self.task.sim.model.nv))
+        self._reset_episode_state()
+
+    def _reset_episode_state(self) -> None:
+        self._execution: Execution | None = None
+        self._perceived = np.zeros(3)
+        self._step_index = 0
+        self._plan = np.zeros((0, 3, 3))
+        self._k_now = np.eye(3) * NOMINAL_STIFFNESS
+        self._potential = {"progress": 0.0, "force": 0.0}
+        self._onset_z: float | None = None
+        self._peak_measured = 0.0
+        self._sensor_mean = 0.0
+        self._stiffness_sum = 0.0
+        self._saturated = 0
+        self._decisions = 0
+        self._frames: list[NDArray[np.uint8]] = []
+        self._last_segment = (0, 0)
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Seconds executed so far."""
+        return self._step_index * self.dt
+
+    @property
+    def force_budget(self) -> float:
+        """The peak force (N) a success may reach in this context."""
+        return self.task.force_limit
+
+    def _run_until(self, stop: int) -> None:
+        """Executes the plan from the current step to ``stop`` (exclusive)."""
+        assert self._execution is not None
+        start = self._step_index
+        stop = min(stop, self.steps)
+        if stop <= start:
+            return
+        p_d = self.task.desired_path
+        rows = self._plan[: stop - start]
+        v_d = self._v_d[start:stop]
+        self._execution.run(p_d[start:stop], v_d, rows)
+        self._stiffness_sum += float(np.trace(rows, axis1=1, axis2=2).sum() / 3.0)
+        self._plan = self._plan[stop - start :]
+        self._k_now = rows[-1].copy()
+        self._step_index = stop
+        self._sense(start)
+
+    def _sense(self, since: int) -> None:
+        """Updates the force sensor and the contact onset from the segment just run."""
+        assert self._execution is not None
+        traces = self._execution.recorded_since(since)
+        force = np.linalg.norm(traces["contact_force"], axis=1)
+        self._sensor_mean = float(force[-FORCE_FILTER_STEPS:].mean()) if len(force) else 0.0
+        if len(force):
+            self._peak_measured = max(self._peak_measured, float(force.max()))
+        if self._onset_z is None:
+            hit = np.flatnonzero(force > CONTACT_FORCE_THRESHOLD)
+            if len(hit):
+                self._onset_z = float(traces["p"][hit[0], 2])
+
+    def observe(self) -> F32:
+        """The sensed observation (see Observation Space)."""
+        sim = self.task.sim
+        data = sim.data
+        i = min(max(self._step_index - 1, 0), self.steps - 1)
+        p = data.site_xpos[self._tcp].copy()
+        import mujoco
+
+        mujoco.mj_jacSite(sim.model, data, self._jacp, None, self._tcp)
+        v = self._jacp @ data.qvel
+        perceived = np.asarray(self.context.button_pos) + self._perceived - TaskContext().button_pos
+        force = self._sensor_mean
+        if self.force_noise:
+            force += float(self.np_random.normal(0.0, self.force_noise))
+        depth = 0.0 if self._onset_z is None else self._onset_z - float(p[2])
+        k = self._k_now
+        diag = np.clip(np.diag(k), 1e-9, None)
+        corr = np.array([k[0, 1], k[0, 2], k[1, 2]]) / np.sqrt(
+            np.array([diag[0] * diag[1], diag[0] * diag[2], diag[1] * diag[2]])
+        )
+        obs = np.concatenate(
+            [
+                perceived / POSITION_RANGE,
+                [2.0 * self.time / DURATION - 1.0],
+                (self.task.desired_path[i] - p) / 0.03,
+                v / 0.2,
+                [force / 40.0, self._peak_measured / 40.0, depth / 0.015],
+                np.log(diag / NOMINAL_STIFFNESS) / np.log(15.0),
+                corr,
+            ]
+        )
+        obs = np.nan_to_num(obs, nan=0.0, posinf=1.0, neginf=-1.0)
+        return np.clip(obs, -1.0, 1.0).astype(np.float32)
+
+    def via_point(self, action: F32) -> tuple[int, F64]:
+        """Decodes an action: the step index of the via-point and its stiffness (SPD by
+        construction); a ``ValueError`` for an action that is not 7 finite numbers."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"action must be {self.action_space.shape} finite numbers, got shape {a.shape}"
+            )
+        a = np.clip(a, -1.0, 1.0)
+        lo, hi = self.offset_range
+        offset = lo + 0.5 * (a[0] + 1.0) * (hi - lo)
+        ahead = min(max(1, round(offset / self.dt)), len(self._plan) - 1)
+        # At the executed stiffness, not at the plan there (which relaxes towards the prior
+        # beyond the last via-point): a zero tangent holds the current stiffness.
+        stiffness = spd.bounded_exp_map(self._k_now, a[1:], self.tangent_scale, self.max_log_ratio)
+        return self._step_index + ahead, stiffness
+
+    def replan(self, via_step: int, via_stiffness: F64) -> bool:
+        """Adds the pin (current stiffness at the current input) and the via-point to the
+        skill (one block) and predicts the rest of the profile, saturated to the range; False
+        (the plan kept) where the path is within ``min_spacing`` of standing still."""
+        p_d = self.task.desired_path
+        now = self._step_index - 1
+        if np.linalg.norm(p_d[via_step] - p_d[now]) < self.min_spacing:
+            # The path (the skill's input) barely moves: a stiffness there is one value, and
+            # two tight points that disagree at almost one input would make the KMP ring.
+            return False
+        self.skill.adapt(
+            p_d[[now, via_step]],
+            np.stack([self._k_now, via_stiffness]),
+            np.stack([np.eye(6) * self.pin_covariance, np.eye(6) * self.via_covariance]),
+        )
+        plan, saturated = self.skill.predict_saturated(
+            p_d[self._step_index :], *self.stiffness_range
+        )
+        self._plan = plan
+        self._saturated += saturated
+        return True
+
+    def _potentials(self, outcome: Outcome) -> dict[str, float]:
+        ctx = self.context
+        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
+            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
+        )
+        budget = self.force_budget
+        over = min(1.0, max(0.0, outcome.peak_force - budget) / budget)
+        return {"progress": max(progress, 0.0), "force": over}
+
+    # -- Gymnasium API ---------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[F32, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and "context" in options:
+            context = options["context"]
+            if not isinstance(context, TaskContext):
+                raise InvalidContextError(
+                    f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
+                )
+            self.context = context
+        else:
+            self.context = sample_context(self.np_random)
+        self.task.set_context(self.context)
+        self._reset_episode_state()
+        self._perceived = (
+            self.np_random.normal(0.0, self.position_noise, 3)
+            if self.position_noise
+            else np.zeros(3)
+        )
+        self.skill.clear_adaptation()
+        p_d = self.task.desired_path
+        self._v_d = desired_velocity(p_d, self.dt)
+        self._plan, saturated = self.skill.predict_saturated(p_d, *self.stiffness_range)
+        self._saturated = saturated
+        # Traces are kept on purpose: the force sensor and the contact onset read them.
+        self._execution = self.task.sim.begin(p_d[0], record=True)
+        self._run_until(self.first_step)
+        self._last_segment = (0, self.first_step)
+        return self.observe(), {"required_force": self.context.required_force}
+
+    def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        if self._execution is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if self._step_index >= self.steps:
+            raise gym.error.ResetNeeded("the episode has ended: call reset()")
+        failure: str | None = None
+        via: dict[str, Any] | None = None
+        start = self._step_index
+        try:
+            via_step, via_k = self.via_point(action)
+            if self.replan(via_step, via_k):
+                via = {"phase": via_step / (self.steps - 1), "stiffness": via_k.tolist()}
+        except ValueError as e:  # kmpgym errors are ValueErrors: report, keep the plan
+            failure = f"action: {e}" if not isinstance(e, KmpgymError) else f"replan: {e}"
+        effort_before = self._stiffness_sum
+        if failure is None:
+            self._run_until(start + self.period_steps)
+        self._decisions += 1
+        outcome = self._execution.outcome()
+        if failure is not None:
+            outcome = Outcome(
+                False, outcome.max_travel, outcome.hold_time, outcome.peak_force, failure=failure
+            )
+        terminated = self._step_index >= self.steps or outcome.failure is not None
+        potentials = self._potentials(outcome)
+        segment_effort = self._stiffness_sum - effort_before
+        if start == self.first_step:  # the first decision also pays for the steps before it
+            segment_effort = self._stiffness_sum
+        success = bool(terminated and outcome.failure is None and self.task.is_success(outcome))
+        terms = {
+            "reward_success": self.success_bonus * float(success),
+            "reward_progress": self.progress_weight
+            * (potentials["progress"] - self._potential["progress"]),
+            "reward_force": -self.force_penalty_weight
+            * (potentials["force"] - self._potential["force"]),
+            "reward_effort": -self.effort_weight * segment_effort / (self.steps * 1000.0),
+        }
+        if outcome.failure is not None and failure is not None:
+            # An action that cannot be executed ends the episode with the worst force term.
+            terms["reward_force"] = -self.force_penalty_weight * (1.0 - self._potential["force"])
+        self._potential = potentials
+        reward = float(sum(terms.values()))
+        self._frames = []
+        info: dict[str, Any] = {
+            **terms,
+            "time": self.time,
+            "decision": self._decisions,
+            "via_point": via,
+            "stiffness": self._k_now.tolist(),
+            "measured_force": self._sensor_mean,
+            "peak_force": outcome.peak_force,
+            "travel": outcome.max_travel,
+            "hold_time": outcome.hold_time,
+            "pressed": outcome.pressed,
+            "failure": outcome.failure,
+            "required_force": self.context.required_force,
+            "force_budget": self.force_budget,
+            "knots": self.skill.n_added,
+        }
+        if terminated:
+            info["is_success"] = success
+            info["mean_stiffness"] = self._stiffness_sum / max(self._step_index, 1)
+            info["stiffness_clipped"] = self._saturated / self.steps
+        obs = self.observe()
+        if terminated:
+            self._step_index = self.steps  # a failed episode is over too
+        self._last_segment = (start, self._step_index)
+        return obs, reward, terminated, False, info
+
+    # -- rendering -------------------------------------------------------------------------
+
+    def outcome(self) -> Outcome | None:
+        """The outcome of the execution so far (with its traces)."""
+        return None if self._execution is None else self._execution.outcome()
+
+    def _render_segment(self) -> list[NDArray[np.uint8]]:
+        if self._frames or self._execution is None:
+            return self._frames
+        from kmpgym.render import render_frames
+
+        traces = self._execution.outcome().traces
+        start, _ = self._last_segment
+        if traces is not None:
+            self._frames = render_frames(
+                self.task.sim.model, traces, self.metadata["render_fps"], since=start * self.dt
+            )
+        return self._frames
+
+    def render(self) -> Any:
+        """``rgb_array``: the current state; ``rgb_array_list``: the frames of the segment the
+        last step executed (the current state alone after reset)."""
+        if self.render_mode not in ("rgb_array", "rgb_array_list"):
+            return None
+        frames = self._render_segment() if self.render_mode == "rgb_array_list" else []
+        if not frames:
+            from kmpgym.render import render_state
+
+            frames = [render_state(self.task.sim.model, self.task.sim.data)]
+        return list(frames) if self.render_mode == "rgb_array_list" else frames[-1]
+
+    @property
+    def frames(self) -> list[NDArray[np.uint8]]:
+        """Frames of the segment the last step executed (in order, at ``render_fps``;
+        ``kmpgym.wrappers.RecordVideo`` strings them into one video per episode)."""
+        if self.render_mode is None:
+            return []
+        return list(self._render_segment())
