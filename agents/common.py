@@ -23,6 +23,8 @@ from kmpgym.stats import wilson_interval  # noqa: E402, F401  (re-exported for t
 
 ENV_ID = "kmpgym/PushButtonViaSPD-v0"
 MAKE_ID = f"kmpgym:{ENV_ID}"
+FRAGILE_ID = "kmpgym/PushButtonFragileViaSPD-v0"
+REPLAN_ID = "kmpgym/PushButtonReplanSPD-v0"
 """``module:id`` form: gym.make imports kmpgym first, as subprocess workers need."""
 EVAL_SEED = 20_241_213
 """Seed of the fixed evaluation contexts (shared by training, evaluation and CI)."""

@@ -1,7 +1,8 @@
 """Compare a trained agent, the hand-set baseline, the bare reproduction and a random policy.
 
-    python -m agents.evaluate [--model PATH] [--baseline] [--reproduction] [--random]
-                              [--episodes N] [--seed S] [--out DIR]
+    python -m agents.evaluate [--env ID] [--model PATH] [--replan-model PATH]
+                              [--baseline] [--reproduction] [--random]
+                              [--episodes N] [--seed S] [--out DIR] [--optimize FILE]
 
 All methods run on the same fixed seeded contexts (no flag: every method available). For each:
 success rate with a 95 % Wilson interval, mean reward, mean peak force and mean stiffness.
@@ -22,18 +23,24 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.common import ENV_ID, EVAL_SEED, evaluation_contexts, wilson_interval
+from agents.common import ENV_ID, EVAL_SEED, REPLAN_ID, evaluation_contexts, wilson_interval
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 
 
 def run_method(
-    env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any]
+    env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any], seed: int = EVAL_SEED
 ) -> dict[str, Any]:
-    """Runs one method on every context; ``act(env, obs)`` returns the step result."""
+    """Runs one method on every context; ``act(env, obs)`` returns the step result, called
+    until the episode ends (once for the one-shot envs). The env is seeded once, so that its
+    own draws (the perception error) are the same for every method."""
     rows = []
-    for ctx in contexts:
-        obs, _ = env.reset(options={"context": ctx})
-        _, reward, _, _, info = act(env, obs)
+    for i, ctx in enumerate(contexts):
+        obs, _ = env.reset(seed=seed if i == 0 else None, options={"context": ctx})
+        reward, done = 0.0, False
+        while not done:
+            obs, r, terminated, truncated, info = act(env, obs)
+            reward += float(r)
+            done = terminated or truncated
         rows.append(
             {
                 "required_force": info["required_force"],
@@ -103,6 +110,8 @@ def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Cal
         out["baseline"] = lambda env, obs: env.unwrapped.step_via_points(list(BASELINE_VIA_POINTS))
     if "reproduction" in want:
         out["reproduction"] = lambda env, obs: env.unwrapped.step_via_points([])
+    if "hold" in want:  # closed loop: a zero tangent holds the executed (prior) stiffness
+        out["hold"] = lambda env, obs: env.step(np.zeros(env.action_space.shape, np.float32))
     if "random" in want:
         rng = np.random.default_rng(seed)
 
@@ -171,7 +180,7 @@ def plot(results: dict[str, Any], path: Path, evaluations: Path | None = None) -
     return path
 
 
-def plot_episodes(model: Path | None, seed: int, path: Path) -> Path | None:
+def plot_episodes(model: Path | None, seed: int, path: Path, env_id: str = ENV_ID) -> Path | None:
     """Figs. 9–10 style figure of one held-out context (the first evaluation context):
     reproduction, hand-set baseline and, with a model, the agent's via-points, side by side."""
     from kmpgym.plots import have_matplotlib, plot_push_button
@@ -179,8 +188,8 @@ def plot_episodes(model: Path | None, seed: int, path: Path) -> Path | None:
     if not have_matplotlib():
         return None
     context = evaluation_contexts(1, seed)[0]
-    env: Any = gym.make(ENV_ID).unwrapped
-    obs, _ = env.reset(options={"context": context})
+    env: Any = gym.make(env_id).unwrapped
+    obs, _ = env.reset(seed=seed, options={"context": context})
     chosen: dict[str, list[Any]] = {"reproduction": [], "baseline": list(BASELINE_VIA_POINTS)}
     if model is not None:
         action, _ = load_model(model).predict(obs, deterministic=True)
@@ -195,6 +204,40 @@ def plot_episodes(model: Path | None, seed: int, path: Path) -> Path | None:
     )
 
 
+def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
+    """One held-out context of the uncertain, fragile family in the closed-loop env: the
+    prior's stiffness held ("hold") against the closed-loop agent, its via-points (one per
+    decision) marked, side by side (Figs. 9–10 style)."""
+    from kmpgym.plots import have_matplotlib, plot_push_button
+    from kmpgym.pushbutton.prior import ViaPoint
+
+    if not have_matplotlib():
+        return None
+    context = evaluation_contexts(1, seed)[0]
+    env: Any = gym.make(REPLAN_ID).unwrapped
+    policy = load_model(model)
+    outcomes, chosen = {}, {}
+    for name in ("hold", "closed-loop agent"):
+        obs, _ = env.reset(seed=seed, options={"context": context})
+        done, points = False, []
+        while not done:
+            if name == "hold":
+                action = np.zeros(env.action_space.shape, np.float32)
+            else:
+                action, _ = policy.predict(obs, deterministic=True)
+            obs, _, done, _, info = env.step(action)
+            if info["via_point"] is not None:
+                v = info["via_point"]
+                points.append(ViaPoint(v["phase"], np.asarray(v["stiffness"])))
+        outcomes[name] = env.outcome()
+        chosen[name] = points
+    title = (
+        f"closed loop, one held-out fragile button: {context.required_force:.1f} N to press, "
+        f"peak force budget {env.force_budget:.1f} N"
+    )
+    return plot_push_button(outcomes, path, title, chosen, context.required_force, env.force_budget)
+
+
 def evaluate(
     model: Path | None,
     want: set[str],
@@ -204,26 +247,46 @@ def evaluate(
     evaluations: Path | None = None,
     env_kwargs: dict[str, Any] | None = None,
     figures: bool = True,
+    env_id: str = ENV_ID,
+    replan_model: Path | None = None,
 ) -> dict[str, Any]:
     """Runs the methods on ``episodes`` fixed contexts; writes ``evaluate.json``,
     ``evaluate.md`` and (``figures``) ``success_vs_force.png`` (with the learning curve of
     ``evaluations``, a training run's ``eval/evaluations.npz``, beside it) and
-    ``push_button_episodes.png``. ``env_kwargs`` configure the env (e.g. ``n_via``)."""
+    ``push_button_episodes.png``. ``env_kwargs`` configure the env (e.g. ``n_via``).
+
+    ``env_id`` may be a one-shot env or the closed-loop ``kmpgym/PushButtonReplanSPD-v0``
+    (methods: agent, hold, random). With ``replan_model``, a closed-loop agent's rows
+    ("closed-loop agent", "closed-loop hold") join a one-shot evaluation on the same contexts.
+    """
     contexts = evaluation_contexts(episodes, seed)
-    env = gym.make(ENV_ID, **(env_kwargs or {}))
+    closed_loop = env_id == REPLAN_ID
+    if closed_loop:
+        want = want - {"baseline", "reproduction"}
+    env = gym.make(env_id, **(env_kwargs or {}))
     results: dict[str, Any] = {}
     for name, act in methods(model, want, seed).items():
         t0 = time.perf_counter()
-        results[name] = run_method(env, contexts, act)
+        results[name] = run_method(env, contexts, act, seed)
         results[name]["seconds"] = time.perf_counter() - t0
     env.close()
+    if replan_model is not None:
+        replan = gym.make(REPLAN_ID)
+        for name, act in methods(replan_model, {"agent", "hold"}, seed).items():
+            t0 = time.perf_counter()
+            results[f"closed-loop {name}"] = run_method(replan, contexts, act, seed)
+            results[f"closed-loop {name}"]["seconds"] = time.perf_counter() - t0
+        replan.close()
     out.mkdir(parents=True, exist_ok=True)
-    report = {"env_id": ENV_ID, "episodes": episodes, "seed": seed, "methods": results}
+    report = {"env_id": env_id, "episodes": episodes, "seed": seed, "methods": results}
     (out / "evaluate.json").write_text(json.dumps(report, indent=2))
     (out / "evaluate.md").write_text(markdown(results) + "\n")
     if figures:
         plot(results, out / "success_vs_force.png", evaluations)
-        plot_episodes(model if "agent" in want else None, seed, out / "push_button_episodes.png")
+        if not closed_loop:
+            plot_episodes(
+                model if "agent" in want else None, seed, out / "push_button_episodes.png", env_id
+            )
     return report
 
 
@@ -243,7 +306,14 @@ def add_optimizer_rows(report: dict[str, Any], path: Path, episodes: int, seed: 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=ENV_ID, help="registered id (default: %(default)s)")
     parser.add_argument("--model", type=Path, default=None)
+    parser.add_argument(
+        "--replan-model",
+        type=Path,
+        default=None,
+        help="a closed-loop agent (PushButtonReplanSPD-v0): its rows join on the same contexts",
+    )
     parser.add_argument("--baseline", action="store_true")
     parser.add_argument("--reproduction", action="store_true")
     parser.add_argument("--random", action="store_true")
@@ -268,16 +338,27 @@ def main(argv: list[str] | None = None) -> None:
         want.add("agent")
     if not want:
         want = {"baseline", "reproduction", "random"} | ({"agent"} if args.model else set())
+        if args.env == REPLAN_ID:
+            want |= {"hold"}
     evaluations = args.evaluations
     if evaluations is None and args.model is not None:
         guess = args.model.parent / "eval" / "evaluations.npz"
         evaluations = guess if guess.exists() else None
-    report = evaluate(args.model, want, args.episodes, args.seed, args.out, evaluations)
+    report = evaluate(
+        args.model,
+        want,
+        args.episodes,
+        args.seed,
+        args.out,
+        evaluations,
+        env_id=args.env,
+        replan_model=args.replan_model,
+    )
     if args.optimize is not None:
         add_optimizer_rows(report, args.optimize, args.episodes, args.seed)
         (args.out / "evaluate.json").write_text(json.dumps(report, indent=2))
         (args.out / "evaluate.md").write_text(markdown(report["methods"]) + "\n")
-    print(f"{ENV_ID}: {args.episodes} fixed contexts (seed {args.seed})")
+    print(f"{args.env}: {args.episodes} fixed contexts (seed {args.seed})")
     print(markdown(report["methods"]))
     print(f"written: {args.out / 'evaluate.json'}, {args.out / 'evaluate.md'}")
 

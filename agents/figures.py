@@ -1,12 +1,15 @@
 """Regenerates the README's figures (small PNGs under ``docs/figures``).
 
-    python -m agents.figures [--out docs/figures] [--model runs/main/train/model.zip] [--no-agent]
+    python -m agents.figures [--out docs/figures] [--model runs/main-v0/train/model.zip]
+                             [--replan-model runs/main/train/best/best_model.zip] [--no-agent]
 
 Writes the paper's Fig. 5 and Fig. 8 (MSD stiffness), Fig. 3 (manipulability transfer),
 Figs. 9–10 style push-button executions of one held-out context (reproduction, hand-set
 baseline, agent) and the RL figure (learning curve beside success against the button's
-force). Without a model at ``--model`` the default agent is trained first (the main job's
-training, ~1 min on 2 cores); ``--no-agent`` leaves the agent out.
+force), and, with the closed-loop agent of the main job, one closed-loop episode of the
+fragile family. Without a model at ``--model`` the default v0 agent is trained first
+(``agents.main --task v0``'s training, ~1 min on 2 cores); ``--no-agent`` leaves the agents
+out.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 from agents.common import EVAL_SEED
-from agents.evaluate import evaluate, plot_episodes
+from agents.evaluate import evaluate, plot_episodes, plot_replan_episode
 from agents.train import train
 from kmpgym.experiments import manipulability, msd
 
@@ -27,11 +30,15 @@ FIGURES = (
     "manipulability_fig3.png",
     "push_button_episodes.png",
     "rl_success.png",
+    "replan_episode.png",
 )
 
 
-def make_figures(out: Path, model: Path | None, episodes: int = 50) -> list[Path]:
-    """Writes the figures to ``out`` (the RL ones only with a ``model``); returns them."""
+def make_figures(
+    out: Path, model: Path | None, episodes: int = 50, replan_model: Path | None = None
+) -> list[Path]:
+    """Writes the figures to ``out`` (the RL ones only with a ``model``, the closed-loop one
+    only with a ``replan_model``); returns them."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,13 +67,23 @@ def make_figures(out: Path, model: Path | None, episodes: int = 50) -> list[Path
             )
             shutil.copy(work / "evaluate" / "success_vs_force.png", out / "rl_success.png")
             written.append(out / "rl_success.png")
+        if replan_model is not None:
+            png = plot_replan_episode(replan_model, EVAL_SEED, out / "replan_episode.png")
+            if png is not None:
+                written.append(png)
     return written
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/figures"))
-    parser.add_argument("--model", type=Path, default=Path("runs/main/train/model.zip"))
+    parser.add_argument("--model", type=Path, default=Path("runs/main-v0/train/model.zip"))
+    parser.add_argument(
+        "--replan-model",
+        type=Path,
+        default=Path("runs/main/train/best/best_model.zip"),
+        help="the closed-loop agent (the main job's); its figure is skipped when absent",
+    )
     parser.add_argument("--no-agent", action="store_true", help="leave the agent out")
     parser.add_argument("--episodes", type=int, default=50, help="held-out contexts")
     args = parser.parse_args(argv)
@@ -74,7 +91,10 @@ def main(argv: list[str] | None = None) -> None:
     if model is not None and not model.exists():
         print(f"no model at {model}: training the default agent first")
         train(log_folder=model.parent, progress_bar=False, verbose=0)
-    for path in make_figures(args.out, model, args.episodes):
+    replan = args.replan_model if args.replan_model.exists() and not args.no_agent else None
+    if replan is None and not args.no_agent:
+        print(f"no closed-loop agent at {args.replan_model}: run python -m agents.main first")
+    for path in make_figures(args.out, model, args.episodes, replan):
         print(f"{path} ({path.stat().st_size // 1024} KB)")
 
 

@@ -1,19 +1,24 @@
-"""CMA-ES baselines over the one-shot via-SPD action (toward the replanning issue).
+"""CMA-ES baselines over the one-shot via-SPD action: how far open loop can go.
 
-    python -m agents.optimize [--contexts 100] [--budget 160] [--blind-train 16]
-                              [--blind-generations 30] [--seed 0] [--out runs/optimize]
+    python -m agents.optimize [--env ID] [--contexts 100] [--budget 400] [--blind-train 32]
+                              [--blind-generations 60] [--seed 0] [--out runs/optimize]
                               [--env-kwargs '{"n_via": 2}']
 
 * ``oracle``: CMA-ES per held-out context with the true context known (the env is reset to
-  it for every evaluation): the ceiling of what one open-loop via-SPD profile can do;
-* ``blind``: one action shared by all contexts, optimised on ``--blind-train`` training
-  contexts (resampled every generation from a seeded stream), then scored on the held-out ones:
-  the best context-blind open-loop profile.
+  it for every evaluation): the ceiling of what one open-loop via-SPD profile can do. Its
+  objective is the env's reward plus a shaping term on the peak force up to the context's
+  required force (the oracle knows it; the reward alone is flat until the cap moves), IPOP
+  restarts while nothing has succeeded, and a context stops at its first success;
+* ``blind``: one action shared by all contexts, optimised for the success rate (a tenth of the
+  mean reward breaks ties) on ``--blind-train`` training contexts resampled every generation
+  from a seeded stream, then scored on the held-out ones: the best context-blind open-loop
+  profile this search finds.
 
-Candidates are scored by the env's reward; every evaluation is one episode of the native
-vector env (a population runs in parallel). Writes ``optimize.json`` (success on the
-held-out contexts with 95 % Wilson intervals, episodes spent); ``agents.evaluate
---optimize FILE`` adds its rows next to the other methods.
+``--env`` is a one-shot env (``kmpgym/PushButtonViaSPD-v0`` or the uncertain, fragile
+``kmpgym/PushButtonFragileViaSPD-v0``). Every evaluation is one episode of the native vector
+env (a population runs in parallel). Writes ``optimize.json`` (success on the held-out
+contexts with 95 % Wilson intervals, episodes spent, the oracle per context);
+``agents.evaluate --optimize FILE`` adds its rows next to the other methods.
 """
 
 from __future__ import annotations
@@ -73,11 +78,11 @@ class Scorer:
         self.venv.close()
 
 
-def _cma(dim: int, budget: int, seed: int, popsize: int) -> Any:
+def _cma(dim: int, budget: int, seed: int, popsize: int, x0: np.ndarray | None = None) -> Any:
     import cma
 
     return cma.CMAEvolutionStrategy(
-        np.zeros(dim),
+        np.zeros(dim) if x0 is None else x0,
         0.5,
         {
             "seed": seed + 1,  # cma treats 0 as "random"
@@ -90,19 +95,35 @@ def _cma(dim: int, budget: int, seed: int, popsize: int) -> Any:
 
 
 def oracle(scorer: Scorer, contexts: list[Any], budget: int, seed: int, popsize: int) -> dict:
-    """CMA-ES per context, the true context known; the best action's success per context."""
+    """CMA-ES per context, the true context known; the best action's success per context.
+
+    The oracle may use what it knows: its objective is the env's reward plus a shaping term
+    that rewards peak force up to the context's required force (the reward alone is flat
+    until the cap moves). The budget is spent in up to four runs, the population doubling and
+    the start random after the first (IPOP restarts); a context stops at its first success
+    (the ceiling is whether one open-loop action exists)."""
     successes, per_context = [], []
     for c, ctx in enumerate(contexts):
-        es = _cma(scorer.dim, budget, seed + c, popsize)
+        rng = np.random.default_rng([seed, c])
         best, best_reward, best_success, best_peak = None, -np.inf, False, 0.0
-        while not es.stop():
-            xs = es.ask()
-            res = scorer.run(xs, [ctx] * len(xs))
-            es.tell(xs, [-r["reward"] for r in res])
-            for x, r in zip(xs, res, strict=True):
-                if r["reward"] > best_reward:
-                    best, best_reward, best_success = x, r["reward"], r["success"]
-                    best_peak = r["peak_force"]
+        spent, restart = 0, 0
+        target = ctx.required_force
+        while spent < budget and not best_success:
+            x0 = None if restart == 0 else rng.uniform(-0.7, 0.7, scorer.dim)
+            pop = popsize << min(restart, 2)
+            run_budget = max(pop, min(budget - spent, budget // 4))
+            es = _cma(scorer.dim, run_budget, seed + c + 7919 * restart, pop, x0)
+            while not es.stop() and not best_success and spent < budget:
+                xs = es.ask()
+                res = scorer.run(xs, [ctx] * len(xs))
+                spent += len(xs)
+                shaped = [r["reward"] + 0.2 * min(r["peak_force"], target) / target for r in res]
+                es.tell(xs, [-v for v in shaped])
+                for x, r in zip(xs, res, strict=True):
+                    if r["reward"] > best_reward or (r["success"] and not best_success):
+                        best, best_reward, best_success = x, r["reward"], r["success"]
+                        best_peak = r["peak_force"]
+            restart += 1
         successes.append(best_success)
         per_context.append(
             {
@@ -110,6 +131,8 @@ def oracle(scorer: Scorer, contexts: list[Any], budget: int, seed: int, popsize:
                 "success": best_success,
                 "peak_force": best_peak,
                 "reward": best_reward,
+                "episodes": spent,
+                "restarts": restart - 1,
             }
         )
         assert best is not None
@@ -124,8 +147,10 @@ def blind(
     seed: int,
     popsize: int,
 ) -> dict:
-    """One action for every context: CMA-ES on the mean reward over resampled training
-    contexts, then scored on the held-out contexts."""
+    """One action for every context: CMA-ES on the success rate (plus a tenth of the mean
+    reward, which ranks ties) over resampled training contexts, then scored on the held-out
+    contexts. (On the mean reward alone, the force penalty drew the fragile family's optimum
+    to compliance: 38 %, below the hand-set baseline's 48 %.)"""
     from kmpgym.pushbutton.task import sample_context
 
     rng = np.random.default_rng(seed)
@@ -137,11 +162,14 @@ def blind(
         xs = es.ask()
         pairs = [(x, c) for x in xs for c in contexts]
         res = scorer.run([p[0] for p in pairs], [p[1] for p in pairs])
-        means = [
-            -np.mean([r["reward"] for r in res[i * train_contexts : (i + 1) * train_contexts]])
-            for i in range(len(xs))
-        ]
-        es.tell(xs, means)
+        # The success rate is what the action is for; the reward (shaping, ~0.1 of it) ranks
+        # candidates that succeed equally often.
+        scores = []
+        for i in range(len(xs)):
+            chunk = res[i * train_contexts : (i + 1) * train_contexts]
+            success = np.mean([r["success"] for r in chunk])
+            scores.append(-(success + 0.1 * np.mean([r["reward"] for r in chunk])))
+        es.tell(xs, scores)
     action = np.asarray(es.result.xfavorite)
     res = scorer.run([action] * len(held_out), held_out)
     return {**summarise([r["success"] for r in res]), "action": action.tolist()}
@@ -198,9 +226,9 @@ def main(argv: list[str] | None = None) -> None:
         help="a one-shot env id (default: %(default)s; kmpgym/PushButtonFragileViaSPD-v0)",
     )
     parser.add_argument("--contexts", type=int, default=100, help="held-out contexts")
-    parser.add_argument("--budget", type=int, default=160, help="oracle episodes per context")
-    parser.add_argument("--blind-train", type=int, default=16, help="contexts per generation")
-    parser.add_argument("--blind-generations", type=int, default=30)
+    parser.add_argument("--budget", type=int, default=400, help="oracle episodes per context")
+    parser.add_argument("--blind-train", type=int, default=32, help="contexts per generation")
+    parser.add_argument("--blind-generations", type=int, default=60)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/optimize"))
     parser.add_argument("--env-kwargs", type=json.loads, default={})

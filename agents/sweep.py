@@ -128,6 +128,7 @@ def run_trial(trial: dict[str, Any], study: str, eval_episodes: int, n_envs: int
                 progress_bar=False,
                 verbose=1,
                 env_kwargs=trial["env_kwargs"],
+                env_id=trial["env_id"],
             )
             report = evaluate(
                 Path(summary["model"]),
@@ -137,6 +138,7 @@ def run_trial(trial: dict[str, Any], study: str, eval_episodes: int, n_envs: int
                 folder / "evaluate",
                 env_kwargs=trial["env_kwargs"],
                 figures=False,
+                env_id=trial["env_id"],
             )
         finally:
             sys.stdout, sys.stderr = stdout, stderr

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.common import evaluation_contexts, wilson_interval
+from agents.common import ENV_ID, FRAGILE_ID, REPLAN_ID, evaluation_contexts, wilson_interval
 from agents.evaluate import evaluate
 from agents.train import latest_checkpoint, train
 
@@ -202,19 +202,57 @@ def test_baseline_cli_scores_every_context_through_the_batch(tmp_path):
     assert (tmp_path / "baseline.json").exists()
 
 
-def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path):
+@pytest.mark.parametrize("env_id", [ENV_ID, FRAGILE_ID])
+def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path, env_id):
     pytest.importorskip("cma")
     from agents.optimize import main as optimize_main
 
     optimize_main(
-        ["--contexts", "2", "--budget", "16", "--blind-train", "2", "--blind-generations", "2",
-         "--out", str(tmp_path)]
+        ["--env", env_id, "--contexts", "2", "--budget", "16", "--blind-train", "2",
+         "--blind-generations", "2", "--out", str(tmp_path)]
     )  # fmt: skip
     report = json.loads((tmp_path / "optimize.json").read_text())
+    assert report["env_id"] == env_id
     for name in ("oracle", "blind"):
         assert report[name]["n_contexts"] == 2 and report[name]["episodes"] > 0
         assert 0.0 <= report[name]["success_rate"] <= 1.0
+    per_context = report["oracle"]["per_context"]
+    assert len(per_context) == 2 and all(0 < c["episodes"] <= 16 for c in per_context)
     assert len(report["blind"]["action"]) == 14
+
+
+def test_closed_loop_training_beats_random(tmp_path):
+    """SAC on kmpgym/PushButtonReplanSPD-v0 for 30k decisions (~2 min on 2 cores; the
+    default run of 150k reaches 96 % on 400 held-out contexts): well above random already."""
+    log = tmp_path / "replan"
+    train(
+        "sac",
+        30_000,
+        seed=0,
+        log_folder=log,
+        eval_episodes=2,
+        eval_freq=1_000_000,
+        progress_bar=False,
+        verbose=0,
+        env_id=REPLAN_ID,
+    )
+    report = evaluate(
+        log / "model.zip",
+        {"agent", "random", "hold"},
+        N_EVAL,
+        20_241_213,
+        tmp_path / "eval",
+        env_id=REPLAN_ID,
+        figures=False,
+    )
+    m = report["methods"]
+    assert m["agent"]["mean_reward"] > m["random"]["mean_reward"] + 0.1
+    assert m["agent"]["success_rate"] > max(m["random"]["success_rate"], m["hold"]["success_rate"])
+    pytest.importorskip("matplotlib")
+    from agents.evaluate import plot_replan_episode
+
+    png = plot_replan_episode(log / "model.zip", 20_241_213, tmp_path / "replan.png")
+    assert png is not None and png.stat().st_size > 10_000
 
 
 def test_optimizer_rows_join_only_on_the_same_contexts(tmp_path):

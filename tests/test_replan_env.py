@@ -155,7 +155,7 @@ def test_segments_render_in_order_into_one_video(tmp_path):
 
     env = RecordVideo(
         gym.make(ENV_ID, render_mode="rgb_array_list"),
-        str(tmp_path),
+        str(tmp_path / "videos"),
         episode_trigger=lambda _e: True,
         disable_logger=True,
     )
@@ -167,4 +167,4 @@ def test_segments_render_in_order_into_one_video(tmp_path):
     env.close()
     # 4 s at 30 fps: the approach before the first decision, then every segment once.
     assert n_frames == 120
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))

@@ -1,5 +1,5 @@
 # RL-Zoo-style hyperparameters, keyed by environment id.
-kmpgym/PushButtonViaSPD-v0:
+kmpgym/PushButtonViaSPD-v0: &one_shot
   n_timesteps: 6000
   n_envs: 2
   policy: MlpPolicy
@@ -14,6 +14,9 @@ kmpgym/PushButtonViaSPD-v0:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -0.5
+# The uncertain, fragile family: the same one-shot problem.
+kmpgym/PushButtonFragileViaSPD-v0:
+  <<: *one_shot
 # Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
 kmpgym/PushButtonReplanSPD-v0:
   n_timesteps: 200000

@@ -1,5 +1,5 @@
 # RL-Zoo-style hyperparameters, keyed by environment id.
-kmpgym/PushButtonViaSPD-v0:
+kmpgym/PushButtonViaSPD-v0: &one_shot
   n_timesteps: 4000
   n_envs: 2
   policy: MlpPolicy
@@ -14,9 +14,12 @@ kmpgym/PushButtonViaSPD-v0:
   ent_coef: auto
   policy_kwargs:
     net_arch: [64, 64]
+# The uncertain, fragile family: the same one-shot problem.
+kmpgym/PushButtonFragileViaSPD-v0:
+  <<: *one_shot
 # Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
 kmpgym/PushButtonReplanSPD-v0:
-  n_timesteps: 120000
+  n_timesteps: 150000
   n_envs: 2
   policy: MlpPolicy
   learning_rate: 0.001

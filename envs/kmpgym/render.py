@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -12,6 +13,23 @@ from numpy.typing import NDArray
 from kmpgym.sim.episode import Traces
 
 U8 = NDArray[np.uint8]
+
+
+@functools.lru_cache(maxsize=1)
+def _load_triton_before_mesa() -> None:
+    """Imports ``triton`` (when installed, as PyTorch's CUDA wheels install it) before the
+    first renderer: triton bundles its own LLVM, and loading it after Mesa's llvmpipe (EGL or
+    OSMesa) has loaded the system LLVM segfaults the process, which happened when a training
+    run (SB3 imports triton through torch lazily) followed a rendered video in one process."""
+    import importlib.util
+
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+def _renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    _load_triton_before_mesa()
+    return mujoco.Renderer(model, height, width)
 
 
 def render_frames(
@@ -33,7 +51,7 @@ def render_frames(
     times = times[times > since + 1e-9]
     rows = np.clip(np.searchsorted(traces.t, times - 1e-9), 0, len(traces.t) - 1)
     frames: list[U8] = []
-    with mujoco.Renderer(model, height, width) as renderer:
+    with _renderer(model, height, width) as renderer:
         for q in traces.qpos[rows]:
             data.qpos[:] = q
             mujoco.mj_forward(model, data)
@@ -46,7 +64,7 @@ def render_state(
     model: mujoco.MjModel, data: mujoco.MjData, width: int = 320, height: int = 240
 ) -> U8:
     """One RGB frame of the current state."""
-    with mujoco.Renderer(model, height, width) as renderer:
+    with _renderer(model, height, width) as renderer:
         renderer.update_scene(data, camera="side")
         return renderer.render().copy()
 
