@@ -41,17 +41,29 @@ def evaluation_contexts(n: int, seed: int = EVAL_SEED) -> list[TaskContext]:
 
 
 class FixedContexts(gym.Wrapper):  # type: ignore[type-arg]
-    """Cycles through a fixed list of contexts on every reset (for evaluation)."""
+    """Cycles through a fixed list of contexts on every reset (for evaluation).
 
-    def __init__(self, env: gym.Env, contexts: list[TaskContext]) -> None:  # type: ignore[type-arg]
+    Context ``i`` is always reset with the seed ``seed + i``: the env's own draws for it (the
+    perception error, the sensor noise of the closed-loop env) are the same at every
+    evaluation, so two evaluations of one policy give the same result, and checkpoints are
+    compared on one fixed set, not on fresh noise each time."""
+
+    def __init__(
+        self,
+        env: gym.Env,  # type: ignore[type-arg]
+        contexts: list[TaskContext],
+        seed: int = EVAL_SEED,
+    ) -> None:
         super().__init__(env)
         self.contexts = contexts
+        self.seed = seed
         self.index = 0
 
     def reset(self, **kwargs: Any) -> Any:
-        ctx = self.contexts[self.index % len(self.contexts)]
+        i = self.index % len(self.contexts)
         self.index += 1
-        kwargs["options"] = {**(kwargs.get("options") or {}), "context": ctx}
+        kwargs["options"] = {**(kwargs.get("options") or {}), "context": self.contexts[i]}
+        kwargs["seed"] = self.seed + i
         return self.env.reset(**kwargs)
 
 

@@ -31,11 +31,12 @@ def run_method(
     env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any], seed: int = EVAL_SEED
 ) -> dict[str, Any]:
     """Runs one method on every context; ``act(env, obs)`` returns the step result, called
-    until the episode ends (once for the one-shot envs). The env is seeded once, so that its
-    own draws (the perception error) are the same for every method."""
+    until the episode ends (once for the one-shot envs). Context ``i`` is reset with the seed
+    ``seed + i``, so that the env's own draws for it (perception error, sensor noise) are the
+    same for every method (as in :class:`agents.common.FixedContexts`)."""
     rows = []
     for i, ctx in enumerate(contexts):
-        obs, _ = env.reset(seed=seed if i == 0 else None, options={"context": ctx})
+        obs, _ = env.reset(seed=seed + i, options={"context": ctx})
         reward, done = 0.0, False
         while not done:
             obs, r, terminated, truncated, info = act(env, obs)

@@ -6,7 +6,7 @@
 ``--task replan`` (default, ~10 min on 2 cores): SAC on the closed-loop
 ``kmpgym/PushButtonReplanSPD-v0`` (one via-SPD point every 0.25 s from what the robot
 senses), on the uncertain, fragile family. The checkpoint that scored best on the training
-run's 50 evaluation contexts is then evaluated on 200 held-out contexts (seed 20261213, never
+run's 100 evaluation contexts is then evaluated on 200 held-out contexts (seed 20261213, never
 seen in training or in the checkpoint selection), with the one-shot methods of that family
 (hand-set baseline, bare reproduction, random) and the closed-loop "hold" policy (the prior's
 stiffness, never replanned) on the same contexts.
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
         out / "train",
         resume=args.resume,
         # Closed loop: the best checkpoint is picked on these contexts, so more than one-shot's.
-        eval_episodes=50 if args.task == "replan" else 30,
+        eval_episodes=100 if args.task == "replan" else 30,
         progress_bar=True,
         env_id=env_id,
     )

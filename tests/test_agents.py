@@ -28,6 +28,19 @@ def test_evaluation_contexts_are_fixed():
     assert len({c.required_force for c in a}) == 5
 
 
+def test_fixed_contexts_fix_the_env_noise_too():
+    import gymnasium as gym
+
+    from agents.common import FixedContexts
+
+    env = FixedContexts(gym.make(REPLAN_ID), evaluation_contexts(3), seed=5)
+    first = [env.reset()[0] for _ in range(3)]
+    again = [env.reset()[0] for _ in range(3)]
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)  # same context, same perception error
+    assert not np.array_equal(first[0], first[1])
+
+
 def test_baseline_and_reproduction_rates_are_pinned(reference_methods):
     m = reference_methods["methods"]
     # The bare prior never presses; the hand-set via-points press the softer buttons only.
@@ -219,6 +232,25 @@ def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path, env_id):
     per_context = report["oracle"]["per_context"]
     assert len(per_context) == 2 and all(0 < c["episodes"] <= 16 for c in per_context)
     assert len(report["blind"]["action"]) == 14
+
+
+@pytest.mark.parametrize(("algo", "steps"), [("ppo", 2200), ("sac", 300)])
+def test_both_algorithms_train_on_the_closed_loop_env(tmp_path, algo, steps):
+    """The YAML hyperparameters of kmpgym/PushButtonReplanSPD-v0 build and run (PPO: one
+    rollout of 1100 steps per env)."""
+    s = train(
+        algo,
+        steps,
+        seed=0,
+        log_folder=tmp_path / algo,
+        eval_episodes=1,
+        eval_freq=1_000_000,
+        progress_bar=False,
+        verbose=0,
+        env_id=REPLAN_ID,
+    )
+    assert s["env_id"] == REPLAN_ID and s["vec_env"] == "dummy"
+    assert s["num_timesteps"] >= steps
 
 
 def test_closed_loop_training_beats_random(tmp_path):

@@ -142,11 +142,22 @@ def test_bad_actions_and_arguments():
         {"first_decision": 5.0},
         {"force_noise": -1.0},
         {"stiffness_length_scale": float("nan")},
+        {"force_range": (20.0, 10.0)},
+        {"position_range": 0.0},
     ):
         with pytest.raises(ValueError):
             PushButtonReplanSPDEnv(**bad)
     with pytest.raises(kmpgym.InvalidContextError):
         env.reset(options={"context": "not a context"})
+
+
+def test_the_context_ranges_are_arguments():
+    env = PushButtonReplanSPDEnv(position_range=0.01, force_range=(12.0, 14.0))
+    nominal = np.asarray(TaskContext().button_pos)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        assert 12.0 <= info["required_force"] <= 14.0
+        assert np.abs(np.asarray(env.context.button_pos) - nominal).max() <= 0.01
 
 
 def test_segments_render_in_order_into_one_video(tmp_path):

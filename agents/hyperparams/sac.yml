@@ -19,7 +19,7 @@ kmpgym/PushButtonFragileViaSPD-v0:
   <<: *one_shot
 # Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
 kmpgym/PushButtonReplanSPD-v0:
-  n_timesteps: 150000
+  n_timesteps: 250000
   n_envs: 2
   policy: MlpPolicy
   learning_rate: 0.001

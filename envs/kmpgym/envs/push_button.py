@@ -19,6 +19,7 @@ from kmpgym.pushbutton.task import (
     STIFFNESS_RANGE,
     Attempt,
     PushButtonTask,
+    check_ranges,
     sample_context,
 )
 from kmpgym.sim.episode import Outcome
@@ -106,7 +107,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     force plus the margin (``kmpgym/PushButtonFragileViaSPD-v0``: 8 N). ``position_noise``
     (m): the observed button position is the true one plus N(0, σ²) per axis, drawn from
     ``self.np_random`` at reset (the fragile id: 1 cm). ``observe_force=False`` drops the
-    required force from the observation (then ``Box(-1, 1, (3,))``).
+    required force from the observation (then ``Box(-1, 1, (3,))``). ``position_range`` (m,
+    default 0.03) and ``force_range`` (N, default (6, 30)) set the context distribution (and
+    the observation's normalisation).
 
     ## Arguments
 
@@ -149,6 +152,8 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         force_margin: float | None = None,
         position_noise: float = 0.0,
         observe_force: bool = True,
+        position_range: float = POSITION_RANGE,
+        force_range: tuple[float, float] = FORCE_RANGE,
     ) -> None:
         if n_via < 1:
             raise ValueError(f"n_via must be >= 1, got {n_via}")
@@ -177,6 +182,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             raise ValueError(f"position_noise must be >= 0 and finite, got {position_noise!r}")
         self.position_noise = float(position_noise)
         self.observe_force = bool(observe_force)
+        self.position_range, self.force_range = check_ranges(position_range, force_range)
         self.task = PushButtonTask(
             prior or PushButtonPrior(mapping=mapping),
             runner=runner,
@@ -199,10 +205,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         """The normalised observation of ``context`` (with this episode's perception error of
         the button position; without the force when it is not observed)."""
         pos = np.asarray(context.button_pos) + self._perceived
-        offset = (pos - TaskContext().button_pos) / POSITION_RANGE
+        offset = (pos - TaskContext().button_pos) / self.position_range
         if not self.observe_force:
             return np.clip(offset, -1.0, 1.0).astype(np.float32)
-        lo, hi = FORCE_RANGE
+        lo, hi = self.force_range
         force = (context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
         return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
 
@@ -271,7 +277,9 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
                 )
             self.context = context
         else:
-            self.context = sample_context(self.np_random)
+            self.context = sample_context(
+                self.np_random, position_range=self.position_range, force_range=self.force_range
+            )
         self.task.set_context(self.context)
         self._perceived = (
             self.np_random.normal(0.0, self.position_noise, 3)

@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
@@ -16,10 +17,12 @@ from kmpgym.errors import InvalidContextError, KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
 from kmpgym.pushbutton.task import (
+    FORCE_RANGE,
     POSITION_RANGE,
     SAFETY_FORCE_LIMIT,
     STIFFNESS_RANGE,
     PushButtonTask,
+    check_ranges,
     sample_context,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
@@ -97,9 +100,10 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
 
     ## Starting State
 
-    A context from ``self.np_random`` (button within ±3 cm, required force uniform in
-    [6, 30] N), a perception error N(0, ``position_noise``²) per axis; the prior stiffness runs
-    from rest until the first decision.
+    A context from ``self.np_random`` (button within ±``position_range`` = 3 cm, required
+    force uniform in ``force_range`` = [6, 30] N), a perception error N(0,
+    ``position_noise``²) per axis; the prior stiffness runs from rest until the first
+    decision.
 
     ## Episode End
 
@@ -116,7 +120,8 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
     via_covariance=1e-6, pin_covariance=1e-8, force_margin=8.0, position_noise=0.01,
     force_noise=0.5, success_bonus=1.0, progress_weight=0.3, force_penalty_weight=1.0,
     effort_weight=0.1, safety_force_limit=40.0, stiffness_range=(10, 3000),
-    mapping="cholesky", render_mode=None, prior=None, runner="native")``.
+    mapping="cholesky", stiffness_length_scale=0.005, position_range=0.03,
+    force_range=(6, 30), render_mode=None, prior=None, runner="native")``.
 
     ## Version History
 
@@ -149,6 +154,8 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
         mapping: str = "cholesky",
         stiffness_length_scale: float = 0.005,
+        position_range: float = POSITION_RANGE,
+        force_range: tuple[float, float] = FORCE_RANGE,
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
         runner: str = "native",
@@ -185,6 +192,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.min_spacing = float(min_spacing)
         self.position_noise = float(position_noise)
         self.force_noise = float(force_noise)
+        self.position_range, self.force_range = check_ranges(position_range, force_range)
         self.success_bonus = success_bonus
         self.progress_weight = progress_weight
         self.force_penalty_weight = force_penalty_weight
@@ -218,6 +226,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self._perceived = np.zeros(3)
         self._step_index = 0
         self._plan = np.zeros((0, 3, 3))
+        self._v_d = np.zeros((0, 3))
         self._k_now = np.eye(3) * NOMINAL_STIFFNESS
         self._potential = {"progress": 0.0, "force": 0.0}
         self._onset_z: float | None = None
@@ -277,8 +286,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         data = sim.data
         i = min(max(self._step_index - 1, 0), self.steps - 1)
         p = data.site_xpos[self._tcp].copy()
-        import mujoco
-
         mujoco.mj_jacSite(sim.model, data, self._jacp, None, self._tcp)
         v = self._jacp @ data.qvel
         perceived = np.asarray(self.context.button_pos) + self._perceived - TaskContext().button_pos
@@ -293,7 +300,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         )
         obs = np.concatenate(
             [
-                perceived / POSITION_RANGE,
+                perceived / self.position_range,
                 [2.0 * self.time / DURATION - 1.0],
                 (self.task.desired_path[i] - p) / 0.03,
                 v / 0.2,
@@ -367,7 +374,9 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
                 )
             self.context = context
         else:
-            self.context = sample_context(self.np_random)
+            self.context = sample_context(
+                self.np_random, position_range=self.position_range, force_range=self.force_range
+            )
         self.task.set_context(self.context)
         self._reset_episode_state()
         self._perceived = (
