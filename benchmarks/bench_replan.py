@@ -50,8 +50,8 @@ def main() -> None:
     covs = np.stack([np.eye(6) * 1e-8, np.eye(6) * 1e-6])
     print("| decision k | block extension (adapt) | all points from the prior |")
     print("|---|---|---|")
-    for k in (1, 5, 10, 20):
-        steps = [700 + 40 * i for i in range(2 * k + 2)]
+    for k in (1, 5, 10, 20):  # 11 decisions per episode; 20 = a finer decision period
+        steps = [700 + 25 * i for i in range(2 * k + 2)]
         stiff = np.stack([base * (1 + 0.05 * i) for i in range(len(steps))])
 
         def incremental(steps: list[int] = steps, stiff: np.ndarray = stiff) -> None:
