@@ -8,10 +8,11 @@ ENV_IDS = (
     "kmpgym/PushButtonReplanSPD-v0",
 )
 FRAGILE_KWARGS = {"force_margin": 8.0, "position_noise": 0.01, "observe_force": False}
-"""The uncertain, fragile family (preliminary, see the replanning issue): the peak force must
-stay within the required force + 8 N, the button position is perceived with 1 cm noise, the
-spring is not observed. Margins measured with agents.optimize on 20 held-out contexts
-(oracle / blind): 3 N 75 % / 10 %, 6 N 90 % / 25 %, 8 N 95 % / 30 %."""
+"""The uncertain, fragile family: the peak force must stay within the required force + 8 N,
+the button position is perceived with 1 cm noise, the spring is not observed. On 400
+held-out contexts (``agents.optimize``): a per-context open-loop oracle presses 100 %, the
+best single open-loop action 52 %; the closed-loop agent of ``kmpgym/PushButtonReplanSPD-v0``
+98 % (README, "Optimiser baselines")."""
 
 
 def register_envs() -> None:

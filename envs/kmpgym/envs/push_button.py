@@ -106,8 +106,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ``force_margin`` (N): success also needs the peak force within the context's required
     force plus the margin (``kmpgym/PushButtonFragileViaSPD-v0``: 8 N). ``position_noise``
     (m): the observed button position is the true one plus N(0, σ²) per axis, drawn from
-    ``self.np_random`` at reset (the fragile id: 1 cm). ``observe_force=False`` drops the
-    required force from the observation (then ``Box(-1, 1, (3,))``). ``position_range`` (m,
+    ``self.np_random`` at reset (the fragile id: 1 cm); the path is still planned to the true
+    button, so the error is in what the agent sees, not in the reach. ``observe_force=False``
+    drops the required force from the observation (then ``Box(-1, 1, (3,))``). The closed-loop
+    ``kmpgym/PushButtonReplanSPD-v0`` decides on this family while pressing. ``position_range`` (m,
     default 0.03) and ``force_range`` (N, default (6, 30)) set the context distribution (and
     the observation's normalisation).
 
