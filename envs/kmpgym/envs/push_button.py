@@ -10,7 +10,6 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.errors import InvalidContextError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
@@ -20,7 +19,7 @@ from kmpgym.pushbutton.task import (
     Attempt,
     PushButtonTask,
     check_ranges,
-    sample_context,
+    episode_context,
 )
 from kmpgym.sim.episode import Outcome
 from kmpgym.sim.scene import TaskContext
@@ -271,23 +270,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
         super().reset(seed=seed)
-        if options and "context" in options:
-            context = options["context"]
-            if not isinstance(context, TaskContext):
-                raise InvalidContextError(
-                    f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
-                )
-            self.context = context
-        else:
-            self.context = sample_context(
-                self.np_random, position_range=self.position_range, force_range=self.force_range
-            )
-        self.task.set_context(self.context)
-        self._perceived = (
-            self.np_random.normal(0.0, self.position_noise, 3)
-            if self.position_noise
-            else np.zeros(3)
+        self.context, perceived = episode_context(
+            self.np_random, options, self.position_range, self.force_range, self.position_noise
         )
+        self.task.set_context(self.context)
+        self._perceived = perceived
         self._last_outcome = None
         self._frames = []
         return self.observe(self.context), {"required_force": self.context.required_force}

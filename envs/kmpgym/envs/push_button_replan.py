@@ -13,7 +13,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import SpdSkill, spd
-from kmpgym.errors import InvalidContextError, KmpgymError
+from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
 from kmpgym.pushbutton.task import (
@@ -23,7 +23,7 @@ from kmpgym.pushbutton.task import (
     STIFFNESS_RANGE,
     PushButtonTask,
     check_ranges,
-    sample_context,
+    episode_context,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
 from kmpgym.sim.scene import TaskContext
@@ -366,24 +366,12 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
         super().reset(seed=seed)
-        if options and "context" in options:
-            context = options["context"]
-            if not isinstance(context, TaskContext):
-                raise InvalidContextError(
-                    f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
-                )
-            self.context = context
-        else:
-            self.context = sample_context(
-                self.np_random, position_range=self.position_range, force_range=self.force_range
-            )
+        self.context, perceived = episode_context(
+            self.np_random, options, self.position_range, self.force_range, self.position_noise
+        )
         self.task.set_context(self.context)
         self._reset_episode_state()
-        self._perceived = (
-            self.np_random.normal(0.0, self.position_noise, 3)
-            if self.position_noise
-            else np.zeros(3)
-        )
+        self._perceived = perceived
         self.skill.clear_adaptation()
         p_d = self.task.desired_path
         self._v_d = desired_velocity(p_d, self.dt)

@@ -56,6 +56,29 @@ def sample_context(
     return nominal.replace(button_pos=tuple(pos), spring_stiffness=float(k))
 
 
+def episode_context(
+    rng: np.random.Generator,
+    options: dict[str, Any] | None,
+    position_range: float = POSITION_RANGE,
+    force_range: tuple[float, float] = FORCE_RANGE,
+    position_noise: float = 0.0,
+) -> tuple[TaskContext, F64]:
+    """An env's episode draw at reset: the context (``options["context"]``, or sampled) and
+    then the perception error of the button position, N(0, ``position_noise``²) per axis."""
+    from kmpgym.errors import InvalidContextError
+
+    if options and "context" in options:
+        context = options["context"]
+        if not isinstance(context, TaskContext):
+            raise InvalidContextError(
+                f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
+            )
+    else:
+        context = sample_context(rng, position_range=position_range, force_range=force_range)
+    error = rng.normal(0.0, position_noise, 3) if position_noise else np.zeros(3)
+    return context, error
+
+
 def is_success(outcome: Outcome, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
     """Pressed (threshold held for the hold time) with the peak force within the limit."""
     return bool(outcome.pressed and outcome.peak_force <= force_limit)
