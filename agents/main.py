@@ -3,7 +3,7 @@
     python -m agents.main [--task replan|v0] [--algo sac] [--seed 0] [--out runs/main]
                           [--episodes 50] [--n-timesteps N] [--resume]
 
-``--task replan`` (default, ~10 min on 2 cores): SAC on the closed-loop
+``--task replan`` (default, ~15 min on 2 cores): SAC on the closed-loop
 ``kmpgym/PushButtonReplanSPD-v0`` (one via-SPD point every 0.25 s from what the robot
 senses), on the uncertain, fragile family. The checkpoint that scored best on the training
 run's 100 evaluation contexts is then evaluated on 200 held-out contexts (seed 20261213, never
