@@ -15,6 +15,12 @@ from agents.train import latest_checkpoint, train
 N_EVAL = 30
 
 
+def quiet_train(algo, steps, log, **kwargs):
+    """``agents.train.train`` without output, with rare evaluations unless told otherwise."""
+    options = {"seed": 0, "eval_episodes": 2, "eval_freq": 10_000, **kwargs}
+    return train(algo, steps, log_folder=log, progress_bar=False, verbose=0, **options)
+
+
 @pytest.fixture(scope="module")
 def reference_methods(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval")
@@ -24,7 +30,7 @@ def reference_methods(tmp_path_factory):
 def test_evaluation_contexts_are_fixed():
     a = evaluation_contexts(5)
     b = evaluation_contexts(5)
-    assert a == b
+    assert a == b  # one seed drawn twice in one process: same-machine determinism
     assert len({c.required_force for c in a}) == 5
 
 
@@ -37,7 +43,8 @@ def test_fixed_contexts_fix_the_env_noise_too():
     first = [env.reset()[0] for _ in range(3)]
     again = [env.reset()[0] for _ in range(3)]
     for a, b in zip(first, again, strict=True):
-        np.testing.assert_array_equal(a, b)  # same context, same perception error
+        # Same context and seed, one process: same-machine determinism, so exact.
+        np.testing.assert_array_equal(a, b)
     assert not np.array_equal(first[0], first[1])
 
 
@@ -90,16 +97,7 @@ def test_train_then_evaluate_works_for_every_algorithm(tmp_path, algo):
 
     log = tmp_path / algo
     steps = 128  # one PPO rollout (64 steps x 2 envs); SAC stops exactly there too
-    s = train(
-        algo,
-        steps,
-        seed=1,
-        log_folder=log,
-        eval_episodes=2,
-        eval_freq=10_000,
-        progress_bar=False,
-        verbose=0,
-    )
+    s = quiet_train(algo, steps, log, seed=1)
     assert s["num_timesteps"] == steps
     assert algorithm_of(log / "model.zip") == algo
     report = evaluate(log / "model.zip", {"agent"}, 2, 1, tmp_path / "eval")
@@ -108,15 +106,13 @@ def test_train_then_evaluate_works_for_every_algorithm(tmp_path, algo):
 
 def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path):
     log = tmp_path / "run"
-    first = train(
+    first = quiet_train(
         "ppo",
         256,
+        log,
         seed=1,
-        log_folder=log,
         eval_episodes=4,
         eval_freq=128,  # one PPO rollout (64 steps x 2 envs): a checkpoint per rollout
-        progress_bar=False,
-        verbose=0,
     )
     assert first["num_timesteps"] == 256
     scalars = tensorboard_scalars(log / "tb")
@@ -130,17 +126,7 @@ def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path)
     newest = found[0]
     newest.write_bytes(newest.read_bytes()[:100])
     with pytest.warns(RuntimeWarning, match="unreadable"):
-        second = train(
-            "ppo",
-            512,
-            seed=1,
-            log_folder=log,
-            resume=True,
-            eval_episodes=4,
-            eval_freq=128,
-            progress_bar=False,
-            verbose=0,
-        )
+        second = quiet_train("ppo", 512, log, seed=1, resume=True, eval_episodes=4, eval_freq=128)
     assert second["resumed_from"] == 128
     assert second["num_timesteps"] == 512  # the requested total, not 128 + 512
     rows_after = monitor_rows(log / "monitor")
@@ -158,17 +144,7 @@ def test_resume_without_a_readable_checkpoint_starts_afresh(tmp_path):
     (log / "checkpoints").mkdir(parents=True)
     (log / "checkpoints" / "model_64_steps.zip").write_bytes(b"not a zip")
     with pytest.warns(RuntimeWarning, match="unreadable"):
-        s = train(
-            "ppo",
-            128,
-            seed=1,
-            log_folder=log,
-            resume=True,
-            eval_episodes=2,
-            eval_freq=10_000,
-            progress_bar=False,
-            verbose=0,
-        )
+        s = quiet_train("ppo", 128, log, seed=1, resume=True)
     assert s["resumed_from"] == 0 and s["num_timesteps"] == 128
 
 
@@ -176,16 +152,7 @@ def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
     log = tmp_path / "learn"
     # 1000 steps (~15 s on 2 cores): the same seed and settings as the main job's first
     # 1000 steps, where eval/success_rate had passed 60 %.
-    train(
-        "sac",
-        1000,
-        seed=0,
-        log_folder=log,
-        eval_episodes=2,
-        eval_freq=10_000,
-        progress_bar=False,
-        verbose=0,
-    )
+    quiet_train("sac", 1000, log)
     report = evaluate(log / "model.zip", {"agent"}, N_EVAL, 20_241_213, tmp_path / "eval")
     agent = report["methods"]["agent"]
     random = reference_methods["methods"]["random"]
@@ -198,7 +165,7 @@ def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
 def test_the_default_budget_reaches_95_percent_on_held_out_contexts(tmp_path):
     """The main job's training (SAC, default budget, ~1.2 min on 2 cores) against 200
     held-out contexts: ``pytest -m expensive``."""
-    train("sac", None, seed=0, log_folder=tmp_path / "run", progress_bar=False, verbose=0)
+    quiet_train("sac", None, tmp_path / "run", eval_episodes=30, eval_freq=None)
     report = evaluate(tmp_path / "run" / "model.zip", {"agent"}, 200, 20_241_213, tmp_path / "e")
     assert report["methods"]["agent"]["success_rate"] >= 0.95
 
@@ -238,15 +205,12 @@ def test_optimize_runs_on_two_contexts_with_a_tiny_budget(tmp_path, env_id):
 def test_both_algorithms_train_on_the_closed_loop_env(tmp_path, algo, steps):
     """The YAML hyperparameters of kmpgym/PushButtonReplanSPD-v0 build and run (PPO: one
     rollout of 1100 steps per env)."""
-    s = train(
+    s = quiet_train(
         algo,
         steps,
-        seed=0,
-        log_folder=tmp_path / algo,
+        tmp_path / algo,
         eval_episodes=1,
         eval_freq=1_000_000,
-        progress_bar=False,
-        verbose=0,
         env_id=REPLAN_ID,
     )
     assert s["env_id"] == REPLAN_ID and s["vec_env"] == "dummy"
@@ -254,20 +218,10 @@ def test_both_algorithms_train_on_the_closed_loop_env(tmp_path, algo, steps):
 
 
 def test_closed_loop_training_beats_random(tmp_path):
-    """SAC on kmpgym/PushButtonReplanSPD-v0 for 30k decisions (~2 min on 2 cores; the
-    default run of 150k reaches 96 % on 400 held-out contexts): well above random already."""
+    """SAC on kmpgym/PushButtonReplanSPD-v0 for 30k decisions (~100 s on 2 cores; the
+    default run of 250k reaches 98 % on 400 held-out contexts): well above random already."""
     log = tmp_path / "replan"
-    train(
-        "sac",
-        30_000,
-        seed=0,
-        log_folder=log,
-        eval_episodes=2,
-        eval_freq=1_000_000,
-        progress_bar=False,
-        verbose=0,
-        env_id=REPLAN_ID,
-    )
+    quiet_train("sac", 30_000, log, eval_freq=1_000_000, env_id=REPLAN_ID)
     report = evaluate(
         log / "model.zip",
         {"agent", "random", "hold"},

@@ -73,6 +73,23 @@ def test_segments_equal_one_run_and_traces_match() -> None:
     np.testing.assert_allclose(seg.traces.force, whole.traces.force, rtol=1e-7, atol=1e-7)
 
 
+@pytest.mark.parametrize("runner", ["native", "python"])
+def test_recorded_since_is_the_tail_of_the_traces(runner: str) -> None:
+    sim = PushButtonSim(TaskContext(), runner=runner)
+    env = PushButtonViaSPDEnv()
+    p_d = env.task.desired_path[:300]
+    k = env.task.stiffness_profile()[:300]
+    execution = sim.begin(p_d[0], record=True)
+    execution.run(p_d, desired_velocity(p_d, sim.dt), k)
+    whole = execution.recorded_since(0)
+    tail = execution.recorded_since(250)
+    assert set(tail) == set(whole)
+    for key, rows in whole.items():
+        # One run read twice: the same numbers, not merely close ones.
+        np.testing.assert_array_equal(tail[key], rows[250:])
+    assert all(len(v) == 0 for v in execution.recorded_since(10_000).values())
+
+
 def test_batch_equals_serial_runs() -> None:
     contexts = [TaskContext(button_pos=(0.5 + 0.01 * i, 0.0, 0.2)) for i in range(3)]
     env = PushButtonViaSPDEnv()

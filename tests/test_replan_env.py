@@ -56,6 +56,7 @@ def test_same_seed_same_episode(env):
     for _ in range(2):
         count = iter(range(len(actions)))
         runs.append(rollout(env, 7, lambda _o, c=count: actions[next(c)]))
+    # Two runs of one seed in one process: same-machine determinism, so compared exactly.
     for (o1, r1, i1), (o2, r2, i2) in zip(*runs, strict=True):
         np.testing.assert_array_equal(o1, o2)
         assert r1 == r2 and i1 == i2

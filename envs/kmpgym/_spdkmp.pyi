@@ -348,7 +348,8 @@ class NativeEpisode:
         """Runs one segment ([S, 3], [S, 3], [S, 3, 3]); returns the steps executed."""
     def outcome(self) -> tuple[bool, float, float, float, str | None, int]:
         """``(pressed, max_travel, hold_time, peak_force, failure, steps)`` so far."""
-    def traces(self) -> dict[str, _F64] | None: ...
+    def traces(self, since: int = 0) -> dict[str, _F64] | None:
+        """Recorded traces from control step ``since`` on (``None`` unless ``record``)."""
     @property
     def last_force(self) -> tuple[float, float, float]: ...
     @property

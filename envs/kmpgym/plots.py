@@ -211,7 +211,7 @@ def plot_learning_curve(ax: Any, evaluations: str | Path, episodes_per_step: int
     ax.fill_between(steps, 100 * band[:, 0], 100 * band[:, 1], alpha=0.25, label="95 % interval")
     ax.plot(steps, 100 * p, "o-", label=f"success on {n} fixed contexts")
     ax.set(
-        xlabel="training episodes (one step each)",
+        xlabel="training timesteps (decisions; one per v0 episode)",
         ylabel="success rate (%)",
         ylim=(-2, 102),
         title="learning curve",

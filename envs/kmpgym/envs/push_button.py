@@ -18,6 +18,7 @@ from kmpgym.pushbutton.task import (
     STIFFNESS_RANGE,
     Attempt,
     PushButtonTask,
+    check_finite,
     check_ranges,
     episode_context,
 )
@@ -158,15 +159,15 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ) -> None:
         if n_via < 1:
             raise ValueError(f"n_via must be >= 1, got {n_via}")
-        positive = {
-            "tangent_scale": tangent_scale,
-            "max_log_ratio": max_log_ratio,
-            "via_covariance": via_covariance,
-            "safety_force_limit": safety_force_limit,
-        }
-        for name, value in positive.items():
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        check_finite(
+            {
+                "tangent_scale": tangent_scale,
+                "max_log_ratio": max_log_ratio,
+                "via_covariance": via_covariance,
+                "safety_force_limit": safety_force_limit,
+            },
+            {"position_noise": position_noise},
+        )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.n_via = n_via
@@ -179,8 +180,6 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.max_log_ratio = max_log_ratio
         self.via_covariance = via_covariance
         self.render_mode = render_mode
-        if not (np.isfinite(position_noise) and position_noise >= 0):
-            raise ValueError(f"position_noise must be >= 0 and finite, got {position_noise!r}")
         self.position_noise = float(position_noise)
         self.observe_force = bool(observe_force)
         self.position_range, self.force_range = check_ranges(position_range, force_range)
@@ -250,16 +249,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
                 "reward_force": -self.force_penalty_weight,
                 "reward_effort": -self.effort_weight * self.stiffness_range[1] / 1000.0,
             }
-        ctx, outcome = self.context, attempt.outcome
-        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
-            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
-        )
         # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
-        limit = self.task.force_limit
-        over = min(1.0, max(0.0, outcome.peak_force - limit) / limit)
+        progress, over = self.task.press_scores(attempt.outcome)
         return {
             "reward_success": self.success_bonus * float(attempt.success),
-            "reward_progress": self.progress_weight * float(max(progress, 0.0)),
+            "reward_progress": self.progress_weight * progress,
             "reward_force": -self.force_penalty_weight * over,
             "reward_effort": -self.effort_weight * attempt.mean_stiffness / 1000.0,
         }

@@ -22,6 +22,7 @@ from kmpgym.pushbutton.task import (
     SAFETY_FORCE_LIMIT,
     STIFFNESS_RANGE,
     PushButtonTask,
+    check_finite,
     check_ranges,
     episode_context,
 )
@@ -160,20 +161,17 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         prior: PushButtonPrior | None = None,
         runner: str = "native",
     ) -> None:
-        positive = {
-            "decision_period": decision_period,
-            "tangent_scale": tangent_scale,
-            "max_log_ratio": max_log_ratio,
-            "via_covariance": via_covariance,
-            "pin_covariance": pin_covariance,
-            "min_spacing": min_spacing,
-        }
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        for name, value in {"position_noise": position_noise, "force_noise": force_noise}.items():
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0 and finite, got {value!r}")
+        check_finite(
+            {
+                "decision_period": decision_period,
+                "tangent_scale": tangent_scale,
+                "max_log_ratio": max_log_ratio,
+                "via_covariance": via_covariance,
+                "pin_covariance": pin_covariance,
+                "min_spacing": min_spacing,
+            },
+            {"position_noise": position_noise, "force_noise": force_noise},
+        )
         if not 0.0 < first_decision < DURATION:
             raise ValueError(f"first_decision must be in (0, {DURATION}) s, got {first_decision}")
         lo, hi = offset_range
@@ -233,6 +231,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self._peak_measured = 0.0
         self._sensor_mean = 0.0
         self._stiffness_sum = 0.0
+        self._effort_paid = 0.0
         self._saturated = 0
         self._decisions = 0
         self._frames: list[NDArray[np.uint8]] = []
@@ -351,15 +350,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self._saturated += saturated
         return True
 
-    def _potentials(self, outcome: Outcome) -> dict[str, float]:
-        ctx = self.context
-        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
-            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
-        )
-        budget = self.force_budget
-        over = min(1.0, max(0.0, outcome.peak_force - budget) / budget)
-        return {"progress": max(progress, 0.0), "force": over}
-
     # -- Gymnasium API ---------------------------------------------------------------------
 
     def reset(
@@ -397,33 +387,28 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
                 via = {"phase": via_step / (self.steps - 1), "stiffness": via_k.tolist()}
         except ValueError as e:  # kmpgym errors are ValueErrors: report, keep the plan
             failure = f"action: {e}" if not isinstance(e, KmpgymError) else f"replan: {e}"
-        effort_before = self._stiffness_sum
         if failure is None:
             self._run_until(start + self.period_steps)
         self._decisions += 1
         outcome = self._execution.outcome()
+        progress, over = self.task.press_scores(outcome)
         if failure is not None:
             outcome = Outcome(
                 False, outcome.max_travel, outcome.hold_time, outcome.peak_force, failure=failure
             )
+            over = 1.0  # an action that cannot be executed ends with the worst force term
         terminated = self._step_index >= self.steps or outcome.failure is not None
-        potentials = self._potentials(outcome)
-        segment_effort = self._stiffness_sum - effort_before
-        if start == self.first_step:  # the first decision also pays for the steps before it
-            segment_effort = self._stiffness_sum
+        # The first decision also pays for the steps before it.
+        segment_effort = self._stiffness_sum - self._effort_paid
+        self._effort_paid = self._stiffness_sum
         success = bool(terminated and outcome.failure is None and self.task.is_success(outcome))
         terms = {
             "reward_success": self.success_bonus * float(success),
-            "reward_progress": self.progress_weight
-            * (potentials["progress"] - self._potential["progress"]),
-            "reward_force": -self.force_penalty_weight
-            * (potentials["force"] - self._potential["force"]),
+            "reward_progress": self.progress_weight * (progress - self._potential["progress"]),
+            "reward_force": -self.force_penalty_weight * (over - self._potential["force"]),
             "reward_effort": -self.effort_weight * segment_effort / (self.steps * 1000.0),
         }
-        if outcome.failure is not None and failure is not None:
-            # An action that cannot be executed ends the episode with the worst force term.
-            terms["reward_force"] = -self.force_penalty_weight * (1.0 - self._potential["force"])
-        self._potential = potentials
+        self._potential = {"progress": progress, "force": over}
         reward = float(sum(terms.values()))
         self._frames = []
         info: dict[str, Any] = {

@@ -29,6 +29,17 @@ FORCE_RANGE = (6.0, 30.0)
 """Random contexts need between 6 and 30 N to press (nominal: 12 N)."""
 
 
+def check_finite(positive: dict[str, float], nonnegative: dict[str, float] | None = None) -> None:
+    """Constructor checks: a ``ValueError`` naming the first value of ``positive`` that is not
+    finite and > 0, or of ``nonnegative`` that is not finite and >= 0."""
+    for name, value in positive.items():
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    for name, value in (nonnegative or {}).items():
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be >= 0 and finite, got {value!r}")
+
+
 def check_ranges(
     position_range: float, force_range: tuple[float, float]
 ) -> tuple[float, tuple[float, float]]:
@@ -180,6 +191,18 @@ class PushButtonTask:
 
     def is_success(self, outcome: Outcome) -> bool:
         return is_success(outcome, self.force_limit)
+
+    def press_scores(self, outcome: Outcome) -> tuple[float, float]:
+        """``(progress, over)`` of an outcome in the current context, both in [0, 1]: progress
+        = min(1, max travel / threshold) · min(1, hold / hold time), over = min(1, max(0, peak
+        − force limit) / force limit). The envs' progress and force reward terms scale them."""
+        ctx = self.context
+        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
+            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
+        )
+        limit = self.force_limit
+        over = min(1.0, max(0.0, outcome.peak_force - limit) / limit)
+        return max(progress, 0.0), over
 
     def _score(self, outcome: Outcome, profile: F64 | None, saturated: float) -> Attempt:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)

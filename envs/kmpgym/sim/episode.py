@@ -235,20 +235,22 @@ class _PythonExecution:
         pressed = self.failure is None and self.hold_best >= self.sim.context.hold_time - 1e-9
         return pressed, self.travel_max, self.hold_best, self.peak, self.failure, self.step
 
-    def traces(self) -> dict[str, F64] | None:
+    def traces(self, since: int = 0) -> dict[str, F64] | None:
+        """As ``NativeEpisode.traces``: the recorded rows from step ``since`` on."""
         if not self.record:
             return None
         nq = self.sim.model.nq
         rows = self._rows
 
         def stack(v: list[F64], width: int) -> F64:
+            v = v[since:]
             return np.array(v).reshape(-1, width) if v else np.zeros((0, width))
 
         return {
             "p": stack(rows["p"], 3),
             "force": stack(rows["force"], 3),
             "contact_force": stack(rows["contact"], 3),
-            "travel": np.asarray(self._travel, float),
+            "travel": np.asarray(self._travel[since:], float),
             "qpos": stack(rows["qpos"], nq),
             "torque": stack(rows["torque"], 7),
         }
@@ -312,9 +314,9 @@ class Execution:
         a closed-loop caller's sensors saw during the last segment (``record`` must be set)."""
         if not self._record:
             raise ValueError("recorded_since needs an execution begun with record=True")
-        tr = self._impl.traces()
+        tr = self._impl.traces(max(step, 0))
         assert tr is not None
-        return {k: v[step:] for k, v in tr.items()}
+        return tr
 
     def outcome(self) -> Outcome:
         """The outcome so far (with the traces when recording)."""

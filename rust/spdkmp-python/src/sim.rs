@@ -183,30 +183,34 @@ impl PyNativeEpisode {
         )
     }
 
-    /// Recorded traces as a dict of arrays (``None`` unless ``record``).
-    fn traces<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    /// Recorded traces as a dict of arrays (``None`` unless ``record``), from control step
+    /// ``since`` on (0: all; past the end: empty): a closed-loop caller reads one segment
+    /// without copying the whole episode again.
+    #[pyo3(signature = (since = 0))]
+    fn traces<'py>(&self, py: Python<'py>, since: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
         let e = self.episode();
         let Some(tr) = e.traces() else {
             return Ok(None);
         };
-        let n = tr.travel.len();
-        let three = |v: &Vec<[f64; 3]>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s = since.min(tr.travel.len());
+        let n = tr.travel.len() - s;
+        let three = |v: &[[f64; 3]]| -> PyResult<Bound<'py, PyArray2<f64>>> {
             let flat: Vec<f64> = v.iter().flatten().copied().collect();
             Ok(numpy::ndarray::Array2::from_shape_vec((v.len(), 3), flat)
                 .expect("rows of 3")
                 .into_pyarray(py))
         };
         let d = PyDict::new(py);
-        d.set_item("p", three(&tr.p)?)?;
-        d.set_item("force", three(&tr.force)?)?;
-        d.set_item("contact_force", three(&tr.contact_force)?)?;
-        d.set_item("travel", PyArray1::from_slice(py, &tr.travel))?;
-        let flat: Vec<f64> = tr.torque.iter().flatten().copied().collect();
+        d.set_item("p", three(&tr.p[s..])?)?;
+        d.set_item("force", three(&tr.force[s..])?)?;
+        d.set_item("contact_force", three(&tr.contact_force[s..])?)?;
+        d.set_item("travel", PyArray1::from_slice(py, &tr.travel[s..]))?;
+        let flat: Vec<f64> = tr.torque[s..].iter().flatten().copied().collect();
         let torque = numpy::ndarray::Array2::from_shape_vec((n, 7), flat).expect("rows of 7");
         d.set_item("torque", torque.into_pyarray(py))?;
         let nq = e.sim().nq;
-        let q =
-            numpy::ndarray::Array2::from_shape_vec((n, nq), tr.qpos.clone()).expect("rows of nq");
+        let q = numpy::ndarray::Array2::from_shape_vec((n, nq), tr.qpos[s * nq..].to_vec())
+            .expect("rows of nq");
         d.set_item("qpos", q.into_pyarray(py))?;
         Ok(Some(d))
     }
