@@ -69,7 +69,10 @@ class FixedContexts(gym.Wrapper):  # type: ignore[type-arg]
 
 def load_hyperparams(algo: str, env_id: str = ENV_ID) -> dict[str, Any]:
     path = HYPERPARAMS / f"{algo}.yml"
+    if not path.exists():
+        raise SystemExit(f"no hyperparameters for {algo!r}: {path} does not exist")
     table = yaml.safe_load(path.read_text())
     if env_id not in table:
-        raise KeyError(f"{path} has no entry for {env_id}")
+        known = ", ".join(table)
+        raise SystemExit(f"{path} has no entry for {env_id} (it has: {known})")
     return dict(table[env_id])

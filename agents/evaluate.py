@@ -71,10 +71,13 @@ def run_method(
 ALGORITHM_KEYS = {"sac": ("target_entropy", "gradient_steps"), "ppo": ("n_epochs", "gae_lambda")}
 """Attributes that only that algorithm saves in its zip's ``data``: they identify it whatever
 the policy class (PPO's ``ActorCriticPolicy`` lives in ``stable_baselines3.common``)."""
+SBX_MODULES = {"sbx.sac.policies": "sbx_sac", "sbx.crossq.policies": "crossq"}
+"""SBX's policies, by module: SBX saves the same ``data`` keys as SB3's SAC."""
 
 
 def algorithm_of(path: Path) -> str:
-    """``"sac"`` or ``"ppo"``: the algorithm that saved the SB3 zip at ``path``."""
+    """The name in ``agents.train.ALGOS`` of the algorithm that saved the SB3 zip at
+    ``path``."""
     import zipfile
 
     try:
@@ -82,10 +85,15 @@ def algorithm_of(path: Path) -> str:
             data = json.loads(z.read("data"))
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise SystemExit(f"{path}: not a Stable-Baselines3 model ({e})") from e
+    policy = data.get("policy_class", {})
+    module = policy.get("__module__", "?") if isinstance(policy, dict) else "?"
+    if module in SBX_MODULES:
+        return SBX_MODULES[module]
     matches = [name for name, keys in ALGORITHM_KEYS.items() if all(k in data for k in keys)]
-    if len(matches) != 1:
-        module = data.get("policy_class", {}).get("__module__", "?")
-        raise SystemExit(f"{path}: unsupported algorithm ({module}); kmpgym trains PPO or SAC")
+    if len(matches) != 1 or module.startswith("sbx."):
+        raise SystemExit(
+            f"{path}: unsupported algorithm ({module}); kmpgym trains PPO, SAC, SBX SAC or CrossQ"
+        )
     return matches[0]
 
 

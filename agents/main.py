@@ -1,9 +1,9 @@
 """The main job: train with the default hyperparameters, then compare against the baselines.
 
-    python -m agents.main [--task replan|v0] [--algo sac] [--seed 0] [--out runs/main]
-                          [--episodes 50] [--n-timesteps N] [--resume]
+    python -m agents.main [--task replan|v0] [--algo crossq|sac|...] [--seed 0]
+                          [--out runs/main] [--episodes 50] [--n-timesteps N] [--resume]
 
-``--task replan`` (default, ~15 min on 2 cores): SAC on the closed-loop
+``--task replan`` (default, ~5 min on 2 cores): CrossQ (SBX) on the closed-loop
 ``kmpgym/PushButtonReplanSPD-v0`` (one via-SPD point every 0.25 s from what the robot
 senses), on the uncertain, fragile family. The checkpoint that scored best on the training
 run's 100 evaluation contexts is then evaluated on 200 held-out contexts (seed 20261213, never
@@ -11,8 +11,8 @@ seen in training or in the checkpoint selection), with the one-shot methods of t
 (hand-set baseline, bare reproduction, random) and the closed-loop "hold" policy (the prior's
 stiffness, never replanned) on the same contexts.
 
-``--task v0`` (~1.5 min): SAC on the paper's one-shot task ``kmpgym/PushButtonViaSPD-v0``
-against the baseline, the reproduction and a random policy.
+``--task v0`` (~1.5 min): SAC (Stable-Baselines3) on the paper's one-shot task
+``kmpgym/PushButtonViaSPD-v0`` against the baseline, the reproduction and a random policy.
 
 ``--resume`` continues an interrupted run from its last checkpoint.
 """
@@ -29,12 +29,16 @@ from agents.evaluate import evaluate, markdown
 from agents.train import ALGOS, train
 
 TASKS = {"replan": REPLAN_ID, "v0": ENV_ID}
+DEFAULT_ALGOS = {"replan": "crossq", "v0": "sac"}
+"""Each task's default learner: the one its README section measures."""
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=tuple(TASKS), default="replan")
-    parser.add_argument("--algo", choices=ALGOS, default="sac")
+    parser.add_argument(
+        "--algo", choices=ALGOS, default=None, help="default: crossq (replan), sac (v0)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="default: runs/main[-v0]")
     parser.add_argument(
@@ -50,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out or Path("runs/main" if args.task == "replan" else "runs/main-v0")
     t0 = time.perf_counter()
     summary = train(
-        args.algo,
+        args.algo or DEFAULT_ALGOS[args.task],
         args.n_timesteps,
         args.seed,
         out / "train",

@@ -1,15 +1,14 @@
 """Train an SB3 agent on a kmpgym push-button env (``kmpgym/PushButtonViaSPD-v0`` by default).
 
-    python -m agents.train [--env ID] [--algo sac|ppo] [--vec-env native|subproc|dummy]
+    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac] [--vec-env native|subproc|dummy]
                            [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
-envs of the one-shot envs run in kmpgym's native vector env (``--vec-env native``, one
-process, parallel native threads; ``subproc`` and ``dummy`` select SB3's
-``SubprocVecEnv``/``DummyVecEnv``; the closed-loop ``kmpgym/PushButtonReplanSPD-v0`` has no
-vector entry point and defaults to ``dummy``) and are
-monitored with ``info_keywords=("is_success",)``; an
+envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel
+native threads, for the one-shot and the closed-loop envs alike; ``subproc`` and ``dummy``
+select SB3's ``SubprocVecEnv``/``DummyVecEnv``) and are monitored with
+``info_keywords=("is_success",)``; an
 ``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
 TensorBoard logs go to ``DIR/tb``; checkpoints (with the replay buffer for SAC) go to
 ``DIR/checkpoints`` and ``--resume`` continues from the newest one without losing steps.
@@ -20,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -27,7 +27,9 @@ from typing import Any
 
 from agents.common import ENV_ID, FixedContexts, evaluation_contexts, load_hyperparams
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "crossq", "sbx_sac")
+"""``ppo``/``sac``: Stable-Baselines3 (torch); ``crossq``/``sbx_sac``: SBX, SB3's JAX
+implementations with the same API and hyperparameter names (CrossQ: Bhatt et al., ICLR 2024)."""
 VEC_ENVS = ("native", "subproc", "dummy")
 MONITOR_KEYWORDS = ("is_success", "required_force")
 """``info`` entries the monitor CSVs record per episode (the context's force too: a resumed
@@ -35,9 +37,55 @@ run can be checked not to repeat earlier contexts)."""
 
 
 def algo_class(name: str) -> Any:
+    if name in ("crossq", "sbx_sac"):
+        _quiet_jax()
+        import sbx
+
+        return {"crossq": sbx.CrossQ, "sbx_sac": sbx.SAC}[name]
     from stable_baselines3 import PPO, SAC
 
     return {"ppo": PPO, "sac": SAC}[name]
+
+
+def _quiet_jax() -> None:
+    """JAX on the CPU, without its accelerator probing messages."""
+    import os
+
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+
+def progress_callback(total: int, evaluations: Any = None, every: float = 0.1) -> Any:
+    """Prints one line per ``every`` of the budget when stdout is not a terminal (where
+    SB3's progress bar does not draw): decisions, episodes, the last evaluation's success,
+    elapsed and estimated remaining time."""
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class ProgressLines(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
+            self.start = self.num_timesteps
+            self.next = self.start + max(1, int(every * (total - self.start)))
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next or self.num_timesteps >= total:
+                self.next += max(1, int(every * (total - self.start)))
+                elapsed = time.perf_counter() - self.t0
+                done = self.num_timesteps - self.start
+                left = elapsed / done * (total - self.num_timesteps) if done else float("nan")
+                success = ""
+                if isinstance(evaluations, EvalCallback) and evaluations.evaluations_successes:
+                    last = evaluations.evaluations_successes[-1]
+                    success = f", eval success {100 * sum(last) / len(last):.0f} %"
+                episodes = getattr(self.model, "_episode_num", 0)
+                print(
+                    f"{self.num_timesteps}/{total} decisions, {episodes} episodes{success}, "
+                    f"{elapsed / 60:.1f} min elapsed, ~{left / 60:.1f} min left",
+                    flush=True,
+                )
+            return True
+
+    return ProgressLines()
 
 
 def checkpoints(folder: Path) -> list[tuple[Path, int]]:
@@ -250,7 +298,7 @@ def train(
         model.set_env(env)
         model.tensorboard_log = str(log_folder / "tb")
         buffer = ckpt_dir / f"model_replay_buffer_{done}_steps.pkl"
-        if algo == "sac" and buffer.exists():
+        if algo != "ppo" and buffer.exists():
             model.load_replay_buffer(buffer)
         restored = restore_env_rng(env, rng_state_path(ckpt_dir, done))
         if verbose:
@@ -269,25 +317,28 @@ def train(
         # (a total that is no multiple of n_steps × n_envs is rounded up, as SB3 does).
         n_steps = int(hp["n_steps"])
         save_every = max(n_steps, save_every // n_steps * n_steps)
-    callbacks = CallbackList(
-        [
-            CheckpointWithRng(
-                save_freq=save_every,
-                save_path=str(ckpt_dir),
-                name_prefix="model",
-                save_replay_buffer=algo == "sac",
-            ),
-            ContinuingEvalCallback(
-                eval_env,
-                n_eval_episodes=eval_episodes,
-                eval_freq=save_every,
-                deterministic=True,
-                best_model_save_path=str(log_folder / "best"),
-                log_path=str(log_folder / "eval"),
-                verbose=0,
-            ),
-        ]
+    off_policy = algo != "ppo"
+    evaluations = ContinuingEvalCallback(
+        eval_env,
+        n_eval_episodes=eval_episodes,
+        eval_freq=save_every,
+        deterministic=True,
+        best_model_save_path=str(log_folder / "best"),
+        log_path=str(log_folder / "eval"),
+        verbose=0,
     )
+    checkpoints_cb = CheckpointWithRng(
+        save_freq=save_every,
+        save_path=str(ckpt_dir),
+        name_prefix="model",
+        save_replay_buffer=off_policy,
+    )
+    callback_list = [checkpoints_cb, evaluations]
+    # SB3's progress bar draws on a terminal only; elsewhere (a log file, CI) print lines.
+    bar = progress_bar and sys.stdout.isatty()
+    if progress_bar and not bar:
+        callback_list.append(progress_callback(total, evaluations))
+    callbacks = CallbackList(callback_list)
     t0 = time.perf_counter()
     remaining = max(0, total - done)
     if remaining:
@@ -295,7 +346,7 @@ def train(
         model.learn(
             total_timesteps=remaining,
             callback=callbacks,
-            progress_bar=progress_bar,
+            progress_bar=bar,
             reset_num_timesteps=found is None,
             tb_log_name=f"{algo}_{seed}",
         )

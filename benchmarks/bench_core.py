@@ -181,9 +181,14 @@ def main() -> None:
     )
 
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    info = kmpgym._spdkmp.numerics_info()
     print(
         f"kmpgym {kmpgym.__version__}, numpy {np.__version__}, {os.cpu_count()} cores, "
         f"OpenBLAS threads: {threads}; median of repeated runs"
+    )
+    print(
+        f"kmpgym numerics: kernel loops {info['kernel_simd']}, faer threads {info['threads']}, "
+        f"subnormals {'flushed to zero' if info['subnormals_flushed'] else 'kept'}"
     )
     print()
     print(f"| {'workload':<46} | {'kmpgym':>10} | {'reference':>10} | {'speed-up':>8} | vs |")

@@ -7,8 +7,13 @@ Rows (one thread; medians):
 * inserting one decision's two points (pin + via) into the stiffness KMP after k decisions,
   by block extension of the stored factor (``SpdSkill.adapt``), against predicting with all
   2(k+1) points re-extended from the prior's factor (what each decision cost before);
-* one whole closed-loop episode (11 decisions: KMP, prediction of the rest of the profile,
-  segment execution, sensing) against one one-shot v0 episode.
+* one whole closed-loop episode (11 decisions: KMP, prediction of the next segment, segment
+  execution, sensing) against one one-shot v0 episode;
+* one decision against the bare physics of its segment (the native runner executing the same
+  number of control steps at a fixed stiffness: controller and MuJoCo only);
+* decisions/s of the closed-loop vector entry point with 1 and 2 envs (one worker thread per
+  env) and of SB3's ``DummyVecEnv`` with 2, next to the machine's 2-worker parallel limit
+  measured in the same run (``benchmarks/parallel.py``).
 """
 
 from __future__ import annotations
@@ -96,6 +101,84 @@ def main() -> None:
     n = replan.n_decisions
     print(f"| closed loop, {n} decisions | {1e3 * t_cl:.1f} ms | {1e3 * t_cl / n:.2f} ms |")
     print(f"| one-shot v0, 1 decision | {1e3 * t_os:.1f} ms | {1e3 * t_os:.2f} ms |")
+    decision_vs_physics(replan, rng, args.episodes)
+    vector_rates(rng, args.episodes)
+
+
+def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
+    """One decision's wall time against its segment's bare physics (same steps, fixed K)."""
+    from kmpgym.sim.episode import desired_velocity
+
+    decisions: list[float] = []
+    for _ in range(episodes):
+        env.reset(seed=int(rng.integers(1 << 30)))
+        done = False
+        while not done:
+            a = rng.uniform(-1, 1, 7).astype(np.float32)
+            t0 = time.perf_counter()
+            _, _, done, _, _ = env.step(a)
+            decisions.append(time.perf_counter() - t0)
+    p_d = env.task.desired_path
+    v_d = desired_velocity(p_d, env.dt)
+    k = np.repeat(np.eye(3)[None] * 500.0, env.period_steps, axis=0)
+    segments: list[float] = []
+    for _ in range(episodes):
+        run = env.task.sim.begin(p_d[0], record=True)
+        run.run(p_d[: env.first_step], v_d[: env.first_step], np.repeat(k[:1], env.first_step, 0))
+        for start in range(env.first_step, env.steps - env.period_steps, env.period_steps):
+            stop = start + env.period_steps
+            t0 = time.perf_counter()
+            run.run(p_d[start:stop], v_d[start:stop], k)
+            segments.append(time.perf_counter() - t0)
+    t_dec, t_seg = statistics.median(decisions), statistics.median(segments)
+    print()
+    print("| one decision | its segment's bare physics | ratio | target |")
+    print("|---|---|---|---|")
+    print(
+        f"| {1e3 * t_dec:.2f} ms | {1e3 * t_seg:.2f} ms ({env.period_steps} steps) | "
+        f"{t_dec / t_seg:.2f}× | ≤ 1.2× |"
+    )
+
+
+def vector_rates(rng: np.random.Generator, episodes: int) -> None:
+    """Decisions/s: vector entry point with 1 and 2 envs, DummyVecEnv with 2."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from parallel import parallel_limit
+
+    def rate(venv, n_envs: int, calls: int) -> float:
+        venv.reset()
+        acts = [rng.uniform(-1, 1, (n_envs, 7)).astype(np.float32) for _ in range(calls)]
+        venv.step(acts[0])
+        t0 = time.perf_counter()
+        for a in acts:
+            venv.step(a)
+        return n_envs * calls / (time.perf_counter() - t0)
+
+    calls = 11 * episodes
+    rates = {}
+    for n in (1, 2):
+        venv = gym.make_vec(REPLAN_ID, num_envs=n, vectorization_mode="vector_entry_point")
+        rates[n] = rate(venv, n, calls)
+        venv.close()
+    dummy = make_vec_env(f"kmpgym:{REPLAN_ID}", n_envs=2, vec_env_cls=DummyVecEnv)
+    rates["dummy"] = rate(dummy, 2, calls)
+    dummy.close()
+    limit = parallel_limit()
+    ratio = rates[2] / rates[1]
+    print()
+    print("| closed loop | decisions/s | vs one env | share of the 2-worker limit |")
+    print("|---|---|---|---|")
+    print(f"| vector entry point, 1 env | {rates[1]:.0f} | 1.00× | - |")
+    print(
+        f"| vector entry point, 2 envs (2 threads) | {rates[2]:.0f} | {ratio:.2f}× | "
+        f"{100 * (ratio - 1) / (limit - 1):.0f} % of the gain, {100 * ratio / limit:.0f} % "
+        "of the throughput (target ≥ 90 %) |"
+    )
+    print(f"| DummyVecEnv, 2 envs | {rates['dummy']:.0f} | {rates['dummy'] / rates[1]:.2f}× | - |")
+    print(f"| machine limit (2 processes of a fixed loop vs 1) | - | {limit:.2f}× | 100 % |")
 
 
 if __name__ == "__main__":

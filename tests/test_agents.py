@@ -213,7 +213,7 @@ def test_both_algorithms_train_on_the_closed_loop_env(tmp_path, algo, steps):
         eval_freq=1_000_000,
         env_id=REPLAN_ID,
     )
-    assert s["env_id"] == REPLAN_ID and s["vec_env"] == "dummy"
+    assert s["env_id"] == REPLAN_ID and s["vec_env"] == "native"
     assert s["num_timesteps"] >= steps
 
 

@@ -102,3 +102,76 @@ def test_sb3_adapter_matches_dummy_vec_env() -> None:
     np.testing.assert_array_equal(obs, [0, 0, 0, -0.5])  # nominal: 12 N is (12 - 18) / 12
     native.close()
     dummy.close()
+
+
+REPLAN_ID = "kmpgym/PushButtonReplanSPD-v0"
+
+
+def test_closed_loop_vector_env_equals_single_envs_across_episodes() -> None:
+    """Env i of the closed-loop vector env seeded with s + i is the single env seeded with
+    s + i, decision after decision and across the SAME_STEP autoreset."""
+    from kmpgym.envs.push_button_vector import PushButtonReplanSPDVectorEnv
+
+    venv = gym.make_vec(REPLAN_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    assert isinstance(venv, PushButtonReplanSPDVectorEnv)
+    singles = [gym.make(REPLAN_ID) for _ in range(2)]
+    obs, _ = venv.reset(seed=4)
+    expected = np.stack([e.reset(seed=4 + i)[0] for i, e in enumerate(singles)])
+    np.testing.assert_array_equal(obs, expected)  # same machine, same code
+    rng = np.random.default_rng(0)
+    n_decisions = venv.envs[0].n_decisions
+    ended = 0
+    for _ in range(n_decisions + 2):  # past the end of the first episodes
+        actions = rng.uniform(-1, 1, (2, 7)).astype(np.float32)
+        obs, rewards, terminated, truncated, info = venv.step(actions)
+        assert not truncated.any()
+        for i, e in enumerate(singles):
+            o, r, term, _, inf = e.step(actions[i])
+            assert rewards[i] == r and terminated[i] == term  # same machine: identical
+            if term:
+                ended += 1
+                np.testing.assert_array_equal(info["final_obs"][i], o)
+                assert info["final_info"]["is_success"][i] == inf["is_success"]
+                assert info["_final_info"][i]
+                o, _ = e.reset()
+            else:
+                assert not info.get("_final_obs", np.zeros(2, bool))[i]
+            np.testing.assert_array_equal(obs[i], o)
+    assert ended == 2
+    venv.close()
+    with pytest.raises(gym.error.ClosedEnvironmentError):
+        venv.step(np.zeros((2, 7), np.float32))
+
+
+def test_reset_mask_resets_only_the_masked_envs() -> None:
+    venv = gym.make_vec(REPLAN_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    first, _ = venv.reset(seed=1)
+    venv.step(np.zeros((2, 7), np.float32))
+    stepped = venv.step(np.zeros((2, 7), np.float32))[0]
+    obs, info = venv.reset(seed=1, options={"reset_mask": np.array([True, False])})
+    np.testing.assert_array_equal(obs[0], first[0])  # env 0 reset with the same seed
+    np.testing.assert_array_equal(obs[1], stepped[1])  # env 1 untouched
+    assert info["_required_force"].tolist() == [True, False]
+    with pytest.raises(ValueError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.array([False, False])})
+    venv.close()
+
+
+def test_closed_loop_sb3_adapter_reports_terminal_observations() -> None:
+    from agents.vec_env import NativeVecEnv
+
+    env = NativeVecEnv(REPLAN_ID, 2)
+    env.seed(3)
+    env.reset()
+    n_decisions = env.envs[0].n_decisions
+    dones_seen = 0
+    for _ in range(n_decisions):
+        _, rewards, dones, infos = env.step(np.zeros((2, 7), np.float32))
+        assert np.all(np.isfinite(rewards))
+        for done, info in zip(dones, infos, strict=True):
+            if done:
+                dones_seen += 1
+                assert info["terminal_observation"].shape == (19,)
+                assert "is_success" in info and not info["TimeLimit.truncated"]
+    assert dones_seen == 2
+    env.close()

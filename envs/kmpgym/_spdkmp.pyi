@@ -30,6 +30,7 @@ __all__ = [
     "logm",
     "mandel",
     "nearest_spd",
+    "numerics_info",
     "run_native_batch",
     "saturate_eigenvalues",
     "solve_ik_native",
@@ -176,6 +177,15 @@ class Gmm:
     def n_iter(self) -> int: ...
     @property
     def converged(self) -> bool: ...
+
+class _NumericsInfo(TypedDict):
+    kernel_simd: str
+    threads: int
+    subnormals_flushed: bool
+
+def numerics_info() -> _NumericsInfo:
+    """How this process runs the KMP numerics: the kernel loops' instruction set, faer's
+    threads for large systems, whether subnormals are flushed to zero."""
 
 @final
 class Kmp:

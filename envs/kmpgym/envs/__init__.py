@@ -35,4 +35,5 @@ def register_envs() -> None:
         register(
             id="kmpgym/PushButtonReplanSPD-v0",
             entry_point="kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv",
+            vector_entry_point="kmpgym.envs.push_button_vector:make_replan_vector_env",
         )

@@ -256,6 +256,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         stop = min(stop, self.steps)
         if stop <= start:
             return
+        self._extend_plan(stop - start)
         p_d = self.task.desired_path
         rows = self._plan[: stop - start]
         v_d = self._v_d[start:stop]
@@ -265,6 +266,20 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self._k_now = rows[-1].copy()
         self._step_index = stop
         self._sense(start)
+
+    def _extend_plan(self, rows: int) -> None:
+        """Predicts the plan (saturated to the range) up to ``rows`` steps ahead of now. Only
+        what the next segment executes is predicted: a replan discards the rest, and until
+        one the skill is unchanged, so a later extension equals one prediction of it all."""
+        begin = self._step_index + len(self._plan)
+        stop = min(self.steps, self._step_index + rows)
+        if begin >= stop:
+            return
+        more, saturated = self.skill.predict_saturated(
+            self.task.desired_path[begin:stop], *self.stiffness_range
+        )
+        self._plan = np.concatenate([self._plan, more]) if len(self._plan) else more
+        self._saturated += saturated
 
     def _sense(self, since: int) -> None:
         """Updates the force sensor and the contact onset from the segment just run."""
@@ -322,7 +337,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         a = np.clip(a, -1.0, 1.0)
         lo, hi = self.offset_range
         offset = lo + 0.5 * (a[0] + 1.0) * (hi - lo)
-        ahead = min(max(1, round(offset / self.dt)), len(self._plan) - 1)
+        ahead = min(max(1, round(offset / self.dt)), self.steps - self._step_index - 1)
         # At the executed stiffness, not at the plan there (which relaxes towards the prior
         # beyond the last via-point): a zero tangent holds the current stiffness.
         stiffness = spd.bounded_exp_map(self._k_now, a[1:], self.tangent_scale, self.max_log_ratio)
@@ -330,8 +345,9 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
 
     def replan(self, via_step: int, via_stiffness: F64) -> bool:
         """Adds the pin (current stiffness at the current input) and the via-point to the
-        skill (one block) and predicts the rest of the profile, saturated to the range; False
-        (the plan kept) where the path is within ``min_spacing`` of standing still."""
+        skill (one block); the plan is then predicted segment by segment from the adapted
+        skill. False (the plan kept) where the path is within ``min_spacing`` of standing
+        still."""
         p_d = self.task.desired_path
         now = self._step_index - 1
         if np.linalg.norm(p_d[via_step] - p_d[now]) < self.min_spacing:
@@ -343,11 +359,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
             np.stack([self._k_now, via_stiffness]),
             np.stack([np.eye(6) * self.pin_covariance, np.eye(6) * self.via_covariance]),
         )
-        plan, saturated = self.skill.predict_saturated(
-            p_d[self._step_index :], *self.stiffness_range
-        )
-        self._plan = plan
-        self._saturated += saturated
+        self._plan = np.zeros((0, 3, 3))
         return True
 
     # -- Gymnasium API ---------------------------------------------------------------------
@@ -365,8 +377,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.skill.clear_adaptation()
         p_d = self.task.desired_path
         self._v_d = desired_velocity(p_d, self.dt)
-        self._plan, saturated = self.skill.predict_saturated(p_d, *self.stiffness_range)
-        self._saturated = saturated
         # Traces are kept on purpose: the force sensor and the contact onset read them.
         self._execution = self.task.sim.begin(p_d[0], record=True)
         self._run_until(self.first_step)
@@ -390,7 +400,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         if failure is None:
             self._run_until(start + self.period_steps)
         self._decisions += 1
-        outcome = self._execution.outcome()
+        outcome = self._execution.summary()
         progress, over = self.task.press_scores(outcome)
         if failure is not None:
             outcome = Outcome(

@@ -1,43 +1,50 @@
-"""``gymnasium.make_vec("kmpgym/PushButtonViaSPD-v0", num_envs=N,
-vectorization_mode="vector_entry_point")``: N push-button episodes per call, executed in
-parallel native threads with the GIL released, in one process."""
+"""Native vector envs: ``gymnasium.make_vec(ID, num_envs=N,
+vectorization_mode="vector_entry_point")`` for ``kmpgym/PushButtonViaSPD-v0`` (and its fragile
+family) and ``kmpgym/PushButtonReplanSPD-v0``: N episodes stepped per call on parallel worker
+threads with the GIL released, in one process."""
 
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
+from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
 from kmpgym.pushbutton.prior import PushButtonPrior
 
 F32 = NDArray[np.float32]
+StepResult = tuple[F32, float, bool, bool, "dict[str, Any] | None", "dict[str, Any]"]
 
 
-class PushButtonViaSPDVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
-    """``num_envs`` copies of :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv`, each with
-    its own context, simulation and model, sharing one learned prior (its predictions do not
-    change it).
+class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
+    """``num_envs`` copies of one push-button env class, each with its own context,
+    simulation and model, sharing one learned prior (predictions and the closed-loop env's
+    own skill copies never change it).
 
     ``step`` runs every env's step on ``threads`` worker threads (default: one per env): the
-    via-point decode, the KMP prediction and the native execution release the GIL, so the
-    episodes run in parallel in one process. Rewards, ``info`` and seeding are those of the
-    single env, batched as Gymnasium's vector API prescribes (``info[key]`` with the mask
-    ``info["_" + key]``). A worker-per-env pipeline beat executing all episodes in one native
-    batch call: the decode, KMP and reset of one env then overlap another's physics.
+    via-point decode, the KMP work and the native execution release the GIL, so the episodes
+    run in parallel in one process. Rewards, ``info`` and seeding (``seed + i`` for env
+    ``i``) are those of the single envs, batched as Gymnasium's vector API prescribes
+    (``info[key]`` with the mask ``info["_" + key]``). A worker-per-env pipeline beat
+    executing all episodes in one native batch call: the decode, KMP and reset of one env then
+    overlap another's physics.
 
-    Every episode is one step. ``autoreset_mode`` is ``SAME_STEP`` by default: the returned
-    observation is already the next episode's, the finished one's is in
-    ``info["final_obs"]`` and its info in ``info["final_info"]``. ``NEXT_STEP`` and
-    ``DISABLED`` behave as in :class:`gymnasium.vector.SyncVectorEnv`.
+    ``autoreset_mode`` is ``SAME_STEP`` by default: where an episode ended, the returned
+    observation is already the next episode's, the finished one's is in ``info["final_obs"]``
+    and its info in ``info["final_info"]``. ``NEXT_STEP`` and ``DISABLED`` behave as in
+    :class:`gymnasium.vector.SyncVectorEnv`, and so does ``reset(options={"reset_mask":
+    mask})``: only the masked envs are reset.
     """
 
     def __init__(
         self,
+        env_class: type[PushButtonViaSPDEnv] | type[PushButtonReplanSPDEnv],
         num_envs: int = 1,
         threads: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
@@ -50,10 +57,11 @@ class PushButtonViaSPDVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             raise ValueError(f"threads must be >= 1, got {threads}")
         self.num_envs = int(num_envs)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
-        mapping = env_kwargs.pop("mapping", "cholesky")
-        shared = prior or PushButtonPrior(mapping=mapping)
-        self.envs = [PushButtonViaSPDEnv(prior=shared, **env_kwargs) for _ in range(num_envs)]
-        first = self.envs[0]
+        first = env_class(prior=prior, **env_kwargs)
+        shared = first.task.prior  # built once from the prior's own arguments
+        self.envs: list[Any] = [first] + [
+            env_class(prior=shared, **env_kwargs) for _ in range(self.num_envs - 1)
+        ]
         self.metadata = {**first.metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = first.render_mode
         self.single_observation_space = first.observation_space
@@ -61,51 +69,71 @@ class PushButtonViaSPDVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+        self._closed = False
         obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
         self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
         workers = threads or len(self.envs)
         self._pool = ThreadPoolExecutor(max_workers=max(1, min(workers, self.num_envs)))
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError("the vector env is closed: make a new one")
+
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
+        self._check_open()
         if seed is None or isinstance(seed, int):
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must have {self.num_envs} entries, got {len(seeds)}")
+        options = dict(options or {})
+        mask = np.ones(self.num_envs, dtype=bool)
+        if "reset_mask" in options:
+            mask = np.asarray(options.pop("reset_mask"))
+            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(
+                    f"reset_mask must be {self.num_envs} booleans with at least one True, "
+                    f"got {mask!r}"
+                )
         infos: dict[str, Any] = {}
-        for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
-            self._obs[i], info = env.reset(seed=s, options=options)
-            infos = self._add_info(infos, info, i)
-        self._needs_reset[:] = False
+        for i in np.flatnonzero(mask):
+            self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
+            infos = self._add_info(infos, info, int(i))
+        self._needs_reset[mask] = False
+        self._started = True
         return self._obs.copy(), infos
 
     def step(
         self, actions: F32
     ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        self._check_open()
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(
                 f"actions must have shape {self.action_space.shape}, got {actions.shape}"
             )
-        rewards = np.zeros(self.num_envs)
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        infos: dict[str, Any] = {}
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
+            raise RuntimeError("autoreset is disabled: reset the finished envs before stepping")
         reset_now = (
             self._needs_reset
             if self.autoreset_mode == AutoresetMode.NEXT_STEP
             else np.zeros(self.num_envs, dtype=bool)
         )
-        if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
-            raise RuntimeError("autoreset is disabled: reset the finished envs before stepping")
         results = list(
             self._pool.map(
                 lambda i: self._step_one(i, actions[i], bool(reset_now[i])), range(self.num_envs)
             )
         )
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        infos: dict[str, Any] = {}
         for i, (obs, reward, term, trunc, final_info, info) in enumerate(results):
             rewards[i], terminated[i], truncated[i] = reward, term, trunc
             if final_info is not None:
@@ -115,32 +143,56 @@ class PushButtonViaSPDVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self._needs_reset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
 
-    def _step_one(
-        self, i: int, action: F32, reset_only: bool
-    ) -> tuple[F32, float, bool, bool, dict[str, Any] | None, dict[str, Any]]:
-        """Worker for env ``i``: one step of the single env (its native execution releases
-        the GIL), then the reset that the autoreset mode asks for."""
+    def _step_one(self, i: int, action: F32, reset_only: bool) -> StepResult:
+        """Worker for env ``i``: one step of the single env (its native work releases the
+        GIL), then the reset that the autoreset mode asks for."""
         env = self.envs[i]
         if reset_only:
             obs, info = env.reset()
             return obs, 0.0, False, False, None, info
         obs, reward, term, trunc, info = env.step(action)
-        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+        if self.autoreset_mode != AutoresetMode.SAME_STEP or not (term or trunc):
             return obs, float(reward), term, trunc, None, info
         final = {"final_obs": obs, "final_info": info}
         obs, info = env.reset()
         return obs, float(reward), term, trunc, final, info
 
     def render(self) -> tuple[Any, ...] | None:
+        self._check_open()
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._pool.shutdown(wait=True)
         for env in self.envs:
             env.close()
+        self._closed = True
+
+
+class PushButtonViaSPDVectorEnv(NativeThreadVectorEnv):
+    """The one-shot :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv`, ``num_envs`` at a
+    time (every episode is one step)."""
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
+        super().__init__(PushButtonViaSPDEnv, num_envs, **kwargs)
+
+
+class PushButtonReplanSPDVectorEnv(NativeThreadVectorEnv):
+    """The closed-loop :class:`~kmpgym.envs.push_button_replan.PushButtonReplanSPDEnv`,
+    ``num_envs`` at a time: one decision of every env per call (pin and via-point inserted
+    into each env's own skill copy, the rest of its profile predicted, its segment executed
+    and sensed, all on that env's worker thread)."""
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
+        super().__init__(PushButtonReplanSPDEnv, num_envs, **kwargs)
 
 
 def make_vector_env(num_envs: int = 1, **kwargs: Any) -> PushButtonViaSPDVectorEnv:
     """The ``vector_entry_point`` of ``kmpgym/PushButtonViaSPD-v0``."""
     kwargs.pop("vectorization_mode", None)
     return PushButtonViaSPDVectorEnv(num_envs=num_envs, **kwargs)
+
+
+def make_replan_vector_env(num_envs: int = 1, **kwargs: Any) -> PushButtonReplanSPDVectorEnv:
+    """The ``vector_entry_point`` of ``kmpgym/PushButtonReplanSPD-v0``."""
+    kwargs.pop("vectorization_mode", None)
+    return PushButtonReplanSPDVectorEnv(num_envs=num_envs, **kwargs)

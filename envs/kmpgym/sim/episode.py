@@ -318,6 +318,12 @@ class Execution:
         assert tr is not None
         return tr
 
+    def summary(self) -> Outcome:
+        """The outcome so far without its traces: what a closed-loop caller reads after every
+        segment (no copy of the recorded rows)."""
+        pressed, travel, hold, peak, failure, _ = self._impl.outcome()
+        return Outcome(pressed, travel, hold, peak, failure=failure)
+
     def outcome(self) -> Outcome:
         """The outcome so far (with the traces when recording)."""
         pressed, travel, hold, peak, failure, _ = self._impl.outcome()

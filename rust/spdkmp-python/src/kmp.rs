@@ -190,6 +190,19 @@ impl PyKmp {
     }
 }
 
+/// How this process runs the KMP numerics: ``{"kernel_simd", "threads",
+/// "subnormals_flushed"}`` (benchmarks print it next to their timings).
+#[pyfunction]
+fn numerics_info(py: Python<'_>) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
+    let info = spdkmp::numerics_info();
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("kernel_simd", info.kernel_simd)?;
+    d.set_item("threads", info.threads)?;
+    d.set_item("subnormals_flushed", info.subnormals_flushed)?;
+    Ok(d)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_class::<PyKmp>()
+    m.add_class::<PyKmp>()?;
+    m.add_function(wrap_pyfunction!(numerics_info, m)?)
 }

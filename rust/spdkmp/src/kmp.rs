@@ -29,6 +29,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_finite, check_result, Error, Result};
+use crate::numerics::without_subnormals;
 
 /// The kernel variance $\sigma_f^2$.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -690,67 +691,71 @@ impl Factor {
 impl Kmp {
     /// Fits a KMP to the reference points (typically GMR's output).
     pub fn fit(params: KmpParams, reference: RefPoints) -> Result<Self> {
-        params.validate()?;
-        if reference.is_empty() || reference.inputs.ncols() == 0 || reference.means.ncols() == 0 {
-            return Err(Error::shape(
-                "reference",
-                "N >= 1 points with b >= 1 inputs and n >= 1 outputs",
-                format!(
-                    "inputs {:?}, means {:?}",
-                    reference.inputs.shape(),
-                    reference.means.shape()
-                ),
-            ));
-        }
-        check_system_size(reference.len(), reference.means.ncols())?;
-        reference.validate("reference", None, None)?;
-        let sigma_f2 = match params.sigma_f2 {
-            KernelVariance::Fixed(v) => v,
-            KernelVariance::MeanSquaredOutput => {
-                (reference.means.iter().map(|v| v * v).sum::<f64>() / reference.means.len() as f64)
-                    .max(1e-12)
+        without_subnormals(|| {
+            params.validate()?;
+            if reference.is_empty() || reference.inputs.ncols() == 0 || reference.means.ncols() == 0
+            {
+                return Err(Error::shape(
+                    "reference",
+                    "N >= 1 points with b >= 1 inputs and n >= 1 outputs",
+                    format!(
+                        "inputs {:?}, means {:?}",
+                        reference.inputs.shape(),
+                        reference.means.shape()
+                    ),
+                ));
             }
-        };
-        let r = match params.r {
-            KernelScale::Fixed(v) => v,
-            KernelScale::FromSpacing => {
-                let n = reference.len();
-                let mean_step = if n > 1 {
-                    (1..n)
-                        .map(|i| (reference.inputs.row(i) - reference.inputs.row(i - 1)).norm())
-                        .sum::<f64>()
-                        / (n - 1) as f64
-                } else {
-                    0.0
-                };
-                if mean_step.is_nan() || mean_step <= 0.0 {
-                    return Err(Error::param(
-                        "r",
-                        "cannot derive r from the spacing of identical or single reference inputs; give r explicitly",
-                    ));
+            check_system_size(reference.len(), reference.means.ncols())?;
+            reference.validate("reference", None, None)?;
+            let sigma_f2 = match params.sigma_f2 {
+                KernelVariance::Fixed(v) => v,
+                KernelVariance::MeanSquaredOutput => {
+                    (reference.means.iter().map(|v| v * v).sum::<f64>()
+                        / reference.means.len() as f64)
+                        .max(1e-12)
                 }
-                let ell = 5.0 * mean_step;
-                1.0 / (2.0 * ell * ell)
-            }
-        };
-        let (b, n) = (reference.inputs.ncols(), reference.means.ncols());
-        let mut kmp = Self {
-            params,
-            sigma_f2,
-            r,
-            added: RefPoints::empty(b, n),
-            mean_factor: Factor {
-                lambda: params.lambda,
-                prior: Arc::new(Mat::zeros(0, 0)),
-                ext: None,
-            },
-            cov_factor: OnceLock::new(),
-            alpha: DMatrix::zeros(0, 0),
-            prior_alpha: DMatrix::zeros(0, 0),
-            prior: reference,
-        };
-        kmp.refactor_prior()?;
-        Ok(kmp)
+            };
+            let r = match params.r {
+                KernelScale::Fixed(v) => v,
+                KernelScale::FromSpacing => {
+                    let n = reference.len();
+                    let mean_step = if n > 1 {
+                        (1..n)
+                            .map(|i| (reference.inputs.row(i) - reference.inputs.row(i - 1)).norm())
+                            .sum::<f64>()
+                            / (n - 1) as f64
+                    } else {
+                        0.0
+                    };
+                    if mean_step.is_nan() || mean_step <= 0.0 {
+                        return Err(Error::param(
+                            "r",
+                            "cannot derive r from the spacing of identical or single reference inputs; give r explicitly",
+                        ));
+                    }
+                    let ell = 5.0 * mean_step;
+                    1.0 / (2.0 * ell * ell)
+                }
+            };
+            let (b, n) = (reference.inputs.ncols(), reference.means.ncols());
+            let mut kmp = Self {
+                params,
+                sigma_f2,
+                r,
+                added: RefPoints::empty(b, n),
+                mean_factor: Factor {
+                    lambda: params.lambda,
+                    prior: Arc::new(Mat::zeros(0, 0)),
+                    ext: None,
+                },
+                cov_factor: OnceLock::new(),
+                alpha: DMatrix::zeros(0, 0),
+                prior_alpha: DMatrix::zeros(0, 0),
+                prior: reference,
+            };
+            kmp.refactor_prior()?;
+            Ok(kmp)
+        })
     }
 
     fn refactor_prior(&mut self) -> Result<()> {
@@ -803,36 +808,38 @@ impl Kmp {
     /// stored factor is extended by a block (the prior is not refactored); points added by
     /// earlier calls are kept.
     pub fn add_points(&mut self, points: RefPoints) -> Result<()> {
-        points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
-        if points.is_empty() {
-            return Ok(());
-        }
-        match self.params.insert_mode {
-            InsertMode::Append => self.append_points(points),
-            InsertMode::ReplaceNearest => {
-                let mut prior = self.prior.clone();
-                for i in 0..points.len() {
-                    let target = points.inputs.row(i);
-                    let nearest = (0..prior.len())
-                        .min_by(|&a, &b| {
-                            let da = (prior.inputs.row(a) - target).norm();
-                            let db = (prior.inputs.row(b) - target).norm();
-                            da.total_cmp(&db)
-                        })
-                        .expect("non-empty prior");
-                    prior.inputs.set_row(nearest, &target);
-                    prior.means.set_row(nearest, &points.means.row(i));
-                    prior.covariances[nearest] = points.covariances[i].clone();
-                }
-                let old = std::mem::replace(&mut self.prior, prior);
-                if let Err(e) = self.refactor_prior() {
-                    self.prior = old;
-                    self.refactor_prior()?;
-                    return Err(e);
-                }
-                Ok(())
+        without_subnormals(|| {
+            points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
+            if points.is_empty() {
+                return Ok(());
             }
-        }
+            match self.params.insert_mode {
+                InsertMode::Append => self.append_points(points),
+                InsertMode::ReplaceNearest => {
+                    let mut prior = self.prior.clone();
+                    for i in 0..points.len() {
+                        let target = points.inputs.row(i);
+                        let nearest = (0..prior.len())
+                            .min_by(|&a, &b| {
+                                let da = (prior.inputs.row(a) - target).norm();
+                                let db = (prior.inputs.row(b) - target).norm();
+                                da.total_cmp(&db)
+                            })
+                            .expect("non-empty prior");
+                        prior.inputs.set_row(nearest, &target);
+                        prior.means.set_row(nearest, &points.means.row(i));
+                        prior.covariances[nearest] = points.covariances[i].clone();
+                    }
+                    let old = std::mem::replace(&mut self.prior, prior);
+                    if let Err(e) = self.refactor_prior() {
+                        self.prior = old;
+                        self.refactor_prior()?;
+                        return Err(e);
+                    }
+                    Ok(())
+                }
+            }
+        })
     }
 
     /// Append mode: the factor grows by the block of `points` alone (see `Factor::append`);
@@ -876,30 +883,32 @@ impl Kmp {
         points: &RefPoints,
         queries: &DMatrix<f64>,
     ) -> Result<DMatrix<f64>> {
-        points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
-        self.check_queries(queries)?;
-        if points.is_empty() {
-            return self.predict_mean(queries);
-        }
-        if self.params.insert_mode == InsertMode::ReplaceNearest {
-            let mut copy = self.clone();
-            copy.add_points(points.clone())?;
-            return copy.predict_mean(queries);
-        }
-        let mut all = self.added.clone();
-        all.inputs = vstack(&all.inputs, &points.inputs);
-        all.means = vstack(&all.means, &points.means);
-        all.covariances.extend(points.covariances.iter().cloned());
-        check_system_size(self.prior.len() + all.len(), self.output_dim())?;
-        let (_, alpha) = self.extended(&all)?;
-        let inputs = vstack(&self.prior.inputs, &all.inputs);
-        Ok(kernel_times(
-            self.sigma_f2,
-            self.r,
-            queries,
-            &inputs,
-            &alpha,
-        ))
+        without_subnormals(|| {
+            points.validate("points", Some(self.input_dim()), Some(self.output_dim()))?;
+            self.check_queries(queries)?;
+            if points.is_empty() {
+                return self.predict_mean(queries);
+            }
+            if self.params.insert_mode == InsertMode::ReplaceNearest {
+                let mut copy = self.clone();
+                copy.add_points(points.clone())?;
+                return copy.predict_mean(queries);
+            }
+            let mut all = self.added.clone();
+            all.inputs = vstack(&all.inputs, &points.inputs);
+            all.means = vstack(&all.means, &points.means);
+            all.covariances.extend(points.covariances.iter().cloned());
+            check_system_size(self.prior.len() + all.len(), self.output_dim())?;
+            let (_, alpha) = self.extended(&all)?;
+            let inputs = vstack(&self.prior.inputs, &all.inputs);
+            Ok(kernel_times(
+                self.sigma_f2,
+                self.r,
+                queries,
+                &inputs,
+                &alpha,
+            ))
+        })
     }
 
     /// Removes every inserted point; the prior factor is reused as it is (append mode). In
@@ -931,52 +940,56 @@ impl Kmp {
 
     /// Mean prediction (eq. 11) at `queries` (`[Q, b]`), `[Q, n]`.
     pub fn predict_mean(&self, queries: &DMatrix<f64>) -> Result<DMatrix<f64>> {
-        self.check_queries(queries)?;
-        let mean = kernel_times(
-            self.sigma_f2,
-            self.r,
-            queries,
-            &self.all_inputs(),
-            &self.alpha,
-        );
-        check_result("KMP mean", mean.iter())?;
-        Ok(mean)
+        without_subnormals(|| {
+            self.check_queries(queries)?;
+            let mean = kernel_times(
+                self.sigma_f2,
+                self.r,
+                queries,
+                &self.all_inputs(),
+                &self.alpha,
+            );
+            check_result("KMP mean", mean.iter())?;
+            Ok(mean)
+        })
     }
 
     /// Mean and covariance at `queries`: `([Q, n], Q × n×n)`.
     pub fn predict(&self, queries: &DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<DMatrix<f64>>)> {
-        let mean = self.predict_mean(queries)?;
-        let n = self.output_dim();
-        let inputs = self.all_inputs();
-        let total = inputs.nrows();
-        let q = queries.nrows();
-        let ks = kernel_matrix(self.sigma_f2, self.r, &inputs, queries);
-        let mut y = cross_block(&ks, n);
-        let factor = self.covariance_factor()?;
-        factor.forward(&mut y);
-        let scale = total as f64 / self.params.lambda_c;
-        check_result("KMP covariance scale N / lambda_c", [scale].iter())?;
-        let covs = (0..q)
-            .map(|t| {
-                let yt = y.as_ref().subcols(t * n, n);
-                let mut g = Mat::<f64>::zeros(n, n);
-                matmul(
-                    g.as_mut(),
-                    Accum::Replace,
-                    yt.transpose(),
-                    yt,
-                    1.0,
-                    Par::Seq,
-                );
-                DMatrix::from_fn(n, n, |i, j| {
-                    let kd = if i == j { self.sigma_f2 } else { 0.0 };
-                    scale * (kd - 0.5 * (g[(i, j)] + g[(j, i)]))
+        without_subnormals(|| {
+            let mean = self.predict_mean(queries)?;
+            let n = self.output_dim();
+            let inputs = self.all_inputs();
+            let total = inputs.nrows();
+            let q = queries.nrows();
+            let ks = kernel_matrix(self.sigma_f2, self.r, &inputs, queries);
+            let mut y = cross_block(&ks, n);
+            let factor = self.covariance_factor()?;
+            factor.forward(&mut y);
+            let scale = total as f64 / self.params.lambda_c;
+            check_result("KMP covariance scale N / lambda_c", [scale].iter())?;
+            let covs = (0..q)
+                .map(|t| {
+                    let yt = y.as_ref().subcols(t * n, n);
+                    let mut g = Mat::<f64>::zeros(n, n);
+                    matmul(
+                        g.as_mut(),
+                        Accum::Replace,
+                        yt.transpose(),
+                        yt,
+                        1.0,
+                        Par::Seq,
+                    );
+                    DMatrix::from_fn(n, n, |i, j| {
+                        let kd = if i == j { self.sigma_f2 } else { 0.0 };
+                        scale * (kd - 0.5 * (g[(i, j)] + g[(j, i)]))
+                    })
                 })
-            })
-            .collect::<Vec<_>>();
-        check_result("KMP covariance", covs.iter().flat_map(|c| c.iter()))?;
-        check_result("KMP mean", mean.iter())?;
-        Ok((mean, covs))
+                .collect::<Vec<_>>();
+            check_result("KMP covariance", covs.iter().flat_map(|c| c.iter()))?;
+            check_result("KMP mean", mean.iter())?;
+            Ok((mean, covs))
+        })
     }
 
     pub fn input_dim(&self) -> usize {
@@ -1227,5 +1240,38 @@ mod tests {
             Kmp::fit(KmpParams::new(), bad),
             Err(Error::NonFinite { .. })
         ));
+    }
+}
+
+/// How this process runs the KMP numerics: the instruction set of the kernel loops (`pulp`'s
+/// run-time dispatch), the threads faer may use for systems of ≥ 2048 rows, and whether
+/// subnormals are flushed (see `numerics::without_subnormals`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NumericsInfo {
+    /// `"x86-64-v3 (AVX2, FMA)"` or `"scalar"`.
+    pub kernel_simd: &'static str,
+    /// Threads of faer's dense algebra (1 in a forked child, see [`Kmp`]).
+    pub threads: usize,
+    /// True where KMP flushes subnormals to zero (x86-64).
+    pub subnormals_flushed: bool,
+}
+
+/// See [`NumericsInfo`].
+pub fn numerics_info() -> NumericsInfo {
+    let kernel_simd = match pulp::Arch::new() {
+        pulp::Arch::Scalar => "scalar",
+        #[cfg(target_arch = "x86_64")]
+        pulp::Arch::V3(_) => "x86-64-v3 (AVX2, FMA)",
+        #[allow(unreachable_patterns)]
+        _ => "other",
+    };
+    let threads = match par() {
+        Par::Seq => 1,
+        Par::Rayon(n) => n.get(),
+    };
+    NumericsInfo {
+        kernel_simd,
+        threads,
+        subnormals_flushed: cfg!(target_arch = "x86_64"),
     }
 }

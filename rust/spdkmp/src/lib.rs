@@ -29,6 +29,8 @@ pub mod spd;
 pub use error::{Error, Result};
 pub use gmm::{Gmm, GmmFit, GmmInit, GmmParams};
 pub use gmr::{gmr, GmrPrediction};
-pub use kmp::{InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
+pub use kmp::{
+    numerics_info, InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, NumericsInfo, RefPoints,
+};
 pub use skill::{MatrixBatch, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
 pub use spd::Metric;
