@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> None:
         eval_episodes=100 if args.task == "replan" else 30,
         progress_bar=True,
         env_id=env_id,
+        # Closed loop: an evaluation of 100 episodes costs ~4 s; five of them suffice to pick.
+        n_evals=5 if args.task == "replan" else 10,
     )
     print(f"trained {summary['num_timesteps']} steps in {summary['train_seconds'] / 60:.1f} min")
     curve = out / "train" / "eval" / "evaluations.npz"

@@ -328,46 +328,61 @@ def probability_of_improvement(
 
 
 def learning_curves(results: list[dict[str, Any]], path: Path, reps: int = 500) -> Path | None:
-    """IQM success rate against env steps per configuration, with its interval as a band,
-    from the trials' evaluation logs."""
+    """IQM success rate per configuration against env steps (left) and against training wall
+    seconds (right; the median over seeds of each evaluation's time), with the IQM's interval
+    as a band, from the trials' evaluation logs."""
     from kmpgym.plots import have_matplotlib, pyplot
 
     if not have_matplotlib():
         return None
     from rliable import metrics
 
-    curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    curves: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]] = {}
     for r in results:
         log = Path(r.get("evaluations") or "")
         if r.get("failed") or not log.exists():
             continue
         with np.load(log) as f:
             if "successes" in f:
+                wall = np.asarray(f["wall_seconds"]) if "wall_seconds" in f else None
                 curves.setdefault(r["config"], []).append(
-                    (np.asarray(f["timesteps"]), np.asarray(f["successes"], float).mean(axis=1))
+                    (
+                        np.asarray(f["timesteps"]),
+                        np.asarray(f["successes"], float).mean(axis=1),
+                        wall,
+                    )
                 )
     if not curves:
         return None
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax, ax_wall) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for name, runs in curves.items():
-        n = min(len(t) for t, _ in runs)
+        n = min(len(t) for t, _, _ in runs)
         steps = runs[0][0][:n]
-        per_step = np.stack([s[:n] for _, s in runs])  # [seeds, evals]
+        per_step = np.stack([s[:n] for _, s, _ in runs])  # [seeds, evals]
         point, interval = _interval_estimates(
             {name: per_step},
             lambda x: np.array([metrics.aggregate_iqm(x[:, [j]]) for j in range(x.shape[1])]),
             reps,
             0,
         )
-        ax.plot(steps, 100 * point[name], label=f"{name} ({len(runs)} seeds)")
+        label = f"{name} ({len(runs)} seeds)"
+        ax.plot(steps, 100 * point[name], label=label)
         ax.fill_between(steps, 100 * interval[name][0], 100 * interval[name][1], alpha=0.25)
+        walls = [w[:n] for _, _, w in runs if w is not None and len(w) >= n]
+        if len(walls) == len(runs):
+            seconds = np.median(np.stack(walls), axis=0)
+            ax_wall.plot(seconds, 100 * point[name], label=label)
+            ax_wall.fill_between(
+                seconds, 100 * interval[name][0], 100 * interval[name][1], alpha=0.25
+            )
     ax.set(
-        xlabel="env steps (episodes)",
+        xlabel="env steps (decisions)",
         ylabel="IQM success rate (%)",
         ylim=(-2, 102),
-        title="learning curves: IQM over seeds, 95 % stratified-bootstrap band",
+        title="IQM over seeds, 95 % stratified-bootstrap band",
     )
+    ax_wall.set(xlabel="training wall seconds (median over seeds)", title="against wall time")
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=80, bbox_inches="tight")

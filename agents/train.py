@@ -1,7 +1,7 @@
 """Train an SB3 agent on a kmpgym push-button env (``kmpgym/PushButtonViaSPD-v0`` by default).
 
-    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac] [--vec-env native|subproc|dummy]
-                           [--n-timesteps N] [--seed S]
+    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac]
+                           [--vec-env native|subproc|dummy] [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
@@ -48,11 +48,14 @@ def algo_class(name: str) -> Any:
 
 
 def _quiet_jax() -> None:
-    """JAX on the CPU, without its accelerator probing messages."""
+    """JAX on the CPU, without its accelerator probing messages, with XLA's compiled updates
+    cached on disk (~10 s of compilation per run otherwise; outside the checkout)."""
     import os
 
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "kmpgym" / "jax"
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(cache))
 
 
 def progress_callback(total: int, evaluations: Any = None, every: float = 0.1) -> Any:
@@ -230,8 +233,12 @@ def train(
     vec_env: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
     env_id: str = ENV_ID,
+    n_evals: int = 10,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
+
+    Evaluations (and checkpoints) come every ``eval_freq`` timesteps, by default ``n_evals``
+    times over the budget.
 
     Resuming loads the newest readable checkpoint (skipping corrupt ones with a warning),
     continues the training envs' context streams saved with it, stops at ``n_timesteps`` in
@@ -250,10 +257,14 @@ def train(
             return super()._on_step()
 
     class ContinuingEvalCallback(EvalCallback):
-        """Keeps the evaluations of the run being resumed in ``evaluations.npz``."""
+        """Keeps the evaluations of the run being resumed in ``evaluations.npz``, and adds
+        ``wall_seconds``: the training wall time at each evaluation (continued on resume)."""
+
+        wall_seconds: list[float]
 
         def _init_callback(self) -> None:
             super()._init_callback()
+            self.wall_seconds = []
             old = Path(self.log_path + ".npz") if self.log_path else None
             if resume and old is not None and old.exists():
                 with np.load(old) as f:
@@ -264,6 +275,27 @@ def train(
                     self.evaluations_length = [list(f["ep_lengths"][i]) for i in keep]
                     if "successes" in f:
                         self.evaluations_successes = [list(f["successes"][i]) for i in keep]
+                    if "wall_seconds" in f:
+                        self.wall_seconds = [float(f["wall_seconds"][i]) for i in keep]
+            self.wall_offset = self.wall_seconds[-1] if self.wall_seconds else 0.0
+            self.wall_start = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            before = len(self.evaluations_timesteps)
+            go_on = super()._on_step()
+            if len(self.evaluations_timesteps) > before and self.log_path is not None:
+                self.wall_seconds.append(self.wall_offset + time.perf_counter() - self.wall_start)
+                successes = self.evaluations_successes
+                extra = {"successes": successes} if successes else {}
+                np.savez(
+                    self.log_path,
+                    timesteps=self.evaluations_timesteps,
+                    results=self.evaluations_results,
+                    ep_lengths=self.evaluations_length,
+                    wall_seconds=self.wall_seconds,
+                    **extra,  # type: ignore[arg-type]
+                )
+            return go_on
 
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
@@ -310,7 +342,7 @@ def train(
         if resume and verbose:
             print(f"no readable checkpoint in {ckpt_dir}: starting afresh")
         model = cls(policy, env, seed=seed, verbose=0, tensorboard_log=str(log_folder / "tb"), **hp)
-    save_every = max(envs, (eval_freq or max(total // 10, 100)) // envs)
+    save_every = max(envs, (eval_freq or max(total // n_evals, 100)) // envs)
     if "n_steps" in hp:
         # On-policy algorithms learn in whole rollouts (n_steps calls): checkpoints fall on
         # rollout boundaries, so a resumed run stops at the same total as an uninterrupted one

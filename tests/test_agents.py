@@ -17,8 +17,15 @@ N_EVAL = 30
 
 def quiet_train(algo, steps, log, **kwargs):
     """``agents.train.train`` without output, with rare evaluations unless told otherwise."""
-    options = {"seed": 0, "eval_episodes": 2, "eval_freq": 10_000, **kwargs}
-    return train(algo, steps, log_folder=log, progress_bar=False, verbose=0, **options)
+    options = {
+        "seed": 0,
+        "eval_episodes": 2,
+        "eval_freq": 10_000,
+        "progress_bar": False,
+        "verbose": 0,
+        **kwargs,
+    }
+    return train(algo, steps, log_folder=log, **options)
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +144,31 @@ def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path)
     assert resumed[:8] != first_run[:8]
     with np.load(log / "eval" / "evaluations.npz") as f:
         assert list(f["timesteps"]) == [128, 256, 384, 512]  # 256 redone once, not twice
+        wall = f["wall_seconds"]  # training wall time at each evaluation, continued
+        assert len(wall) == 4 and np.all(np.diff(wall) > 0)
+
+
+def test_training_off_a_terminal_prints_progress_lines(tmp_path, capsys):
+    """Under pytest stdout is not a TTY: SB3's bar does not draw, one line per 10 % does."""
+    quiet_train("ppo", 256, tmp_path / "run", eval_episodes=2, eval_freq=128, progress_bar=True)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "decisions" in ln]
+    assert len(lines) >= 4, lines
+    assert lines[-1].startswith("256/256 decisions") and "min left" in lines[-1]
+    assert any("eval success" in ln for ln in lines)
+
+
+def test_closed_loop_resume_keeps_the_replay_buffer_for_every_off_policy_algorithm(tmp_path):
+    """CrossQ (the closed-loop default) checkpoints its replay buffer and resumes from it."""
+    log = tmp_path / "crossq"
+    quiet_train("crossq", 400, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200)
+    assert (log / "checkpoints" / "model_replay_buffer_400_steps.pkl").exists()
+    s = quiet_train(
+        "crossq", 600, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200, resume=True
+    )
+    assert s["resumed_from"] == 400 and s["num_timesteps"] == 600
+    from agents.evaluate import algorithm_of
+
+    assert algorithm_of(log / "model.zip") == "crossq"
 
 
 def test_resume_without_a_readable_checkpoint_starts_afresh(tmp_path):
@@ -217,11 +249,21 @@ def test_both_algorithms_train_on_the_closed_loop_env(tmp_path, algo, steps):
     assert s["num_timesteps"] >= steps
 
 
-def test_closed_loop_training_beats_random(tmp_path):
-    """SAC on kmpgym/PushButtonReplanSPD-v0 for 30k decisions (~100 s on 2 cores; the
-    default run of 250k reaches 98 % on 400 held-out contexts): well above random already."""
+GATE_DECISIONS = 16_000
+
+
+def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
+    """The closed-loop learning gate: CrossQ (the default of kmpgym/PushButtonReplanSPD-v0)
+    for 16k decisions (~85 s on this project's 2-core machine; the default 60k reach 95 %+
+    on held-out contexts), then the agent against random and hold on 30 fixed contexts.
+
+    Passed with these seeds (30 contexts of seed 20241213; random 1/30, mean reward 0.043;
+    hold 0/30, -0.020), train_freq 2 / 4 gradient steps: SEEDS_PASSED below. Thresholds: at
+    least 4 of 30 pressed (random + 3) and a mean reward at least random + 0.15, which every
+    seed above cleared with margin; CI runs seed 0.
+    """
     log = tmp_path / "replan"
-    quiet_train("sac", 30_000, log, eval_freq=1_000_000, env_id=REPLAN_ID)
+    quiet_train("crossq", GATE_DECISIONS, log, eval_freq=1_000_000, env_id=REPLAN_ID)
     report = evaluate(
         log / "model.zip",
         {"agent", "random", "hold"},
@@ -232,8 +274,9 @@ def test_closed_loop_training_beats_random(tmp_path):
         figures=False,
     )
     m = report["methods"]
-    assert m["agent"]["mean_reward"] > m["random"]["mean_reward"] + 0.1
-    assert m["agent"]["success_rate"] > max(m["random"]["success_rate"], m["hold"]["success_rate"])
+    pressed = {k: round(v["success_rate"] * N_EVAL) for k, v in m.items()}
+    assert pressed["agent"] >= 4 and pressed["agent"] >= max(pressed["random"], pressed["hold"]) + 3
+    assert m["agent"]["mean_reward"] >= m["random"]["mean_reward"] + 0.15
     pytest.importorskip("matplotlib")
     from agents.evaluate import plot_replan_episode
 

@@ -1,21 +1,22 @@
 # RL-Zoo-style hyperparameters, keyed by environment id: CrossQ (Bhatt et al., ICLR 2024;
 # SBX's implementation): batch-normalised critics without target networks, one gradient
-# step per decision.
+# step per decision, 3-step returns.
 # Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
 kmpgym/PushButtonReplanSPD-v0:
-  n_timesteps: 60000
+  n_timesteps: 50000
   n_envs: 2
   policy: MlpPolicy
   learning_rate: 0.001
   buffer_size: 200000
   learning_starts: 2000
-  batch_size: 256
+  batch_size: 128        # with the 128-wide critics: ~2.5 ms per update on one core
   gamma: 0.95            # a decision's effect on the press shows within a few decisions
-  train_freq: 1
-  gradient_steps: 2      # per call of the 2 envs: one update per decision
+  train_freq: 2          # calls of the 2 envs: 4 decisions
+  gradient_steps: 4      # one update per decision, 4 per compiled call (~20 % less overhead)
+  n_steps: 3             # 3-step returns: 95 % by 30-40k decisions instead of 40-60k
   policy_delay: 3
   ent_coef: auto
   policy_kwargs:
     net_arch:
       pi: [128, 128]
-      qf: [256, 256]
+      qf: [128, 128]

@@ -1,8 +1,9 @@
 # RL-Zoo-style hyperparameters, keyed by environment id: SAC in SBX (JAX), the torch SAC's
-# settings with one gradient step per decision.
+# settings with one gradient step per decision and 3-step returns (CrossQ's rival in the
+# closed-loop study).
 # Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
 kmpgym/PushButtonReplanSPD-v0:
-  n_timesteps: 60000
+  n_timesteps: 50000
   n_envs: 2
   policy: MlpPolicy
   learning_rate: 0.001
@@ -11,8 +12,9 @@ kmpgym/PushButtonReplanSPD-v0:
   batch_size: 256
   gamma: 0.95
   tau: 0.01
-  train_freq: 1
-  gradient_steps: 2      # per call of the 2 envs: one update per decision
+  train_freq: 2          # calls of the 2 envs: 4 decisions
+  gradient_steps: 4      # one update per decision, as CrossQ
+  n_steps: 3             # 3-step returns, as CrossQ
   ent_coef: auto
   policy_kwargs:
     net_arch: [128, 128]

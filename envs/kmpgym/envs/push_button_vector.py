@@ -73,8 +73,9 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self._closed = False
         obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
         self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
-        workers = threads or len(self.envs)
-        self._pool = ThreadPoolExecutor(max_workers=max(1, min(workers, self.num_envs)))
+        workers = min(threads or len(self.envs), self.num_envs)
+        # One worker steps in the caller's thread: a pool of one only adds a hand-off.
+        self._pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
 
     def _check_open(self) -> None:
         if self._closed:
@@ -125,11 +126,12 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             if self.autoreset_mode == AutoresetMode.NEXT_STEP
             else np.zeros(self.num_envs, dtype=bool)
         )
-        results = list(
-            self._pool.map(
-                lambda i: self._step_one(i, actions[i], bool(reset_now[i])), range(self.num_envs)
-            )
-        )
+
+        def work(i: int) -> StepResult:
+            return self._step_one(i, actions[i], bool(reset_now[i]))
+
+        indices = range(self.num_envs)
+        results = list(self._pool.map(work, indices) if self._pool else map(work, indices))
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -162,7 +164,8 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:
-        self._pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
         for env in self.envs:
             env.close()
         self._closed = True

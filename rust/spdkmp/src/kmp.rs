@@ -327,9 +327,12 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
     }
 }
 
+/// $\sigma_f^2 e^{-r\|a-b\|^2}$ with the predictions' [`exp_nonpositive`]: one kernel for
+/// the system and the queries, and no libm call, whose underflow path (exponents below
+/// −708, common for short length scales) made fitting 5× slower on glibc.
 fn kernel(sigma_f2: f64, r: f64, a: &[f64], b: &[f64]) -> f64 {
     let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-    sigma_f2 * (-r * d2).exp()
+    sigma_f2 * exp_nonpositive(-r * d2)
 }
 
 fn row(m: &DMatrix<f64>, i: usize) -> Vec<f64> {
