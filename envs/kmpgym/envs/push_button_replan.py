@@ -124,9 +124,17 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
     mapping="cholesky", stiffness_length_scale=0.005, position_range=0.03,
     force_range=(6, 30), render_mode=None, prior=None, runner="native")``.
 
+    ## Vector env
+
+    ``gymnasium.make_vec("kmpgym/PushButtonReplanSPD-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`` steps N of these envs per call on worker
+    threads (:class:`~kmpgym.envs.push_button_vector.PushButtonReplanSPDVectorEnv`); env i
+    seeded with s + i equals this env seeded with s + i.
+
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; the plan is predicted one segment at a time and
+      ``info["stiffness_clipped"]`` counts executed steps (same dynamics).
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
