@@ -180,3 +180,31 @@ def test_kmp_shape_and_parameter_errors():
         kmp.add_points([[0.1, 0.2]], [[0.0, 0.0, 0.0]])
     with pytest.raises(kmpgym.ShapeError):
         kmp.predict(np.ones((3, 2)))
+
+
+def test_numerics_info_says_how_the_core_runs():
+    import platform
+
+    from kmpgym._spdkmp import numerics_info
+
+    info = numerics_info()
+    assert set(info) == {"kernel_simd", "threads", "subnormals_flushed"}
+    assert info["kernel_simd"] in {"x86-64-v3 (AVX2, FMA)", "scalar", "other"}
+    assert info["threads"] >= 1
+    assert info["subnormals_flushed"] == (platform.machine() in {"x86_64", "AMD64"})
+
+
+def test_kmp_with_subnormal_scale_kernels_stays_exact_against_numpy():
+    """A short length scale: most kernel entries underflow (flushed below e^-300 in the
+    core); the mean still matches the NumPy reference, which keeps them."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 60)[:, None]
+    mu = np.sin(6 * t) + 0.01 * rng.standard_normal((60, 1))
+    cov = np.tile(np.eye(1) * 1e-2, (60, 1, 1))
+    r = 1.0 / (2 * 0.01**2)  # 1 cm length scale over 1 m: e^-5000 between the ends
+    kmp = Kmp(t, mu, cov, sigma_f2=1.0, r=r)
+    k = np.exp(-r * (t - t.T) ** 2)
+    alpha = np.linalg.solve(k + np.diag(cov[:, 0, 0]), mu)
+    q = np.linspace(0.0, 1.0, 37)[:, None]
+    expected = np.exp(-r * (q - t.T) ** 2) @ alpha
+    np.testing.assert_allclose(kmp.predict(q), expected, atol=1e-12)
