@@ -253,14 +253,16 @@ GATE_DECISIONS = 16_000
 
 
 def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
-    """The closed-loop learning gate: CrossQ (the default of kmpgym/PushButtonReplanSPD-v0)
-    for 16k decisions (~85 s on this project's 2-core machine; the default 60k reach 95 %+
-    on held-out contexts), then the agent against random and hold on 30 fixed contexts.
+    """The closed-loop learning gate: CrossQ (the default of kmpgym/PushButtonReplanSPD-v0,
+    YAML hyperparameters) for 16k decisions (~80 s alone on this project's 2-core machine;
+    the default 50k reach 98-99 % on held-out contexts), then the agent against random and
+    hold on 30 fixed contexts (seed 20241213).
 
-    Passed with these seeds (30 contexts of seed 20241213; random 1/30, mean reward 0.043;
-    hold 0/30, -0.020), train_freq 2 / 4 gradient steps: SEEDS_PASSED below. Thresholds: at
-    least 4 of 30 pressed (random + 3) and a mean reward at least random + 0.15, which every
-    seed above cleared with margin; CI runs seed 0.
+    Seeds passed on the 2-core AVX-512 Xeon (pressed of 30, mean reward): seed 0: 19, 0.82;
+    seed 1: 24, 1.03; seed 2: 11, 0.47; seed 3: 9, 0.35; seed 4: 16, 0.69. Random: 1, 0.043;
+    hold: 0, -0.020. Thresholds: at least 4 pressed and 3 more than random and hold, and a
+    mean reward of at least random + 0.15 (0.19): the weakest seed clears both by 5 contexts
+    and 0.16. CI runs seed 0.
     """
     log = tmp_path / "replan"
     quiet_train("crossq", GATE_DECISIONS, log, eval_freq=1_000_000, env_id=REPLAN_ID)
