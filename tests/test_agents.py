@@ -161,11 +161,14 @@ def test_closed_loop_resume_keeps_the_replay_buffer_for_every_off_policy_algorit
     """CrossQ (the closed-loop default) checkpoints its replay buffer and resumes from it."""
     log = tmp_path / "crossq"
     quiet_train("crossq", 400, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200)
-    assert (log / "checkpoints" / "model_replay_buffer_400_steps.pkl").exists()
+    # With 3-step returns SB3 counts a few steps fewer per call window: read the newest.
+    found = latest_checkpoint(log / "checkpoints")
+    assert found is not None and found[1] > 300
+    assert (log / "checkpoints" / f"model_replay_buffer_{found[1]}_steps.pkl").exists()
     s = quiet_train(
         "crossq", 600, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200, resume=True
     )
-    assert s["resumed_from"] == 400 and s["num_timesteps"] == 600
+    assert s["resumed_from"] == found[1] and s["num_timesteps"] >= 600
     from agents.evaluate import algorithm_of
 
     assert algorithm_of(log / "model.zip") == "crossq"

@@ -69,7 +69,6 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
-        self._started = False
         self._closed = False
         obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
         self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
@@ -105,15 +104,12 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
             infos = self._add_info(infos, info, int(i))
         self._needs_reset[mask] = False
-        self._started = True
         return self._obs.copy(), infos
 
     def step(
         self, actions: F32
     ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
-        self._check_open()
-        if not self._started:
-            raise gym.error.ResetNeeded("call reset() before step()")
+        self._check_open()  # an env never reset raises ResetNeeded itself
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(
