@@ -10,7 +10,7 @@ native threads, for the one-shot and the closed-loop envs alike; ``subproc`` and
 select SB3's ``SubprocVecEnv``/``DummyVecEnv``) and are monitored with
 ``info_keywords=("is_success",)``; an
 ``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
-TensorBoard logs go to ``DIR/tb``; checkpoints (with the replay buffer for SAC) go to
+TensorBoard logs go to ``DIR/tb``; checkpoints (with the off-policy replay buffer) go to
 ``DIR/checkpoints`` and ``--resume`` continues from the newest one without losing steps.
 """
 
