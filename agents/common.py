@@ -76,3 +76,47 @@ def load_hyperparams(algo: str, env_id: str = ENV_ID) -> dict[str, Any]:
         known = ", ".join(table)
         raise SystemExit(f"{path} has no entry for {env_id} (it has: {known})")
     return dict(table[env_id])
+
+
+# -- argument checks shared by the commands (a one-line message and exit 1, no traceback) ---
+
+
+def require_positive(**values: float | None) -> None:
+    """Each given value must be > 0 (``None``: not given, a default applies)."""
+    for name, value in values.items():
+        if value is not None and not value > 0:
+            raise SystemExit(f"--{name.replace('_', '-')} must be > 0, got {value}")
+
+
+def require_kmpgym_env(env_id: str) -> None:
+    """``env_id`` must be one of kmpgym's registered ids (their hyperparameters, evaluation
+    and contexts are kmpgym's)."""
+    from kmpgym.envs import ENV_IDS
+
+    if env_id not in ENV_IDS:
+        raise SystemExit(f"unknown env id {env_id!r}; use one of {', '.join(ENV_IDS)}")
+
+
+def require_unique(name: str, values: list[Any]) -> None:
+    """Repeated values would make two trials share one folder and count one run twice."""
+    seen: list[Any] = []
+    for v in values:
+        if v in seen:
+            raise SystemExit(f"{name} lists {v!r} twice: give each value once")
+        seen.append(v)
+
+
+def env_kwargs_json(text: str) -> dict[str, Any]:
+    """``--env-kwargs``: a JSON object (argparse ``type``)."""
+    import argparse
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not JSON ({e}): {text!r}") from e
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(
+            f"must be a JSON object such as '{{\"n_via\": 2}}', got {text!r}"
+        )
+    return value

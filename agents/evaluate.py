@@ -23,7 +23,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.common import ENV_ID, EVAL_SEED, REPLAN_ID, evaluation_contexts, wilson_interval
+from agents.common import (
+    ENV_ID,
+    EVAL_SEED,
+    REPLAN_ID,
+    evaluation_contexts,
+    require_kmpgym_env,
+    require_positive,
+    wilson_interval,
+)
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 
 
@@ -85,6 +93,11 @@ def algorithm_of(path: Path) -> str:
             data = json.loads(z.read("data"))
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise SystemExit(f"{path}: not a Stable-Baselines3 model ({e})") from e
+    if not isinstance(data, dict):
+        raise SystemExit(
+            f"{path}: not a Stable-Baselines3 model (its 'data' is a {type(data).__name__}, "
+            "not an object)"
+        )
     policy = data.get("policy_class", {})
     module = policy.get("__module__", "?") if isinstance(policy, dict) else "?"
     if module in SBX_MODULES:
@@ -102,7 +115,11 @@ def load_model(path: Path) -> Any:
     file and silently build a fresh policy)."""
     from agents.train import algo_class
 
-    return algo_class(algorithm_of(path)).load(path, device="cpu")
+    algo = algorithm_of(path)
+    try:
+        return algo_class(algo).load(path, device="cpu")
+    except Exception as e:  # a missing or truncated policy.pth, a foreign zip, ...
+        raise SystemExit(f"{path}: cannot load this {algo} model ({type(e).__name__}: {e})") from e
 
 
 def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Callable[..., Any]]:
@@ -299,18 +316,38 @@ def evaluate(
     return report
 
 
-def add_optimizer_rows(report: dict[str, Any], path: Path, episodes: int, seed: int) -> None:
-    """Adds the CMA-ES oracle and blind rows of an ``agents.optimize`` report, which must have
-    been scored on the same contexts (seed and count) as this evaluation."""
-    opt = json.loads(path.read_text())
+def read_optimizer_rows(path: Path, episodes: int, seed: int) -> dict[str, Any]:
+    """The CMA-ES oracle and blind rows of an ``agents.optimize`` report, checked (before any
+    evaluation runs): a readable report scored on the same contexts (seed and count) as this
+    evaluation, with a success rate and interval per row."""
+    try:
+        opt = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"--optimize {path}: not a readable agents.optimize report ({e})") from e
+    if not isinstance(opt, dict):
+        raise SystemExit(f"--optimize {path}: not an agents.optimize report (not an object)")
     if (opt.get("contexts_seed"), opt.get("contexts")) != (seed, episodes):
         raise SystemExit(
             f"{path} was scored on {opt.get('contexts')} contexts of seed "
             f"{opt.get('contexts_seed')}; evaluate with --seed {opt.get('contexts_seed')} "
             f"--episodes {opt.get('contexts')} to compare on the same contexts"
         )
+    rows = {}
     for name in ("oracle", "blind"):
-        report["methods"][f"CMA-ES {name}"] = opt[name]
+        row = opt.get(name)
+        ok = (
+            isinstance(row, dict)
+            and isinstance(row.get("success_rate"), (int, float))
+            and isinstance(row.get("success_ci95"), list)
+            and len(row["success_ci95"]) == 2
+        )
+        if not ok:
+            raise SystemExit(
+                f"--optimize {path}: its {name!r} row is not a result (success_rate, "
+                "success_ci95); rerun agents.optimize"
+            )
+        rows[f"CMA-ES {name}"] = row
+    return rows
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -342,6 +379,14 @@ def main(argv: list[str] | None = None) -> None:
         help="a training run's eval/evaluations.npz: its learning curve goes in the figure",
     )
     args = parser.parse_args(argv)
+    require_kmpgym_env(args.env)
+    require_positive(episodes=args.episodes)
+    optimizer_rows = (
+        read_optimizer_rows(args.optimize, args.episodes, args.seed) if args.optimize else {}
+    )
+    for model in (args.model, args.replan_model):
+        if model is not None:
+            load_model(model)  # a bad zip is refused before any evaluation
     want = {n for n in ("baseline", "reproduction", "random") if getattr(args, n)}
     if args.model is not None:
         want.add("agent")
@@ -363,8 +408,8 @@ def main(argv: list[str] | None = None) -> None:
         env_id=args.env,
         replan_model=args.replan_model,
     )
-    if args.optimize is not None:
-        add_optimizer_rows(report, args.optimize, args.episodes, args.seed)
+    if optimizer_rows:
+        report["methods"].update(optimizer_rows)
         (args.out / "evaluate.json").write_text(json.dumps(report, indent=2))
         (args.out / "evaluate.md").write_text(markdown(report["methods"]) + "\n")
     print(f"{args.env}: {args.episodes} fixed contexts (seed {args.seed})")

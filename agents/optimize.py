@@ -32,7 +32,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.common import ENV_ID, HELD_OUT_SEED, evaluation_contexts, wilson_interval
+from agents.common import (
+    ENV_ID,
+    HELD_OUT_SEED,
+    env_kwargs_json,
+    evaluation_contexts,
+    require_kmpgym_env,
+    wilson_interval,
+)
 
 
 class Scorer:
@@ -231,8 +238,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--blind-generations", type=int, default=60)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/optimize"))
-    parser.add_argument("--env-kwargs", type=json.loads, default={})
+    parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     args = parser.parse_args(argv)
+    require_kmpgym_env(args.env)
     if min(args.contexts, args.budget, args.blind_train, args.blind_generations) < 1:
         raise SystemExit("--contexts, --budget, --blind-train and --blind-generations must be >= 1")
     r = optimize(

@@ -13,9 +13,18 @@ trials: in-process local Ray by default (nothing to set up), or an existing clus
 each worker; every worker needs the project installed, e.g. ``bash scripts/setup.sh`` in a
 checkout at the same path, and nothing else).
 
-Resumable: every trial writes its folder ``OUT/NAME/trials/<trial>/``; a restarted study
-skips finished trials (``result.json``) and resumes unfinished ones from their checkpoints.
-A trial that crashes is reported as failed with its log path; the others go on.
+Results travel through Ray: each trial reports its evaluation (held-out success, each
+context's outcome, its learning curve, the node it ran on, its wall time) with
+``tune.report`` and its checkpoints through Tune's storage (``--storage``; default
+``OUT/NAME/ray`` for local runs). The report is assembled from Tune's ``ResultGrid``, never
+from trial folders, so trials of other nodes count like local ones. A multi-node run needs
+storage that every node writes and the driver reads: a URI such as
+``file:///mnt/nfs/kmpgym`` (a folder mounted on every node) or ``s3://bucket/prefix``.
+
+Restartable: a study whose driver was stopped continues with the same command
+(``Tuner.restore``): finished trials are kept, unfinished ones resume from their last
+checkpoint (on any node), errored ones are rerun with ``--retry-failed``. A trial that
+crashes is reported as failed with the last lines of its log; the others go on.
 
 Aggregation (rliable, Agarwal et al. 2021): per configuration the mean, IQM and median
 success rate with 95 % stratified-bootstrap intervals, the probability of improvement
@@ -29,17 +38,18 @@ import argparse
 import itertools
 import json
 import os
+import shutil
 import socket
+import subprocess
 import sys
 import time
-import traceback
 import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.common import HELD_OUT_SEED
+from agents.common import HELD_OUT_SEED, env_kwargs_json, require_unique
 
 ROOT = Path(__file__).resolve().parents[1]
 BOOTSTRAP_REPS = 2000
@@ -67,9 +77,19 @@ def expand_grid(
     for env_id in env_ids:
         if env_id not in ENV_IDS:
             raise SystemExit(f"unknown env id {env_id!r}; use one of {', '.join(ENV_IDS)}")
+    if not isinstance(env_kwargs, dict):
+        raise SystemExit(f"--env-kwargs must be a JSON object of lists, got {env_kwargs!r}")
     for key, values in env_kwargs.items():
         if not isinstance(values, list):
             raise SystemExit(f"--env-kwargs {key!r} must map to a list of values, got {values!r}")
+        require_unique(f"--env-kwargs {key!r}", values)
+    require_unique("--algos", algos)
+    require_unique("--env-ids", env_ids)
+    require_unique("--n-timesteps", budgets)
+    require_unique("seeds", seeds)
+    for budget in budgets:
+        if budget is not None and budget < 1:
+            raise SystemExit(f"--n-timesteps must be >= 1, got {budget}")
     keys = sorted(env_kwargs)
     kwarg_sets = [
         dict(zip(keys, combo, strict=True))
@@ -94,48 +114,55 @@ def config_name(config: dict[str, Any]) -> str:
     return f"{config['algo']}|{env}|{kw or '-'}|{budget}"
 
 
-def trial_folder(study: Path, trial: dict[str, Any]) -> Path:
-    safe = trial["config"].replace("|", "_").replace("=", "-").replace(",", "_")
-    return study / "trials" / f"{safe}_seed{trial['seed']}"
+# -- one trial (runs in a Ray worker, on whichever node Tune picked) -------------------------
+
+CHECKPOINT_FILES = ("monitor", "eval", "trial.log")
+"""What a trial's Tune checkpoint holds besides its newest model checkpoint: the logs that a
+resumed run appends to."""
 
 
-# -- one trial (runs in a Ray worker) ---------------------------------------------------------
+def run_trial(
+    trial: dict[str, Any],
+    work: Path,
+    eval_episodes: int,
+    n_envs: int,
+    on_checkpoint: Any = None,
+) -> dict[str, Any]:
+    """Trains (resuming what ``work`` holds) and evaluates one trial in the node-local folder
+    ``work``; returns its result: the held-out success, each context's outcome, the learning
+    curve, the node it ran on and its wall time. Nothing is read back from disk by the
+    driver: the result travels through Ray."""
+    import ray
 
+    from agents.evaluate import evaluate
+    from agents.train import train
 
-def run_trial(trial: dict[str, Any], study: str, eval_episodes: int, n_envs: int) -> dict[str, Any]:
-    """Trains and evaluates one trial in its folder; returns (and stores) its result. A
-    finished trial returns its stored result; an unfinished one resumes."""
-    folder = trial_folder(Path(study), trial)
-    done = folder / "result.json"
-    if done.exists():
-        return {**json.loads(done.read_text()), "skipped": True}
-    folder.mkdir(parents=True, exist_ok=True)
-    log = folder / "trial.log"
+    started = time.time()
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / "trial.log"
     with open(log, "a") as out:
         stdout, stderr = sys.stdout, sys.stderr
         sys.stdout = sys.stderr = out
         try:
-            from agents.evaluate import evaluate
-            from agents.train import train
-
             summary = train(
                 trial["algo"],
                 trial["n_timesteps"],
                 trial["seed"],
-                folder / "train",
-                resume=True,
+                work / "train",
+                resume=(work / "train" / "checkpoints").exists(),
                 n_envs=n_envs,
                 progress_bar=False,
                 verbose=1,
                 env_kwargs=trial["env_kwargs"],
                 env_id=trial["env_id"],
+                on_checkpoint=on_checkpoint,
             )
             report = evaluate(
                 Path(summary["model"]),
                 {"agent"},
                 eval_episodes,
                 HELD_OUT_SEED,
-                folder / "evaluate",
+                work / "evaluate",
                 env_kwargs=trial["env_kwargs"],
                 figures=False,
                 env_id=trial["env_id"],
@@ -143,42 +170,104 @@ def run_trial(trial: dict[str, Any], study: str, eval_episodes: int, n_envs: int
         finally:
             sys.stdout, sys.stderr = stdout, stderr
     agent = report["methods"]["agent"]
-    result = {
+    curve: dict[str, list[float]] = {"timesteps": [], "success": [], "wall_seconds": []}
+    npz = work / "train" / "eval" / "evaluations.npz"
+    if npz.exists():
+        with np.load(npz) as f:
+            if "successes" in f:
+                curve["timesteps"] = [int(v) for v in f["timesteps"]]
+                curve["success"] = [float(v) for v in np.asarray(f["successes"], float).mean(1)]
+                if "wall_seconds" in f:
+                    curve["wall_seconds"] = [float(v) for v in f["wall_seconds"]]
+    node = ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
+    return {
         **trial,
         "success_rate": agent["success_rate"],
         "mean_reward": agent["mean_reward"],
+        "per_context": [
+            {"is_success": e["is_success"], "peak_force": e["peak_force"], "reward": e["reward"]}
+            for e in agent["episodes"]
+        ],
+        "curve": curve,
         "train_seconds": summary["train_seconds"],
         "num_timesteps": summary["num_timesteps"],
-        "evaluations": str(folder / "train" / "eval" / "evaluations.npz"),
-        "log": str(log),
+        "node_id": node,
+        "hostname": socket.gethostname(),
+        "started_at": started,
+        "wall_seconds": time.time() - started,
     }
-    done.write_text(json.dumps(result, indent=2))
-    return result
+
+
+def _pack_checkpoint(work: Path, into: Path) -> None:
+    """The newest model checkpoint (zip, replay buffer, env streams) and the logs of
+    ``work`` into ``into``: everything a resumed trial needs, on any node."""
+    from agents.train import checkpoints
+
+    found = checkpoints(work / "train" / "checkpoints")
+    if found:
+        steps = found[0][1]
+        target = into / "train" / "checkpoints"
+        target.mkdir(parents=True)
+        for path in (work / "train" / "checkpoints").glob(f"*_{steps}_steps.*"):
+            shutil.copy2(path, target / path.name)
+    for name in CHECKPOINT_FILES:
+        src = (work / name) if name == "trial.log" else (work / "train" / name)
+        dst = (into / name) if name == "trial.log" else (into / "train" / name)
+        if src.is_dir():
+            shutil.copytree(src, dst)
+        elif src.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+
+
+def _log_tail(log: Path, lines: int = 40) -> str:
+    return "\n".join(log.read_text(errors="replace").splitlines()[-lines:]) if log.exists() else ""
 
 
 def _ray_trainable(config: dict[str, Any]) -> None:
     # Trials pin BLAS/torch threads as agents.train does (agents.common sets them on import).
     sys.path.insert(0, str(ROOT))
+    import tempfile
+
     from ray import tune
 
     import agents.common  # noqa: F401
 
     trial = config["trial"]
+    work = Path(tempfile.mkdtemp(prefix="kmpgym-trial-"))
+    restored = tune.get_checkpoint()
+    if restored is not None:  # resumed by Tune (maybe on another node): continue from it
+        with restored.as_directory() as folder:
+            shutil.copytree(folder, work, dirs_exist_ok=True)
+
+    def report_checkpoint(steps: int) -> None:
+        with tempfile.TemporaryDirectory() as folder:
+            _pack_checkpoint(work, Path(folder))
+            tune.report(
+                {"trial_timesteps": steps, "final": False},
+                checkpoint=tune.Checkpoint.from_directory(folder),
+            )
+
     try:
-        result = run_trial(trial, config["study"], config["eval_episodes"], config["n_envs"])
-        tune.report({"success_rate": result["success_rate"], "failed": False})
-    except Exception:
-        folder = trial_folder(Path(config["study"]), trial)
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "error.txt").write_text(traceback.format_exc())
-        tune.report({"success_rate": float("nan"), "failed": True})
+        result = run_trial(
+            trial, work, config["eval_episodes"], config["n_envs"], report_checkpoint
+        )
+    except Exception as e:
+        # A builtin type: Ray re-raises it in the driver, which may not import our classes.
+        raise RuntimeError(
+            f"trial {trial['config']} seed {trial['seed']} failed: {type(e).__name__}: {e}\n"
+            f"--- the last lines of its log ---\n{_log_tail(work / 'trial.log')}"
+        ) from e
+    # The trial's own fields come back with its config ("config" is a key Tune reserves).
+    tune.report({**{k: v for k, v in result.items() if k not in trial}, "final": True})
+    shutil.rmtree(work, ignore_errors=True)
 
 
 # -- Ray ---------------------------------------------------------------------------------------
 
 
 def check_address(address: str, timeout: float = 5.0) -> None:
-    """A clear error, before any trial, when no Ray cluster answers at ``host:port``."""
+    """A clear error, before any trial, when nothing answers at ``host:port``."""
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit():
         raise SystemExit(f"--address must be HOST:PORT (e.g. 10.0.0.5:6379), got {address!r}")
@@ -190,6 +279,78 @@ def check_address(address: str, timeout: float = 5.0) -> None:
             f"no Ray cluster answers at {address} ({e}); start one with `ray start --head` "
             "on the head node, or leave --address out to run locally"
         ) from e
+
+
+PROBE = """
+import json, ray
+ray.init(address={address!r}, log_to_driver=False, configure_logging=False)
+cpus = [n["Resources"].get("CPU", 0) for n in ray.nodes() if n["Alive"]]
+print(json.dumps({{"nodes": len(cpus), "max_node_cpus": max(cpus, default=0)}}))
+"""
+
+
+def probe_cluster(address: str, timeout: float = 60.0) -> dict[str, Any]:
+    """Joins the cluster at ``address`` in a child process (a Ray handshake that cannot hang
+    this one: a port where something other than Ray answers leaves ``ray.init`` waiting);
+    returns its live nodes and the most CPUs one node has."""
+    check_address(address)
+    code = PROBE.format(address=address)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout
+        )
+    except subprocess.TimeoutExpired as e:
+        raise SystemExit(
+            f"something answers at {address}, but no Ray handshake completed within "
+            f"{timeout:.0f} s: is it the GCS port of `ray start --head` (default 6379), not "
+            "the dashboard's?"
+        ) from e
+    lines = out.stdout.strip().splitlines()
+    if out.returncode != 0 or not lines:
+        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"cannot join the Ray cluster at {address}: {tail}")
+    return dict(json.loads(lines[-1]))
+
+
+def check_resources(cpus_per_trial: float, address: str | None) -> None:
+    """Every trial must fit on one node: otherwise Ray waits for resources forever."""
+    if address:
+        info = probe_cluster(address)
+        most, where = float(info["max_node_cpus"]), f"the largest node of {address}"
+    else:
+        most, where = float(os.cpu_count() or 1), "this machine"
+    if cpus_per_trial > most:
+        raise SystemExit(
+            f"--cpus-per-trial {cpus_per_trial:g} exceeds the {most:g} CPUs of {where}: no "
+            f"trial could ever start; use --cpus-per-trial {most:g} or less"
+        )
+
+
+URI_SCHEMES = ("file://", "s3://", "gs://", "abfs://", "hdfs://")
+
+
+def resolve_storage(storage: str | None, study: Path, address: str | None) -> str:
+    """Tune's ``storage_path``: where every trial's results and checkpoints go.
+
+    Local runs default to ``STUDY/ray``. A multi-node run needs storage that every node
+    writes to and the driver reads (Ray does not copy trial folders to the head): a URI, e.g.
+    ``file:///mnt/nfs/kmpgym`` for a folder mounted on every node (NFS) or ``s3://bucket/x``;
+    a plain path is refused, because on another node it names another disk."""
+    if storage is None and not address:
+        return str((study / "ray").resolve())
+    if storage is not None and storage.startswith(URI_SCHEMES):
+        return storage
+    if storage is not None and "://" in storage:
+        raise SystemExit(f"--storage {storage!r}: unsupported scheme; use one of {URI_SCHEMES}")
+    if address:
+        raise SystemExit(
+            "--address needs --storage that every node can write and the driver can read: "
+            "Ray does not copy trial results to the head node. Pass shared storage as a URI, "
+            "e.g. --storage file:///mnt/nfs/kmpgym (a folder mounted on every node) or "
+            "--storage s3://bucket/prefix"
+            + (f"; {storage!r} is a plain local path" if storage else "")
+        )
+    return str(Path(storage or "").resolve())
 
 
 def start_ray(address: str | None) -> None:
@@ -209,6 +370,35 @@ def start_ray(address: str | None) -> None:
         )
 
 
+EXPERIMENT = "tune"
+"""The Tune experiment's folder inside the storage."""
+
+
+def _trainable(cpus_per_trial: float) -> Any:
+    from ray import tune
+
+    return tune.with_resources(_ray_trainable, {"cpu": cpus_per_trial})
+
+
+def experiment_path(storage: str) -> str:
+    return storage.rstrip("/") + "/" + EXPERIMENT
+
+
+def check_same_grid(study: Path, trials: list[dict[str, Any]]) -> None:
+    """A study folder holds one grid: a restarted study must ask for the same trials."""
+    grid = study / "grid.json"
+    if grid.exists():
+        old = json.loads(grid.read_text())
+        if old != trials:
+            raise SystemExit(
+                f"{study} holds a study of another grid ({len(old)} trials); rerun it with "
+                "the same arguments, or give this grid its own --name"
+            )
+    else:
+        study.mkdir(parents=True, exist_ok=True)
+        grid.write_text(json.dumps(trials, indent=2))
+
+
 def run_study(
     trials: list[dict[str, Any]],
     out: Path,
@@ -217,21 +407,33 @@ def run_study(
     n_envs: int,
     address: str | None = None,
     progress: bool = True,
+    storage: str | None = None,
+    retry_failed: bool = False,
 ) -> list[dict[str, Any]]:
-    """Runs the trials on Ray Tune (finished ones are skipped); returns one result per
-    trial, failed ones with ``failed`` and their log path."""
+    """Runs the trials on Ray Tune and returns one result per trial (in ``trials``' order),
+    assembled from Tune's ``ResultGrid``: every trial reports its evaluation through
+    ``tune.report`` and its checkpoints through Tune's storage, so trials on other nodes
+    count like local ones. A study whose driver was stopped continues with the same call
+    (``Tuner.restore``): finished trials are kept, unfinished ones resume from their last
+    checkpoint, errored ones are rerun from scratch with ``retry_failed``. A failed trial's
+    result has ``failed`` and its error with the last lines of its log."""
     import ray
     from ray import tune
+    from ray.tune.logger import JsonLoggerCallback
 
-    out.mkdir(parents=True, exist_ok=True)
-    pending = [t for t in trials if not (trial_folder(out, t) / "result.json").exists()]
-    if pending:
-        start_ray(address)
+    storage = resolve_storage(storage, out, address)
+    check_same_grid(out, trials)
+    os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "2")  # restartable soon after a kill
+    # Tune's CSV/TensorBoard loggers choke on the per-context lists: keep its JSON log only
+    # (each trial's results, one line per report, in the storage).
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    start_ray(address)
+    try:
         bar = None
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(trials), initial=len(trials) - len(pending), desc="trials")
+            bar = tqdm(total=len(trials), desc="trials")
 
         class Progress(tune.Callback):  # type: ignore[misc]
             def on_trial_complete(self, *args: Any, **kwargs: Any) -> None:
@@ -240,37 +442,75 @@ def run_study(
 
             on_trial_error = on_trial_complete
 
-        space = {
-            "trial": tune.grid_search(pending),
-            "study": str(out.resolve()),
-            "eval_episodes": eval_episodes,
-            "n_envs": n_envs,
-        }
-        tuner = tune.Tuner(
-            tune.with_resources(_ray_trainable, {"cpu": cpus_per_trial}),
-            param_space=space,
-            run_config=tune.RunConfig(
-                storage_path=str((out / "ray").resolve()),
-                name="tune",
-                verbose=0,
-                callbacks=[Progress()],
-                failure_config=tune.FailureConfig(max_failures=0),
-            ),
-        )
-        tuner.fit()
+        path = experiment_path(storage)
+        trainable = _trainable(cpus_per_trial)
+        if tune.Tuner.can_restore(path):
+            tuner = tune.Tuner.restore(
+                path, trainable, resume_unfinished=True, restart_errored=retry_failed
+            )
+        else:
+            space = {
+                "trial": tune.grid_search(trials),
+                "eval_episodes": eval_episodes,
+                "n_envs": n_envs,
+            }
+            tuner = tune.Tuner(
+                trainable,
+                param_space=space,
+                run_config=tune.RunConfig(
+                    storage_path=storage,
+                    name=EXPERIMENT,
+                    verbose=0,
+                    callbacks=[Progress(), JsonLoggerCallback()],
+                    failure_config=tune.FailureConfig(max_failures=0),
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+                ),
+            )
+        grid = tuner.fit()
         if bar is not None:
             bar.close()
+        return results_of(grid, trials)
+    finally:
         ray.shutdown()
-    results = []
-    for t in trials:
-        folder = trial_folder(out, t)
-        done = folder / "result.json"
-        if done.exists():
-            results.append({**json.loads(done.read_text()), "failed": False})
+
+
+def results_of(grid: Any, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One result per trial from a ``ResultGrid``: the final report of a finished trial, the
+    error (with its log's tail) of a failed or unfinished one."""
+    by_key: dict[tuple[str, int], dict[str, Any]] = {}
+    for result in grid:
+        trial = (result.config or {}).get("trial")
+        if trial is None:
+            continue
+        metrics = result.metrics or {}
+        key = (trial["config"], trial["seed"])
+        if result.error is None and metrics.get("final"):
+            by_key[key] = {**trial, **_plain(metrics), "failed": False}
         else:
-            log = folder / ("error.txt" if (folder / "error.txt").exists() else "trial.log")
-            results.append({**t, "failed": True, "success_rate": None, "log": str(log)})
-    return results
+            error = str(result.error) if result.error is not None else "did not finish"
+            by_key[key] = {
+                **trial,
+                "failed": True,
+                "success_rate": None,
+                "error": error[-4000:],
+                "log": str(result.path),
+            }
+    out = []
+    for t in trials:
+        missing = {**t, "failed": True, "success_rate": None, "error": "not run", "log": None}
+        out.append(by_key.get((t["config"], t["seed"]), missing))
+    return out
+
+
+def _plain(metrics: dict[str, Any]) -> dict[str, Any]:
+    """A trial's own report, without the bookkeeping Tune adds to every result."""
+    tune_keys = {
+        "timestamp", "checkpoint_dir_name", "time_this_iter_s", "time_total_s", "pid",
+        "date", "time_since_restore", "iterations_since_restore", "training_iteration",
+        "trial_id", "experiment_tag", "config", "should_checkpoint", "trial_timesteps",
+        "final", "done", "node_ip",
+    }  # fmt: skip
+    return {k: v for k, v in metrics.items() if k not in tune_keys}
 
 
 # -- statistics ------------------------------------------------------------------------------
@@ -330,7 +570,7 @@ def probability_of_improvement(
 def learning_curves(results: list[dict[str, Any]], path: Path, reps: int = 500) -> Path | None:
     """IQM success rate per configuration against env steps (left) and against training wall
     seconds (right; the median over seeds of each evaluation's time), with the IQM's interval
-    as a band, from the trials' evaluation logs."""
+    as a band, from the curves the trials reported through Ray."""
     from kmpgym.plots import have_matplotlib, pyplot
 
     if not have_matplotlib():
@@ -339,19 +579,17 @@ def learning_curves(results: list[dict[str, Any]], path: Path, reps: int = 500) 
 
     curves: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]] = {}
     for r in results:
-        log = Path(r.get("evaluations") or "")
-        if r.get("failed") or not log.exists():
+        curve = r.get("curve") or {}
+        if r.get("failed") or not curve.get("timesteps"):
             continue
-        with np.load(log) as f:
-            if "successes" in f:
-                wall = np.asarray(f["wall_seconds"]) if "wall_seconds" in f else None
-                curves.setdefault(r["config"], []).append(
-                    (
-                        np.asarray(f["timesteps"]),
-                        np.asarray(f["successes"], float).mean(axis=1),
-                        wall,
-                    )
-                )
+        wall = curve.get("wall_seconds") or None
+        curves.setdefault(r["config"], []).append(
+            (
+                np.asarray(curve["timesteps"]),
+                np.asarray(curve["success"], float),
+                None if wall is None else np.asarray(wall, float),
+            )
+        )
     if not curves:
         return None
     plt = pyplot()
@@ -403,6 +641,8 @@ def report(results: list[dict[str, Any]], out: Path) -> dict[str, Any]:
         "trials": len(results),
         "failed": len(failed),
         "failed_logs": [r.get("log") for r in failed],
+        "errors": {f"{r['config']} seed {r['seed']}": r.get("error") for r in failed},
+        "nodes": sorted({r["node_id"] for r in ok if r.get("node_id")}),
         "configs": aggregate(scores) if scores else {},
         "probability_of_improvement": probability_of_improvement(scores) if scores else {},
         "results": results,
@@ -437,9 +677,13 @@ def markdown(summary: dict[str, Any]) -> str:
                 f"| {pair.replace('|', chr(92) + '|')} | {p['point']:.2f} | [{lo:.2f}, {hi:.2f}] |"
             )
     lines.append("")
+    nodes = len(summary.get("nodes") or [])
     lines.append(
-        f"{summary['trials']} trials, {summary['failed']} failed"
-        + (": " + ", ".join(str(p) for p in summary["failed_logs"]) if summary["failed"] else "")
+        f"{summary['trials']} trials on {nodes} Ray node(s), {summary['failed']} failed"
+        + "".join(
+            f"\n- {name}: {(error or '').splitlines()[0] if error else 'no error recorded'}"
+            for name, error in summary.get("errors", {}).items()
+        )
     )
     return "\n".join(lines)
 
@@ -450,7 +694,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env-ids", nargs="+", default=["kmpgym/PushButtonViaSPD-v0"])
     parser.add_argument(
         "--env-kwargs",
-        type=json.loads,
+        type=env_kwargs_json,
         default={},
         help="JSON dict of lists, e.g. '{\"n_via\": [1, 2]}'",
     )
@@ -468,6 +712,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--address", default=None, help="join a Ray cluster at HOST:PORT")
     parser.add_argument("--out", type=Path, default=Path("runs/sweep"))
     parser.add_argument("--name", default="study")
+    parser.add_argument(
+        "--storage",
+        default=None,
+        help="Tune storage for results and checkpoints (default: OUT/NAME/ray); with --address "
+        "a URI every node reaches: file:///mnt/nfs/DIR (NFS) or s3://bucket/prefix",
+    )
+    parser.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="when continuing a study: rerun its errored trials from scratch",
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.eval_episodes < 1 or args.n_envs < 1 or args.cpus_per_trial <= 0:
@@ -475,9 +730,9 @@ def main(argv: list[str] | None = None) -> None:
     trials = expand_grid(
         args.algos, args.env_ids, args.env_kwargs, args.n_timesteps, list(range(args.seeds))
     )
-    if args.address:
-        check_address(args.address)
     study = args.out / args.name
+    resolve_storage(args.storage, study, args.address)  # refused before anything starts
+    check_resources(args.cpus_per_trial, args.address)
     t0 = time.perf_counter()
     results = run_study(
         trials,
@@ -487,6 +742,8 @@ def main(argv: list[str] | None = None) -> None:
         args.n_envs,
         args.address,
         progress=not args.no_progress,
+        storage=args.storage,
+        retry_failed=args.retry_failed,
     )
     summary = report(results, study)
     print(markdown(summary))

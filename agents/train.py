@@ -22,10 +22,18 @@ import re
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agents.common import ENV_ID, FixedContexts, evaluation_contexts, load_hyperparams
+from agents.common import (
+    ENV_ID,
+    FixedContexts,
+    evaluation_contexts,
+    load_hyperparams,
+    require_kmpgym_env,
+    require_positive,
+)
 
 ALGOS = ("ppo", "sac", "crossq", "sbx_sac")
 """``ppo``/``sac``: Stable-Baselines3 (torch); ``crossq``/``sbx_sac``: SBX, SB3's JAX
@@ -107,15 +115,30 @@ def latest_checkpoint(folder: Path) -> tuple[Path, int] | None:
     return found[0] if found else None
 
 
-def load_latest_valid(cls: Any, folder: Path, verbose: int) -> tuple[Any, Path, int] | None:
-    """The newest checkpoint that loads; a corrupt one (e.g. truncated by a kill while it was
-    written) is skipped with a warning, falling back to the one before."""
+def replay_buffer_path(folder: Path, steps: int) -> Path:
+    return folder / f"model_replay_buffer_{steps}_steps.pkl"
+
+
+def load_latest_valid(
+    cls: Any, folder: Path, verbose: int, off_policy: bool = False, n_envs: int | None = None
+) -> tuple[Any, Path, int, list[Any] | None] | None:
+    """The newest checkpoint whose files all load: the model zip, for off-policy algorithms
+    its replay buffer, and the env streams saved with it (``n_envs`` of them). A corrupt one
+    (e.g. truncated by a kill while it was written) is skipped with a warning, falling back
+    to the one before. Returns (model with its buffer, path, steps, env streams or None)."""
     for path, steps in checkpoints(folder):
         try:
-            return cls.load(path, device="cpu"), path, steps
+            model = cls.load(path, device="cpu")
+            buffer = replay_buffer_path(folder, steps)
+            if off_policy:
+                if not buffer.exists():
+                    raise FileNotFoundError(f"its replay buffer {buffer.name} is missing")
+                model.load_replay_buffer(buffer)
+            streams = read_env_rng(rng_state_path(folder, steps), n_envs)
+            return model, path, steps, streams
         except Exception as e:
             warnings.warn(
-                f"checkpoint {path} is unreadable ({type(e).__name__}: {e}); "
+                f"checkpoint {path} is unusable ({type(e).__name__}: {e}); "
                 "falling back to the previous one",
                 RuntimeWarning,
                 stacklevel=2,
@@ -133,15 +156,29 @@ def save_env_rng(env: Any, path: Path) -> None:
     path.write_text(json.dumps(states))
 
 
-def restore_env_rng(env: Any, path: Path) -> bool:
-    """Continues the training envs' context streams from ``path``; False if absent."""
+def read_env_rng(path: Path, n_envs: int | None) -> list[Any] | None:
+    """The env streams saved at ``path`` (None if absent); an error if unreadable or saved
+    for another number of envs."""
     import numpy as np
 
     if not path.exists():
-        return False
+        return None
     states = json.loads(path.read_text())
-    if len(states) != env.num_envs:
-        raise SystemExit(f"{path} holds {len(states)} env streams, the run has {env.num_envs}")
+    if not isinstance(states, list) or (n_envs is not None and len(states) != n_envs):
+        count = len(states) if isinstance(states, list) else "no"
+        raise ValueError(f"{path.name} holds {count} env streams, the run has {n_envs}")
+    for state in states:  # check that each one restores before using any
+        g = np.random.Generator(getattr(np.random, state["bit_generator"])())
+        g.bit_generator.state = state
+    return states
+
+
+def restore_env_rng(env: Any, states: list[Any] | None) -> bool:
+    """Continues the training envs' context streams from ``states``; False if None."""
+    import numpy as np
+
+    if states is None:
+        return False
     for i, state in enumerate(states):
         g = np.random.Generator(getattr(np.random, state["bit_generator"])())
         g.bit_generator.state = state
@@ -234,6 +271,8 @@ def train(
     env_kwargs: dict[str, Any] | None = None,
     env_id: str = ENV_ID,
     n_evals: int = 10,
+    restart: bool = False,
+    on_checkpoint: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
 
@@ -243,10 +282,20 @@ def train(
     Resuming loads the newest readable checkpoint (skipping corrupt ones with a warning),
     continues the training envs' context streams saved with it, stops at ``n_timesteps`` in
     total, and appends to the monitor CSVs and the evaluation log instead of overwriting them.
+    A checkpoint counts as usable when its model, its replay buffer (off-policy) and its env
+    streams all load. Without a usable one, ``resume`` refuses (``SystemExit``, the logs
+    untouched) unless ``restart`` is set, which starts afresh and overwrites them.
+    ``on_checkpoint(steps)`` is called after each checkpoint and its evaluation are written
+    (``agents.sweep`` hands them to Ray Tune from there).
     """
     import numpy as np
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import (
+        BaseCallback,
+        CallbackList,
+        CheckpointCallback,
+        EvalCallback,
+    )
 
     class CheckpointWithRng(CheckpointCallback):
         """Saves the envs' random generators next to each model checkpoint."""
@@ -297,6 +346,27 @@ def train(
                 )
             return go_on
 
+    require_kmpgym_env(env_id)
+    require_positive(
+        n_timesteps=n_timesteps,
+        eval_episodes=eval_episodes,
+        eval_freq=eval_freq,
+        n_envs=n_envs,
+        n_evals=n_evals,
+    )
+
+    class NotifyCheckpoint(BaseCallback):
+        """Calls ``notify(steps)`` after the checkpoint and evaluation of a step are saved."""
+
+        def __init__(self, every: int, notify: Callable[[int], None]) -> None:
+            super().__init__()
+            self.every, self.notify = every, notify
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.every == 0:
+                self.notify(self.num_timesteps)
+            return True
+
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
@@ -307,13 +377,22 @@ def train(
     envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
     hp.pop("n_envs", None)
     policy = hp.pop("policy", "MlpPolicy")
-    log_folder.mkdir(parents=True, exist_ok=True)
     ckpt_dir = log_folder / "checkpoints"
+    for folder in (log_folder, ckpt_dir, log_folder / "monitor", log_folder / "eval"):
+        if folder.exists() and not folder.is_dir():
+            raise SystemExit(f"{folder} is a file, not a folder: move it away or pick --log-folder")
 
     cls = algo_class(algo)
+    off_policy = algo != "ppo"
     done = 0
     # Load before touching any log: a failed resume must not truncate the monitor files.
-    found = load_latest_valid(cls, ckpt_dir, verbose) if resume else None
+    found = load_latest_valid(cls, ckpt_dir, verbose, off_policy, envs) if resume else None
+    if resume and found is None and not restart:
+        raise SystemExit(
+            f"--resume: no usable {algo} checkpoint in {ckpt_dir} (see the warnings above); "
+            "nothing was changed. Pass --restart to start afresh and overwrite this run's logs"
+        )
+    log_folder.mkdir(parents=True, exist_ok=True)
     env = make_train_env(
         vec_env,
         envs,
@@ -325,14 +404,11 @@ def train(
     )
     eval_env = make_eval_env(eval_episodes, seed, env_kwargs, env_id)
     if found is not None:
-        model, path, _ = found
+        model, path, _, streams = found
         done = int(model.num_timesteps)
         model.set_env(env)
         model.tensorboard_log = str(log_folder / "tb")
-        buffer = ckpt_dir / f"model_replay_buffer_{done}_steps.pkl"
-        if algo != "ppo" and buffer.exists():
-            model.load_replay_buffer(buffer)
-        restored = restore_env_rng(env, rng_state_path(ckpt_dir, done))
+        restored = restore_env_rng(env, streams)
         if verbose:
             print(
                 f"resuming from {path} ({done} steps done"
@@ -340,7 +416,7 @@ def train(
             )
     else:
         if resume and verbose:
-            print(f"no readable checkpoint in {ckpt_dir}: starting afresh")
+            print(f"no usable checkpoint in {ckpt_dir}: --restart, starting afresh")
         model = cls(policy, env, seed=seed, verbose=0, tensorboard_log=str(log_folder / "tb"), **hp)
     save_every = max(envs, (eval_freq or max(total // n_evals, 100)) // envs)
     if "n_steps" in hp:
@@ -349,7 +425,6 @@ def train(
         # (a total that is no multiple of n_steps × n_envs is rounded up, as SB3 does).
         n_steps = int(hp["n_steps"])
         save_every = max(n_steps, save_every // n_steps * n_steps)
-    off_policy = algo != "ppo"
     evaluations = ContinuingEvalCallback(
         eval_env,
         n_eval_episodes=eval_episodes,
@@ -366,6 +441,8 @@ def train(
         save_replay_buffer=off_policy,
     )
     callback_list = [checkpoints_cb, evaluations]
+    if on_checkpoint is not None:
+        callback_list.append(NotifyCheckpoint(save_every, on_checkpoint))
     # SB3's progress bar draws on a terminal only; elsewhere (a log file, CI) print lines.
     bar = progress_bar and sys.stdout.isatty()
     if progress_bar and not bar:
@@ -414,6 +491,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--log-folder", type=Path, default=Path("runs/train"))
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    parser.add_argument(
+        "--restart",
+        action="store_true",
+        help="with --resume: start afresh (overwriting the logs) when no checkpoint is usable",
+    )
     parser.add_argument("--eval-episodes", type=int, default=30)
     parser.add_argument("--eval-freq", type=int, default=None, help="timesteps between evals")
     parser.add_argument("--n-envs", type=int, default=None)
@@ -431,6 +513,7 @@ def main(argv: list[str] | None = None) -> None:
         progress_bar=not args.no_progress,
         vec_env=args.vec_env,
         env_id=args.env,
+        restart=args.restart,
     )
     print(json.dumps(summary, indent=2))
 

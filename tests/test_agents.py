@@ -10,7 +10,7 @@ import pytest
 
 from agents.common import ENV_ID, FRAGILE_ID, REPLAN_ID, evaluation_contexts, wilson_interval
 from agents.evaluate import evaluate
-from agents.train import latest_checkpoint, train
+from agents.train import checkpoints, latest_checkpoint, train
 
 N_EVAL = 30
 
@@ -132,7 +132,7 @@ def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path)
     # A kill while writing the newest checkpoint leaves it truncated: fall back to 128.
     newest = found[0]
     newest.write_bytes(newest.read_bytes()[:100])
-    with pytest.warns(RuntimeWarning, match="unreadable"):
+    with pytest.warns(RuntimeWarning, match="unusable"):
         second = quiet_train("ppo", 512, log, seed=1, resume=True, eval_episodes=4, eval_freq=128)
     assert second["resumed_from"] == 128
     assert second["num_timesteps"] == 512  # the requested total, not 128 + 512
@@ -174,13 +174,50 @@ def test_closed_loop_resume_keeps_the_replay_buffer_for_every_off_policy_algorit
     assert algorithm_of(log / "model.zip") == "crossq"
 
 
-def test_resume_without_a_readable_checkpoint_starts_afresh(tmp_path):
+def test_resume_without_a_usable_checkpoint_refuses_unless_restart(tmp_path):
     log = tmp_path / "run"
     (log / "checkpoints").mkdir(parents=True)
     (log / "checkpoints" / "model_64_steps.zip").write_bytes(b"not a zip")
-    with pytest.warns(RuntimeWarning, match="unreadable"):
-        s = quiet_train("ppo", 128, log, seed=1, resume=True)
+    (log / "monitor").mkdir()
+    (log / "monitor" / "0.monitor.csv").write_text("#{}\nr,l,t\n1,1,1\n")
+    with (
+        pytest.warns(RuntimeWarning, match="unusable"),
+        pytest.raises(SystemExit, match="--restart"),
+    ):
+        quiet_train("ppo", 128, log, seed=1, resume=True)
+    assert (log / "monitor" / "0.monitor.csv").read_text() == "#{}\nr,l,t\n1,1,1\n"
+    with pytest.warns(RuntimeWarning, match="unusable"):
+        s = quiet_train("ppo", 128, log, seed=1, resume=True, restart=True)
     assert s["resumed_from"] == 0 and s["num_timesteps"] == 128
+
+
+def test_resume_falls_back_past_a_corrupt_buffer_and_refuses_another_algorithm(tmp_path):
+    """Off-policy checkpoints are usable only with their replay buffer and env streams; a
+    PPO resume of a SAC run finds no usable checkpoint and changes nothing."""
+    log = tmp_path / "sac"
+    quiet_train("sac", 256, log, seed=1, eval_episodes=1, eval_freq=128)
+    ckpt = log / "checkpoints"
+    assert [c[1] for c in checkpoints(ckpt)] == [256, 128]
+    monitor = {p.name: p.read_text() for p in (log / "monitor").glob("*.csv")}
+    evaluations = (log / "eval" / "evaluations.npz").read_bytes()
+    with pytest.warns(RuntimeWarning, match="unusable"), pytest.raises(SystemExit):
+        quiet_train("ppo", 512, log, seed=1, resume=True, eval_episodes=1, eval_freq=128)
+    assert {p.name: p.read_text() for p in (log / "monitor").glob("*.csv")} == monitor
+    assert (log / "eval" / "evaluations.npz").read_bytes() == evaluations
+    (ckpt / "model_replay_buffer_256_steps.pkl").write_bytes(b"\x80\x04truncated")
+    with pytest.warns(RuntimeWarning, match="model_256_steps.zip is unusable"):
+        s = quiet_train("sac", 384, log, seed=1, resume=True, eval_episodes=1, eval_freq=128)
+    assert s["resumed_from"] == 128 and s["num_timesteps"] == 384
+
+
+def test_a_checkpoints_file_is_refused_before_any_log_is_touched(tmp_path):
+    log = tmp_path / "run"
+    (log / "monitor").mkdir(parents=True)
+    (log / "monitor" / "0.monitor.csv").write_text("kept")
+    (log / "checkpoints").write_text("a file where the folder goes")
+    with pytest.raises(SystemExit, match="is a file"):
+        quiet_train("ppo", 128, log, seed=1, resume=True)
+    assert (log / "monitor" / "0.monitor.csv").read_text() == "kept"
 
 
 def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
@@ -290,14 +327,13 @@ def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
 
 
 def test_optimizer_rows_join_only_on_the_same_contexts(tmp_path):
-    from agents.evaluate import add_optimizer_rows, markdown
+    from agents.evaluate import markdown, read_optimizer_rows
 
     row = {"success_rate": 1.0, "success_ci95": [0.9, 1.0], "n_contexts": 4, "episodes": 9}
     path = tmp_path / "optimize.json"
     path.write_text(json.dumps({"contexts_seed": 5, "contexts": 4, "oracle": row, "blind": row}))
-    report = {"methods": {}}
     with pytest.raises(SystemExit, match="same contexts"):
-        add_optimizer_rows(report, path, 4, 6)
-    add_optimizer_rows(report, path, 4, 5)
+        read_optimizer_rows(path, 4, 6)
+    report = {"methods": read_optimizer_rows(path, 4, 5)}
     assert set(report["methods"]) == {"CMA-ES oracle", "CMA-ES blind"}
     assert "| CMA-ES blind | 100% | [90, 100]% | - | - | - |" in markdown(report["methods"])

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import kmpgym
 from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, NativeEpisode
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
@@ -153,8 +154,8 @@ def test_bad_models_and_inputs_are_typed_errors() -> None:
     bare = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
     with pytest.raises(InvalidModelError, match="joint1"):
         _episode(bare, mujoco.MjData(bare))
-    with pytest.raises(InvalidModelError, match="MjModel"):
-        _episode(object(), object())
+    with pytest.raises(kmpgym.InvalidParameterError, match="MjModel"):
+        _episode(object(), object())  # a type error, checked before any address is read
     sim = PushButtonSim(TaskContext())
     sim.reset(np.array([0.4, 0.0, 0.4]))
     ep = _native(sim)

@@ -43,8 +43,15 @@ def test_bad_grids_and_addresses_are_refused_before_any_trial(tmp_path) -> None:
         expand_grid(["sac"], ["kmpgym/Nope-v0"], {}, [None], [0])
     with pytest.raises(SystemExit, match="no trial"):
         expand_grid(["sac"], ["kmpgym/PushButtonViaSPD-v0"], {"n_via": []}, [None], [0])
+    shared = f"file://{tmp_path / 'shared'}"
     with pytest.raises(SystemExit, match="no Ray cluster answers"):
-        main(["--address", "127.0.0.1:9", "--seeds", "1", "--out", str(tmp_path)])
+        main(["--address", "127.0.0.1:9", "--storage", shared, "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="needs --storage"):
+        main(["--address", "127.0.0.1:9", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="plain local path"):
+        main(["--address", "127.0.0.1:9", "--storage", str(tmp_path), "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="unsupported scheme"):
+        main(["--storage", "ftp://host/x", "--out", str(tmp_path)])
     assert not (tmp_path / "study").exists()
 
 
@@ -64,11 +71,17 @@ def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) 
     study = tmp_path / "study"
     summary = json.loads((study / "sweep.json").read_text())
     assert summary["trials"] == 2 and summary["failed"] == 1
-    assert "error.txt" in summary["failed_logs"][0] or "trial.log" in summary["failed_logs"][0]
+    (error,) = summary["errors"].values()
+    assert "n_via must be an integer" in error and "last lines of its log" in error
     (name,) = summary["configs"]
     assert "n_via=1" in name and summary["configs"][name]["n_seeds"] == 1
     assert "1 failed" in (study / "sweep.md").read_text()
-    finished = next(study.glob("trials/*n_via-1*/result.json"))
-    stamp = finished.stat().st_mtime_ns
-    main(args)  # restarted: the finished trial is skipped, not rerun
-    assert finished.stat().st_mtime_ns == stamp
+    (ok,) = [r for r in summary["results"] if not r["failed"]]
+    assert len(ok["per_context"]) == 4 and ok["node_id"] and "timesteps" in ok["curve"]
+    main(args)  # restarted: Tune restores the study, the finished trial is not rerun
+    again = json.loads((study / "sweep.json").read_text())
+    (ok_again,) = [r for r in again["results"] if not r["failed"]]
+    assert ok_again["started_at"] == ok["started_at"]
+    assert ok_again["success_rate"] == ok["success_rate"]
+    with pytest.raises(SystemExit, match="another grid"):
+        main([*args[:-3], "--seeds", "2", "--out", str(tmp_path), "--no-progress"])

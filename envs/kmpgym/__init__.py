@@ -16,6 +16,7 @@ from kmpgym._spdkmp import (
 )
 from kmpgym._spdkmp import __version__ as _core_version
 from kmpgym.errors import (
+    ConcurrentUseError,
     ConvergenceError,
     InvalidContextError,
     InvalidModelError,
@@ -29,6 +30,7 @@ from kmpgym.errors import (
     NumericalOverflowError,
     ProblemTooLargeError,
     ShapeError,
+    SimulationError,
     SkillFormatError,
 )
 
@@ -42,6 +44,7 @@ __all__ = [
     "ENV_IDS",
     "LEARN_DEFAULTS",
     "SKILL_FORMAT_VERSION",
+    "ConcurrentUseError",
     "ConvergenceError",
     "Gmm",
     "InvalidContextError",
@@ -57,6 +60,7 @@ __all__ = [
     "NumericalOverflowError",
     "ProblemTooLargeError",
     "ShapeError",
+    "SimulationError",
     "SkillFormatError",
     "SpdSkill",
     "TrajectorySkill",

@@ -93,7 +93,19 @@ class MujocoVersionError(KmpgymError, RuntimeError):
     """The installed MuJoCo is not the version the native runner was generated from."""
 
 
+class SimulationError(KmpgymError, RuntimeError):
+    """MuJoCo reported an error during a native call (e.g. ``mj_stackAlloc: out of memory``),
+    where its default handler would have exited the process; the message is MuJoCo's. The
+    episode counts as failed; reset the simulation before reusing it."""
+
+
+class ConcurrentUseError(KmpgymError, RuntimeError):
+    """A second thread called an environment (or a simulation's native runner) while another
+    call on it was running. Environments are not thread-safe: give each thread its own."""
+
+
 __all__ = [
+    "ConcurrentUseError",
     "ConvergenceError",
     "InvalidContextError",
     "InvalidModelError",
@@ -107,5 +119,6 @@ __all__ = [
     "NumericalOverflowError",
     "ProblemTooLargeError",
     "ShapeError",
+    "SimulationError",
     "SkillFormatError",
 ]

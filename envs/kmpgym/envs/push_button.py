@@ -10,6 +10,14 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
+from kmpgym.envs.checks import (
+    SingleCaller,
+    action_array,
+    check_reset_options,
+    check_stiffness_range,
+    check_weights,
+)
+from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
@@ -85,8 +93,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     Every term is in ``info``. The executed profile is saturated to ``stiffness_range``
     (eigenvalues, default [10, 3000] N/m) — KMP can overshoot between two via-points that
     disagree — so every term is bounded and every in-Box action executes. An action that
-    cannot be executed at all (NaN) is a failure scored with the worst reward a real
-    execution can get: ``−force_penalty_weight − effort_weight · high / 1000``.
+    cannot be executed at all (NaN, or a profile the core refuses to build) is a failure
+    scored with the worst reward a real execution can get:
+    ``−force_penalty_weight − effort_weight · high / 1000``. An action of the wrong size or
+    of complex numbers is a caller's bug: ``step`` raises (:class:`~kmpgym.ShapeError`,
+    :class:`~kmpgym.InvalidParameterError`). A second thread calling ``step``/``reset``
+    while one is running gets a :class:`~kmpgym.ConcurrentUseError`.
 
     ## Starting State
 
@@ -157,8 +169,15 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         position_range: float = POSITION_RANGE,
         force_range: tuple[float, float] = FORCE_RANGE,
     ) -> None:
-        if n_via < 1:
-            raise ValueError(f"n_via must be >= 1, got {n_via}")
+        if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
+            raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
+        weights = check_weights(
+            success_bonus=success_bonus,
+            progress_weight=progress_weight,
+            force_penalty_weight=force_penalty_weight,
+            effort_weight=effort_weight,
+        )
+        stiffness_range = check_stiffness_range(stiffness_range)
         check_finite(
             {
                 "tangent_scale": tangent_scale,
@@ -170,11 +189,11 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
-        self.n_via = n_via
-        self.success_bonus = success_bonus
-        self.progress_weight = progress_weight
-        self.force_penalty_weight = force_penalty_weight
-        self.effort_weight = effort_weight
+        self.n_via = int(n_via)
+        self.success_bonus = weights["success_bonus"]
+        self.progress_weight = weights["progress_weight"]
+        self.force_penalty_weight = weights["force_penalty_weight"]
+        self.effort_weight = weights["effort_weight"]
         self.safety_force_limit = safety_force_limit
         self.tangent_scale = tangent_scale
         self.max_log_ratio = max_log_ratio
@@ -198,6 +217,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self._last_outcome: Outcome | None = None
         self._frames: list[NDArray[np.uint8]] = []
+        self._single_caller = SingleCaller()
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -212,14 +232,12 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         force = (context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
         return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
 
-    def via_points(self, action: F32) -> list[ViaPoint]:
+    def via_points(self, action: F32 | NDArray[np.float64]) -> list[ViaPoint]:
         """Decodes an action into via-points (see Action Space); a ``ValueError`` for an
-        action that is not finite."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"action must be {self.action_space.shape} finite numbers, got shape {a.shape}"
-            )
+        action that is not finite (a :class:`ShapeError` for one of the wrong size)."""
+        a = action_array(action, self.action_space)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {self.action_space.shape} finite numbers")
         a = np.clip(a, -1.0, 1.0).reshape(self.n_via, VIA_POINT_WIDTH)
         p_d = self.task.desired_path
         lo, hi = PHASE_RANGE
@@ -263,22 +281,26 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
-        super().reset(seed=seed)
-        self.context, perceived = episode_context(
-            self.np_random, options, self.position_range, self.force_range, self.position_noise
-        )
-        self.task.set_context(self.context)
-        self._perceived = perceived
-        self._last_outcome = None
-        self._frames = []
-        return self.observe(self.context), {"required_force": self.context.required_force}
+        options = check_reset_options(options)
+        with self._single_caller("reset"):
+            super().reset(seed=seed)
+            self.context, perceived = episode_context(
+                self.np_random, options, self.position_range, self.force_range, self.position_noise
+            )
+            self.task.set_context(self.context)
+            self._perceived = perceived
+            self._last_outcome = None
+            self._frames = []
+            return self.observe(self.context), {"required_force": self.context.required_force}
 
     def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
-        try:
-            points = self.via_points(action)
-        except ValueError as e:
-            return self.finish(self.failed_attempt(f"action: {e}"), [])
-        return self.step_via_points(points)
+        with self._single_caller("step"):
+            a = action_array(action, self.action_space)  # wrong size or complex: raised
+            try:
+                points = self.via_points(a)
+            except (ValueError, KmpgymError) as e:  # NaN, or a via-point the core refuses
+                return self.finish(self.failed_attempt(f"action: {e}"), [])
+            return self.step_via_points(points)
 
     def failed_attempt(self, reason: str) -> Attempt:
         """An attempt that could not be executed (scored with the worst reward)."""
@@ -289,8 +311,13 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ) -> tuple[F32, float, bool, bool, dict[str, Any]]:
         """Executes the prior adapted to ``points`` (none: the bare reproduction) in the
         current context; the same pipeline, reward and info as :meth:`step`, so hand-set
-        via-points (the baseline) are scored exactly like the agent."""
-        return self.finish(self.task.attempt(points, record=self.render_mode is not None), points)
+        via-points (the baseline) are scored exactly like the agent. A profile the core
+        cannot build (e.g. a ``via_covariance`` too small to invert) is a failed attempt."""
+        try:
+            attempt = self.task.attempt(points, record=self.render_mode is not None)
+        except KmpgymError as e:
+            attempt = self.failed_attempt(f"profile: {e}")
+        return self.finish(attempt, points)
 
     def finish(
         self, attempt: Attempt, points: list[ViaPoint]

@@ -13,6 +13,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import SpdSkill, spd
+from kmpgym.envs.checks import (
+    SingleCaller,
+    action_array,
+    check_reset_options,
+    check_stiffness_range,
+    check_weights,
+)
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
@@ -38,6 +45,9 @@ CONTACT_FORCE_THRESHOLD = 1.0
 depth)."""
 FORCE_FILTER_STEPS = 10
 """The force sensor reading is the mean over the last 10 control steps (20 ms)."""
+MIN_DECISION_STEPS = 10
+"""Fewest control steps (20 ms) between two decisions: shorter periods only multiply the
+knots and the memory of an episode."""
 NOMINAL_STIFFNESS = 200.0
 """N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
 
@@ -122,7 +132,20 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
     force_noise=0.5, success_bonus=1.0, progress_weight=0.3, force_penalty_weight=1.0,
     effort_weight=0.1, safety_force_limit=40.0, stiffness_range=(10, 3000),
     mapping="cholesky", stiffness_length_scale=0.005, position_range=0.03,
-    force_range=(6, 30), render_mode=None, prior=None, runner="native")``.
+    force_range=(6, 30), render_mode=None, prior=None, runner="native")``. Every float is
+    checked finite and in range at construction (a ``ValueError`` naming it):
+    ``decision_period`` in [10 control steps = 0.02 s, 4 s], ``first_decision`` in
+    [dt, 4 s − 2 dt], ``0 < offset_range`` low <= high <= 4 s, reward weights >= 0,
+    ``0 < stiffness_range`` low < high <= 1e5 N/m.
+
+    ## Bad actions and calls
+
+    A NaN action, or one the core refuses (a via-point whose tangent overflows), ends the
+    decision as a failure (``info["failure"]`` says why, the worst force term), as does a
+    MuJoCo error during the segment. An action of the wrong size or of complex numbers
+    raises (:class:`~kmpgym.ShapeError`, :class:`~kmpgym.InvalidParameterError`);
+    ``reset(options=...)`` accepts ``None`` or ``{"context": TaskContext}``; a second thread
+    inside ``step``/``reset`` gets a :class:`~kmpgym.ConcurrentUseError`.
 
     ## Vector env
 
@@ -177,14 +200,26 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
                 "via_covariance": via_covariance,
                 "pin_covariance": pin_covariance,
                 "min_spacing": min_spacing,
+                "safety_force_limit": safety_force_limit,
+                "stiffness_length_scale": stiffness_length_scale,
+                "first_decision": first_decision,
             },
             {"position_noise": position_noise, "force_noise": force_noise},
         )
-        if not 0.0 < first_decision < DURATION:
-            raise ValueError(f"first_decision must be in (0, {DURATION}) s, got {first_decision}")
-        lo, hi = offset_range
-        if not 0.0 < lo <= hi:
-            raise ValueError(f"offset_range must be 0 < low <= high s, got {offset_range}")
+        weights = check_weights(
+            success_bonus=success_bonus,
+            progress_weight=progress_weight,
+            force_penalty_weight=force_penalty_weight,
+            effort_weight=effort_weight,
+        )
+        stiffness_range = check_stiffness_range(stiffness_range)
+        if not decision_period <= DURATION:
+            raise ValueError(f"decision_period must be <= {DURATION} s, got {decision_period}")
+        lo, hi = (float(v) for v in offset_range)
+        if not (0.0 < lo <= hi <= DURATION):
+            raise ValueError(
+                f"offset_range must be 0 < low <= high <= {DURATION} s, got {offset_range}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -199,10 +234,10 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.position_noise = float(position_noise)
         self.force_noise = float(force_noise)
         self.position_range, self.force_range = check_ranges(position_range, force_range)
-        self.success_bonus = success_bonus
-        self.progress_weight = progress_weight
-        self.force_penalty_weight = force_penalty_weight
-        self.effort_weight = effort_weight
+        self.success_bonus = weights["success_bonus"]
+        self.progress_weight = weights["progress_weight"]
+        self.force_penalty_weight = weights["force_penalty_weight"]
+        self.effort_weight = weights["effort_weight"]
         self.task = PushButtonTask(
             prior
             or PushButtonPrior(mapping=mapping, stiffness_length_scale=stiffness_length_scale),
@@ -217,14 +252,25 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.skill = SpdSkill.from_json(self.task.prior.stiffness.to_json())
         self.dt = self.task.sim.dt
         self.steps = self.task.prior.steps
-        self.period_steps = max(1, round(self.decision_period / self.dt))
+        self.period_steps = round(self.decision_period / self.dt)
+        if self.period_steps < MIN_DECISION_STEPS:
+            raise ValueError(
+                f"decision_period must be >= {MIN_DECISION_STEPS} control steps "
+                f"({MIN_DECISION_STEPS * self.dt:g} s), got {decision_period} s"
+            )
         self.first_step = round(self.first_decision / self.dt)
+        if not 1 <= self.first_step <= self.steps - 2:
+            raise ValueError(
+                f"first_decision must leave one control step before it and a decision after "
+                f"it: in [{self.dt:g}, {(self.steps - 2) * self.dt:g}] s, got {first_decision}"
+            )
         self.n_decisions = math.ceil((self.steps - self.first_step) / self.period_steps)
         self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (OBSERVATION_DIM,), dtype=np.float32)
         self.context = TaskContext()
         self._tcp = self.task.sim.model.site("tcp").id
         self._jacp = np.zeros((3, self.task.sim.model.nv))
+        self._single_caller = SingleCaller()
         self._reset_episode_state()
 
     def _reset_episode_state(self) -> None:
@@ -251,6 +297,11 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
     def time(self) -> float:
         """Seconds executed so far."""
         return self._step_index * self.dt
+
+    @property
+    def needs_reset(self) -> bool:
+        """True before the first ``reset`` and after an episode ended."""
+        return self._execution is None or self._step_index >= self.steps
 
     @property
     def force_budget(self) -> float:
@@ -334,14 +385,13 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         obs = np.nan_to_num(obs, nan=0.0, posinf=1.0, neginf=-1.0)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
-    def via_point(self, action: F32) -> tuple[int, F64]:
+    def via_point(self, action: F32 | NDArray[np.float64]) -> tuple[int, F64]:
         """Decodes an action: the step index of the via-point and its stiffness (SPD by
-        construction); a ``ValueError`` for an action that is not 7 finite numbers."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"action must be {self.action_space.shape} finite numbers, got shape {a.shape}"
-            )
+        construction); a ``ValueError`` for an action that is not 7 finite numbers (a
+        :class:`ShapeError` for one of the wrong size)."""
+        a = action_array(action, self.action_space)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {self.action_space.shape} finite numbers")
         a = np.clip(a, -1.0, 1.0)
         lo, hi = self.offset_range
         offset = lo + 0.5 * (a[0] + 1.0) * (hi - lo)
@@ -375,6 +425,11 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
+        options = check_reset_options(options)
+        with self._single_caller("reset"):
+            return self._reset(seed, options)
+
+    def _reset(self, seed: int | None, options: Any) -> tuple[F32, dict[str, Any]]:
         super().reset(seed=seed)
         self.context, perceived = episode_context(
             self.np_random, options, self.position_range, self.force_range, self.position_noise
@@ -392,6 +447,12 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         return self.observe(), {"required_force": self.context.required_force}
 
     def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        with self._single_caller("step"):
+            return self._step(action)
+
+    def _step(
+        self, action: F32 | NDArray[np.float64]
+    ) -> tuple[F32, float, bool, bool, dict[str, Any]]:
         if self._execution is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         if self._step_index >= self.steps:
@@ -399,14 +460,18 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         failure: str | None = None
         via: dict[str, Any] | None = None
         start = self._step_index
+        action = action_array(action, self.action_space)  # wrong size or complex: raised
         try:
             via_step, via_k = self.via_point(action)
             if self.replan(via_step, via_k):
                 via = {"phase": via_step / (self.steps - 1), "stiffness": via_k.tolist()}
-        except ValueError as e:  # kmpgym errors are ValueErrors: report, keep the plan
+        except (ValueError, KmpgymError) as e:  # NaN, or what the core refuses: report
             failure = f"action: {e}" if not isinstance(e, KmpgymError) else f"replan: {e}"
         if failure is None:
-            self._run_until(start + self.period_steps)
+            try:
+                self._run_until(start + self.period_steps)
+            except KmpgymError as e:  # e.g. a MuJoCo error: the episode ends as a failure
+                failure = f"execution: {e}"
         self._decisions += 1
         outcome = self._execution.summary()
         progress, over = self.task.press_scores(outcome)

@@ -14,6 +14,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from kmpgym.envs.checks import SingleCaller
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
 from kmpgym.pushbutton.prior import PushButtonPrior
@@ -40,6 +41,12 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
     and its info in ``info["final_info"]``. ``NEXT_STEP`` and ``DISABLED`` behave as in
     :class:`gymnasium.vector.SyncVectorEnv`, and so does ``reset(options={"reset_mask":
     mask})``: only the masked envs are reset.
+
+    A step is all or nothing: what can be refused (a closed env, wrong-shaped or complex
+    actions, an env never reset) is checked before any env steps; should a worker still
+    raise, the step's results are lost for every env, the error names the env, and the
+    vector env must be reset before it steps again. A second thread inside ``step``/``reset``
+    gets a :class:`~kmpgym.ConcurrentUseError`.
     """
 
     def __init__(
@@ -69,7 +76,9 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._lost = np.zeros(self.num_envs, dtype=bool)  # a step of these raised midway
         self._closed = False
+        self._single_caller = SingleCaller()
         obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
         self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
         workers = min(threads or len(self.envs), self.num_envs)
@@ -83,6 +92,12 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[F32, dict[str, Any]]:
+        with self._single_caller("reset"):
+            return self._reset(seed, options)
+
+    def _reset(
+        self, seed: int | list[int | None] | None, options: dict[str, Any] | None
+    ) -> tuple[F32, dict[str, Any]]:
         self._check_open()
         if seed is None or isinstance(seed, int):
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
@@ -90,6 +105,8 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must have {self.num_envs} entries, got {len(seeds)}")
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         mask = np.ones(self.num_envs, dtype=bool)
         if "reset_mask" in options:
@@ -104,16 +121,30 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
             infos = self._add_info(infos, info, int(i))
         self._needs_reset[mask] = False
+        self._lost[mask] = False
         return self._obs.copy(), infos
 
     def step(
         self, actions: F32
     ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
-        self._check_open()  # an env never reset raises ResetNeeded itself
+        with self._single_caller("step"):
+            return self._step(actions)
+
+    def _step(
+        self, actions: F32
+    ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        self._check_open()
+        if np.iscomplexobj(actions):
+            raise ValueError("actions must be real numbers, got a complex array")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(
                 f"actions must have shape {self.action_space.shape}, got {actions.shape}"
+            )
+        if self._lost.any():
+            raise gym.error.ResetNeeded(
+                f"the last step of env(s) {np.flatnonzero(self._lost).tolist()} raised: "
+                "reset() them before stepping"
             )
         if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
             raise RuntimeError("autoreset is disabled: reset the finished envs before stepping")
@@ -123,16 +154,37 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             else np.zeros(self.num_envs, dtype=bool)
         )
 
-        def work(i: int) -> StepResult:
-            return self._step_one(i, actions[i], bool(reset_now[i]))
+        never = [
+            i
+            for i, env in enumerate(self.envs)
+            if not reset_now[i] and getattr(env, "needs_reset", False)
+        ]
+        if never:
+            raise gym.error.ResetNeeded(f"env(s) {never} need reset() before step()")
+
+        def work(i: int) -> StepResult | BaseException:
+            try:
+                return self._step_one(i, actions[i], bool(reset_now[i]))
+            except Exception as e:  # re-raised below, once every worker is done
+                return e
 
         indices = range(self.num_envs)
         results = list(self._pool.map(work, indices) if self._pool else map(work, indices))
+        failed = [(i, r) for i, r in enumerate(results) if isinstance(r, BaseException)]
+        if failed:
+            self._lost[:] = True
+            i, error = failed[0]
+            raise RuntimeError(
+                f"env {i} raised {type(error).__name__} while stepping ({error}); this step's "
+                "results are lost for every env: reset() the vector env"
+            ) from error
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
-        for i, (obs, reward, term, trunc, final_info, info) in enumerate(results):
+        for i, result in enumerate(results):
+            assert not isinstance(result, BaseException)
+            obs, reward, term, trunc, final_info, info = result
             rewards[i], terminated[i], truncated[i] = reward, term, trunc
             if final_info is not None:
                 infos = self._add_info(infos, final_info, i)

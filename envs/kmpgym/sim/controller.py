@@ -24,6 +24,9 @@ F64 = NDArray[np.float64]
 
 
 def _sym_sqrt(a: F64) -> tuple[F64, F64]:
+    if not np.all(np.isfinite(a)):  # as the native runner: NaN torques end the execution
+        nan = np.full_like(a, np.nan)
+        return nan, nan
     w, v = np.linalg.eigh(a)
     w = np.maximum(w, 1e-12)
     return (v * np.sqrt(w)) @ v.T, (v / np.sqrt(w)) @ v.T

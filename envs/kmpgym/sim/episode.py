@@ -12,7 +12,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kmpgym._spdkmp import NativeEpisode, run_native_batch, solve_ik_native
-from kmpgym.errors import InvalidParameterError
+from kmpgym.errors import (
+    ConvergenceError,
+    InvalidParameterError,
+    NonFiniteError,
+    SimulationError,
+)
 from kmpgym.sim.controller import CartesianImpedanceController
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 from kmpgym.sim.scene import (
@@ -31,6 +36,12 @@ TRAVEL_LIMIT = 2 * BUTTON_TRAVEL
 """|travel| (m) beyond which the button state is not physical."""
 CHECK_EVERY = 10
 """Steps between the joint-speed / bad-acceleration checks."""
+BAD_STATE_WARNINGS = (
+    (mujoco.mjtWarning.mjWARN_BADQPOS, "bad qpos"),
+    (mujoco.mjtWarning.mjWARN_BADQVEL, "bad qvel"),
+    (mujoco.mjtWarning.mjWARN_BADCTRL, "bad ctrl"),
+)
+"""MuJoCo warnings that end an execution as unstable (as ``rust/mjsim``'s ``sim.rs``)."""
 RUNNERS = ("native", "python")
 HOME_TUPLE = tuple(float(v) for v in HOME_QPOS)
 """``"native"``: the Rust step loop (default); ``"python"``: the NumPy reference."""
@@ -101,7 +112,15 @@ def solve_ik(
     model: mujoco.MjModel, target: F64, quat: F64 | None = None, iterations: int = 200
 ) -> F64:
     """Joint angles (7,) that put the ``tcp`` at ``target`` with the home orientation
-    (damped least squares from the home posture, within the joint limits)."""
+    (damped least squares from the home posture, within the joint limits). A state that
+    leaves the finite numbers is a :class:`ConvergenceError`, as in the native IK."""
+    target = np.asarray(target, float)
+    if not np.all(np.isfinite(target)):
+        raise NonFiniteError(f"IK target {target} contains a non-finite value")
+    if quat is not None:
+        quat = np.asarray(quat, float)
+        if not (np.all(np.isfinite(quat)) and np.linalg.norm(quat) > 1e-9):
+            raise InvalidParameterError(f"quat must be a finite, non-zero quaternion, got {quat}")
     data = mujoco.MjData(model)
     qadr = [model.joint(n).qposadr[0] for n in JOINT_NAMES]
     dofs = [model.joint(n).dofadr[0] for n in JOINT_NAMES]
@@ -115,7 +134,7 @@ def solve_ik(
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     cur, neg, err_q, err_r = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(3)
-    for _ in range(iterations):
+    for it in range(iterations):
         mujoco.mj_forward(model, data)
         err_p = target - data.site_xpos[site]
         mujoco.mju_mat2Quat(cur, data.site_xmat[site])
@@ -123,14 +142,28 @@ def solve_ik(
         mujoco.mju_mulQuat(err_q, quat, neg)
         mujoco.mju_quat2Vel(err_r, err_q, 1.0)
         err = np.concatenate([err_p, err_r])
-        if np.linalg.norm(err) < 1e-9:
+        norm = np.linalg.norm(err)
+        if not math.isfinite(norm):
+            raise _ik_diverged(it, "the pose error")
+        if norm < 1e-9:
             break
         mujoco.mj_jacSite(model, data, jacp, jacr, site)
         j = np.vstack([jacp[:, dofs], jacr[:, dofs]])
         dq = j.T @ np.linalg.solve(j @ j.T + 1e-6 * np.eye(6), err)
         dq += 0.05 * (np.eye(7) - np.linalg.pinv(j) @ j) @ (HOME_QPOS - data.qpos[qadr])
         data.qpos[qadr] = np.clip(data.qpos[qadr] + dq, lo, hi)
+        if not np.all(np.isfinite(data.qpos[qadr])):
+            raise _ik_diverged(it, "the joint angles")
     return data.qpos[qadr].copy()
+
+
+def _ik_diverged(iteration: int, what: str) -> ConvergenceError:
+    err = ConvergenceError(
+        f"inverse kinematics failed: {what} became non-finite at iteration {iteration}; is "
+        "the target within reach (metres, near the robot)?"
+    )
+    err.what = "inverse kinematics"
+    return err
 
 
 @lru_cache(maxsize=256)
@@ -191,6 +224,15 @@ class _PythonExecution:
     def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
         if self.failure is not None:
             return 0
+        try:
+            return self._steps(p_d, v_d, stiffness)
+        except mujoco.FatalError as e:  # the native runner's SimulationError, same wording
+            self.failure = f"MuJoCo error: {e}"
+            raise SimulationError(
+                f"{self.failure}; reset the simulation (mj_resetData) before using it again"
+            ) from e
+
+    def _steps(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
         sim, m, d, ctrl = self.sim, self.sim.model, self.sim.data, self.sim.controller
         threshold = sim.context.press_threshold
         ctrl_view = d.ctrl[: len(ctrl.actuators)]
@@ -199,19 +241,34 @@ class _PythonExecution:
         for k in range(len(p_d)):
             i = self.step
             step1(m, d)
-            ctrl_view[:] = compute(d, p_d[k], v_d[k], stiffness[k])
+            tau = compute(d, p_d[k], v_d[k], stiffness[k])
+            if not np.all(np.isfinite(tau)):
+                self.failure = (
+                    f"non-finite control torque at t = {(i + 1) * sim.dt:.3f} s (the desired "
+                    "path or stiffness is beyond double precision)"
+                )
+                break
+            ctrl_view[:] = tau
             step2(m, d)
             self.step += 1
             done += 1
             travel = -float(d.qpos[sim.button_q])
+            warning = None
+            if i % CHECK_EVERY == 0:
+                warning = next(
+                    (name for kind, name in BAD_STATE_WARNINGS if d.warning[kind].number), None
+                )
             if not (math.isfinite(travel) and abs(travel) < TRAVEL_LIMIT) or (
                 i % CHECK_EVERY == 0
                 and not (
                     np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
                     and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+                    and warning is None
                 )
             ):
                 self.failure = f"unstable simulation at t = {(i + 1) * sim.dt:.3f} s"
+                if warning is not None:
+                    self.failure += f" (MuJoCo: {warning})"
                 break
             self.travel_max = max(self.travel_max, travel)
             self.hold = self.hold + sim.dt if travel > threshold else 0.0
@@ -297,17 +354,31 @@ class Execution:
     def steps_done(self) -> int:
         return self._impl.outcome()[5]
 
-    def prepare(self, p_d: F64, v_d: F64, stiffness: F64) -> tuple[F64, F64, F64]:
-        """Checks a segment's shapes and remembers it for the traces; returns the arrays."""
+    def prepare(
+        self, p_d: F64, v_d: F64, stiffness: F64, spd_checked: bool = False
+    ) -> tuple[F64, F64, F64]:
+        """Checks a segment (shapes: ``ValueError``; NaN/inf: :class:`NonFiniteError`; every
+        K(t) SPD: :class:`NotSpdError`, as :meth:`PushButtonSim.run`, unless ``spd_checked``)
+        and remembers it for the traces; returns the arrays."""
         p_d, v_d, stiffness = _segment_arrays(p_d, v_d, stiffness)
+        for name, a in (("p_d", p_d), ("v_d", v_d), ("stiffness", stiffness)):
+            if not np.all(np.isfinite(a)):
+                bad = int(np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1))[0])
+                err = NonFiniteError(f"{name} contains a non-finite value at step {bad}")
+                err.what, err.index = name, bad
+                raise err
+        if not spd_checked and len(stiffness):
+            check_stiffness_profile(stiffness)
         if self._record:
             self._p_d.append(p_d)
             self._stiffness.append(stiffness)
         return p_d, v_d, stiffness
 
-    def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
-        """Executes ``len(p_d)`` control steps (fewer if the simulation becomes unstable)."""
-        return self._impl.run(*self.prepare(p_d, v_d, stiffness))
+    def run(self, p_d: F64, v_d: F64, stiffness: F64, spd_checked: bool = False) -> int:
+        """Executes ``len(p_d)`` control steps (fewer if the simulation becomes unstable).
+        Inputs are checked first (:meth:`prepare`); ``spd_checked`` skips the SPD check of a
+        profile that is SPD by construction (saturated by the core)."""
+        return self._impl.run(*self.prepare(p_d, v_d, stiffness, spd_checked))
 
     def recorded_since(self, step: int) -> dict[str, F64]:
         """The recorded rows (``p``, ``contact_force``, ...) from control step ``step`` on: what
@@ -453,7 +524,7 @@ class PushButtonSim:
         if failed is not None:
             return failed
         execution = self.begin(p_d[0], record)
-        execution.run(p_d, desired_velocity(p_d, self.dt), stiffness)
+        execution.run(p_d, desired_velocity(p_d, self.dt), stiffness, spd_checked=True)
         return execution.outcome()
 
     @staticmethod
@@ -499,7 +570,8 @@ def run_batch(
             outcomes[i] = sim.run(p_d, k, record=record, spd_checked=True)
             continue
         execution = sim.begin(p_d[0], record)
-        native.append((i, execution, *execution.prepare(p_d, desired_velocity(p_d, sim.dt), k)))
+        v_d = desired_velocity(p_d, sim.dt)
+        native.append((i, execution, *execution.prepare(p_d, v_d, k, spd_checked=True)))
     if native:
         run_native_batch(
             [e.native for _, e, *_ in native],  # type: ignore[misc]

@@ -68,9 +68,20 @@ impl ControllerParams {
     }
 }
 
-/// $(A^{1/2}, A^{-1/2})$ of a symmetric 3×3 matrix, eigenvalues floored at 1e-12.
+/// Sweeps of the 3×3 eigensolver: it converges in a handful; NaN input never would
+/// (nalgebra's `SymmetricEigen::new` has no cap).
+const EIGEN_MAX_SWEEPS: usize = 200;
+
+/// $(A^{1/2}, A^{-1/2})$ of a symmetric 3×3 matrix, eigenvalues floored at 1e-12; NaN
+/// matrices for a non-finite $A$ (the NaN torque they give ends the execution as a failure).
 fn sym_sqrt(a: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
-    let e = SymmetricEigen::new(*a);
+    let nan = Matrix3::from_element(f64::NAN);
+    if !a.iter().all(|v| v.is_finite()) {
+        return (nan, nan);
+    }
+    let Some(e) = SymmetricEigen::try_new(*a, f64::EPSILON, EIGEN_MAX_SWEEPS) else {
+        return (nan, nan);
+    };
     let v = e.eigenvectors;
     let w = e.eigenvalues.map(|x| x.max(SQRT_FLOOR).sqrt());
     let mut s = Matrix3::zeros();

@@ -175,8 +175,11 @@ impl Episode {
     }
 
     /// Executes the segment (one row per control step; stiffness row-major 3×3) from the
-    /// current state; stops early when the simulation becomes unstable. Returns the steps
-    /// executed. Inputs are checked before any step ([`Self::check_segment`]).
+    /// current state; stops early when the simulation becomes unstable or a torque leaves
+    /// the finite numbers (a failed outcome, with the reason). Returns the steps executed.
+    /// Inputs are checked before any step ([`Self::check_segment`]); MuJoCo's own errors are
+    /// a [`SimError::Simulation`] (and fail the episode), another thread on the same data
+    /// [`SimError::InUse`].
     pub fn run(
         &mut self,
         lib: &Library,
@@ -188,6 +191,23 @@ impl Episode {
         if self.failure.is_some() {
             return Ok(0);
         }
+        let _claim = self.sim.claim()?;
+        match lib.guarded(|| self.steps(lib, p_d, v_d, stiffness)) {
+            Ok((done, _warnings)) => Ok(done),
+            Err(e) => {
+                self.failure = Some(e.to_string());
+                Err(e)
+            }
+        }
+    }
+
+    fn steps(
+        &mut self,
+        lib: &Library,
+        p_d: &[[f64; 3]],
+        v_d: &[[f64; 3]],
+        stiffness: &[[f64; 9]],
+    ) -> usize {
         let (layout, rule) = (self.layout, self.rule);
         let sim = &mut self.sim;
         let dt = sim.timestep;
@@ -197,23 +217,34 @@ impl Episode {
             let k = Matrix3::from_row_slice(k);
             sim.step1(lib);
             let tau = self.controller.compute(lib, sim, &layout, pd, vd, &k);
+            if !tau.iter().all(|v| v.is_finite()) {
+                self.failure = Some(format!(
+                    "non-finite control torque at t = {:.3} s (the desired path or stiffness \
+                     is beyond double precision)",
+                    (i + 1) as f64 * dt
+                ));
+                break;
+            }
             sim.set_ctrl7(&tau);
             sim.step2(lib);
             self.step += 1;
             done += 1;
             let travel = -sim.qpos(layout.button_qadr);
+            let mut warning = None;
             let unstable = !(travel.is_finite() && travel.abs() < rule.travel_limit)
                 || (i % CHECK_EVERY == 0 && {
                     let qd = sim.qvel7(layout.dofadr);
+                    warning = sim.bad_state_warning();
                     // NaN compares false: `!(max <= limit)` catches it as NumPy's check does.
                     let fast = !qd.iter().all(|v| v.abs() <= rule.max_joint_speed);
-                    fast || sim.bad_qacc_warnings() != 0
+                    fast || sim.bad_qacc_warnings() != 0 || warning.is_some()
                 });
             if unstable {
-                self.failure = Some(format!(
-                    "unstable simulation at t = {:.3} s",
-                    (i + 1) as f64 * dt
-                ));
+                let t = (i + 1) as f64 * dt;
+                self.failure = Some(match warning {
+                    Some(w) => format!("unstable simulation at t = {t:.3} s (MuJoCo: {w})"),
+                    None => format!("unstable simulation at t = {t:.3} s"),
+                });
                 break;
             }
             self.travel_max = self.travel_max.max(travel);
@@ -241,7 +272,7 @@ impl Episode {
                 sim.extend_qpos(&mut tr.qpos);
             }
         }
-        Ok(done)
+        done
     }
 
     /// The outcome so far.

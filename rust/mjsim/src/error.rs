@@ -36,6 +36,22 @@ pub enum SimError {
     /// A parameter outside its valid range.
     #[error("invalid parameter `{name}`: {reason}")]
     Parameter { name: String, reason: String },
+
+    /// MuJoCo reported an error inside a native call (its default handler would have exited
+    /// the process); the data is left as MuJoCo left it: reset it before reusing it.
+    #[error("MuJoCo error: {0}; reset the simulation (mj_resetData) before using it again")]
+    Simulation(String),
+
+    /// An iteration (the IK) left the finite numbers or did not converge.
+    #[error("{what} did not converge: {reason}")]
+    Convergence { what: String, reason: String },
+
+    /// Another thread is running a native call on the same `mjData`.
+    #[error(
+        "this MjData is being stepped by another thread; an environment or simulation is not \
+         thread-safe: give each thread its own"
+    )]
+    InUse,
 }
 
 /// Shorthand for `std::result::Result<T, SimError>`.

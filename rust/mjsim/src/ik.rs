@@ -17,9 +17,15 @@ const NULLSPACE_GAIN: f64 = 0.05;
 const TOLERANCE: f64 = 1e-9;
 /// NumPy's `pinv` cut-off: singular values below `1e-15 · σ_max` count as zero.
 const PINV_RCOND: f64 = 1e-15;
+/// Most iterations a caller may ask for (200 is the default; more never helped).
+pub const MAX_ITERATIONS: usize = 10_000;
+/// Sweeps of the 6×7 SVD: tens suffice; NaN input would spin forever without a cap.
+const SVD_MAX_SWEEPS: usize = 1000;
 
 /// Joint angles that put the tcp at `target` with orientation `quat` (the home orientation
-/// when `None`). Uses `sim`'s data as scratch: its state is overwritten.
+/// when `None`). Uses `sim`'s data as scratch: its state is overwritten. Every loop is
+/// bounded: a state that leaves the finite numbers (a target of 1e306 m) is a
+/// [`SimError::Convergence`], MuJoCo's own errors a [`SimError::Simulation`].
 pub fn solve_ik(
     lib: &Library,
     sim: &mut SimHandle,
@@ -35,6 +41,63 @@ pub fn solve_ik(
             step: 0,
         });
     }
+    if let Some(q) = quat {
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm.is_finite() && norm > 1e-9) {
+            return Err(SimError::Parameter {
+                name: "quat".into(),
+                reason: format!("must be a finite, non-zero quaternion, got {q:?}"),
+            });
+        }
+    }
+    if iterations == 0 || iterations > MAX_ITERATIONS {
+        return Err(SimError::Parameter {
+            name: "iterations".into(),
+            reason: format!("must be in 1..={MAX_ITERATIONS}, got {iterations}"),
+        });
+    }
+    let _claim = sim.claim()?;
+    let request = Request {
+        target,
+        quat,
+        home,
+        iterations,
+    };
+    let (q, _warnings) = lib.guarded(|| iterate(lib, sim, layout, &request))?;
+    q
+}
+
+/// A checked IK request.
+#[derive(Clone, Copy)]
+struct Request {
+    target: [f64; 3],
+    quat: Option<[f64; 4]>,
+    home: [f64; 7],
+    iterations: usize,
+}
+
+fn diverged(iteration: usize, what: &str) -> SimError {
+    SimError::Convergence {
+        what: "inverse kinematics".into(),
+        reason: format!(
+            "{what} became non-finite at iteration {iteration}; is the target within reach \
+             (metres, near the robot)?"
+        ),
+    }
+}
+
+fn iterate(
+    lib: &Library,
+    sim: &mut SimHandle,
+    layout: &PandaLayout,
+    request: &Request,
+) -> Result<[f64; 7]> {
+    let Request {
+        target,
+        quat,
+        home,
+        iterations,
+    } = *request;
     let nv = sim.nv;
     let (mut jacp, mut jacr) = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
     let home_v = SVector::<f64, 7>::from(home);
@@ -42,7 +105,7 @@ pub fn solve_ik(
     sim.set_qpos7(layout.qadr, &q);
     sim.forward(lib);
     let quat = quat.unwrap_or_else(|| lib.mat2quat(&sim.site_xmat(layout.tcp_site)));
-    for _ in 0..iterations {
+    for it in 0..iterations {
         sim.forward(lib);
         let p = sim.site_xpos(layout.tcp_site);
         let cur = lib.mat2quat(&sim.site_xmat(layout.tcp_site));
@@ -54,7 +117,11 @@ pub fn solve_ik(
                 err_r[i - 3]
             }
         });
-        if err.norm() < TOLERANCE {
+        let norm = err.norm();
+        if !norm.is_finite() {
+            return Err(diverged(it, "the pose error"));
+        }
+        if norm < TOLERANCE {
             break;
         }
         sim.jac_site(lib, &mut jacp, &mut jacr, layout.tcp_site);
@@ -75,7 +142,9 @@ pub fn solve_ik(
         };
         let mut dq = j.transpose() * step;
         let jd = nalgebra::DMatrix::from_fn(6, 7, |r, c| j[(r, c)]);
-        let svd = jd.svd(true, true);
+        let svd = jd
+            .try_svd(true, true, f64::EPSILON, SVD_MAX_SWEEPS)
+            .ok_or_else(|| diverged(it, "the Jacobian"))?;
         let smax = svd.singular_values.max();
         let pinv = svd
             .pseudo_inverse(PINV_RCOND * smax)
@@ -87,6 +156,9 @@ pub fn solve_ik(
         for i in 0..7 {
             let [lo, hi] = layout.joint_range[i];
             q[i] = (q[i] + dq[i]).clamp(lo, hi);
+        }
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(diverged(it, "the joint angles"));
         }
         sim.set_qpos7(layout.qadr, &q);
     }

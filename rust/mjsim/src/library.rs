@@ -1,26 +1,85 @@
 //! Opening the wheel's `libmujoco` and resolving the few functions the runner calls.
 
-use std::ffi::{c_char, c_int};
+use std::cell::RefCell;
+use std::ffi::{c_char, c_int, CStr};
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::path::Path;
 use std::sync::Mutex;
 
 use crate::bindings::{mjData, mjModel, mjVERSION_HEADER};
 use crate::error::{Result, SimError};
 
-type StepFn = unsafe extern "C" fn(*const mjModel, *mut mjData);
-type JacSiteFn = unsafe extern "C" fn(*const mjModel, *const mjData, *mut f64, *mut f64, c_int);
-type SolveMFn = unsafe extern "C" fn(*const mjModel, *mut mjData, *mut f64, *const f64, c_int);
-type ContactForceFn = unsafe extern "C" fn(*const mjModel, *const mjData, c_int, *mut f64);
-type Name2IdFn = unsafe extern "C" fn(*const mjModel, c_int, *const c_char) -> c_int;
-type Mat2QuatFn = unsafe extern "C" fn(*mut f64, *const f64);
-type QuatUnaryFn = unsafe extern "C" fn(*mut f64, *const f64);
-type MulQuatFn = unsafe extern "C" fn(*mut f64, *const f64, *const f64);
-type Quat2VelFn = unsafe extern "C" fn(*mut f64, *const f64, f64);
+// "C-unwind": a MuJoCo error unwinds out of these calls (see `on_mujoco_message`); with
+// plain "C" the compiler would assume they cannot and drop the handler's landing pad.
+type StepFn = unsafe extern "C-unwind" fn(*const mjModel, *mut mjData);
+type JacSiteFn =
+    unsafe extern "C-unwind" fn(*const mjModel, *const mjData, *mut f64, *mut f64, c_int);
+type SolveMFn =
+    unsafe extern "C-unwind" fn(*const mjModel, *mut mjData, *mut f64, *const f64, c_int);
+type ContactForceFn = unsafe extern "C-unwind" fn(*const mjModel, *const mjData, c_int, *mut f64);
+type Name2IdFn = unsafe extern "C-unwind" fn(*const mjModel, c_int, *const c_char) -> c_int;
+type Mat2QuatFn = unsafe extern "C-unwind" fn(*mut f64, *const f64);
+type QuatUnaryFn = unsafe extern "C-unwind" fn(*mut f64, *const f64);
+type MulQuatFn = unsafe extern "C-unwind" fn(*mut f64, *const f64, *const f64);
+type Quat2VelFn = unsafe extern "C-unwind" fn(*mut f64, *const f64, f64);
+type LogHandlerFn = unsafe extern "C-unwind" fn(*const LogMessageHead);
+type SetTlsLogHandlerFn = unsafe extern "C" fn(Option<LogHandlerFn>) -> Option<LogHandlerFn>;
+
+/// The leading fields of MuJoCo's `mjLogMessage` (mjtype.h): all the handler reads.
+#[repr(C)]
+struct LogMessageHead {
+    level: c_int,
+    topic: c_int,
+    subject: [c_char; 1024],
+    body: *const c_char,
+}
+
+/// `mjLOG_WARNING` and `mjLOG_ERROR` (mjtLogLevel).
+const LOG_WARNING: c_int = 2;
+const LOG_ERROR: c_int = 3;
+
+/// The payload that carries a MuJoCo error from the log handler to [`Library::guarded`].
+struct MujocoFatal(String);
+
+thread_local! {
+    /// MuJoCo's warnings during the current guarded call on this thread.
+    static WARNINGS: RefCell<Vec<String>> = const { RefCell::new(Vec::new()) };
+}
+
+/// MuJoCo's thread-local log handler while a native call runs. An error must not return to
+/// MuJoCo (its default handler calls `exit`): it unwinds to [`Library::guarded`], as the
+/// `mujoco` package's handler throws a C++ exception. Warnings are collected.
+unsafe extern "C-unwind" fn on_mujoco_message(msg: *const LogMessageHead) {
+    if msg.is_null() {
+        return;
+    }
+    // SAFETY: MuJoCo passes a live mjLogMessage whose subject is NUL-terminated (vsnprintf).
+    let (level, text) = unsafe {
+        let m = &*msg;
+        let mut text = CStr::from_ptr(m.subject.as_ptr())
+            .to_string_lossy()
+            .into_owned();
+        if !m.body.is_null() {
+            let body = CStr::from_ptr(m.body).to_string_lossy();
+            if let Some(first) = body.lines().map(str::trim).find(|l| !l.is_empty()) {
+                text = format!("{text} ({first})");
+            }
+        }
+        (m.level, text)
+    };
+    match level {
+        LOG_ERROR => resume_unwind(Box::new(MujocoFatal(text))),
+        LOG_WARNING => WARNINGS.with(|w| w.borrow_mut().push(text)),
+        _ => {}
+    }
+}
 
 /// The MuJoCo C functions the runner uses, resolved once.
 pub struct Library {
     // Kept open for as long as the function pointers below are used (the process).
     _lib: libloading::Library,
+    /// The path it was opened from (canonical where it exists).
+    path: std::path::PathBuf,
     pub(crate) forward: StepFn,
     pub(crate) step1: StepFn,
     pub(crate) step2: StepFn,
@@ -32,6 +91,7 @@ pub struct Library {
     pub(crate) neg_quat: QuatUnaryFn,
     pub(crate) mul_quat: MulQuatFn,
     pub(crate) quat2vel: Quat2VelFn,
+    set_tls_log_handler: SetTlsLogHandlerFn,
     version: i32,
 }
 
@@ -44,11 +104,23 @@ pub fn version_string(v: i64) -> String {
 
 impl Library {
     /// Opens `path` (the wheel's `libmujoco.so.<version>`) once per process and checks its
-    /// version against the headers of [`crate::bindings`]; later calls return the same
-    /// instance.
+    /// version against the headers of [`crate::bindings`]; later calls with the same file
+    /// return the same instance, and a different file is an error (a process has one
+    /// MuJoCo: the one the `mujoco` package loaded).
     pub fn load(path: &Path) -> Result<&'static Library> {
         let mut loaded = LOADED.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(lib) = *loaded {
+            let asked = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+            if asked != lib.path {
+                return Err(SimError::Library {
+                    path: path.display().to_string(),
+                    reason: format!(
+                        "this process already uses MuJoCo from {}; pass that library \
+                         (kmpgym.sim.episode.mujoco_library())",
+                        lib.path.display()
+                    ),
+                });
+            }
             return Ok(lib);
         }
         let lib: &'static Library = Box::leak(Box::new(Self::open(path)?));
@@ -94,14 +166,37 @@ impl Library {
             neg_quat: sym!("mju_negQuat"),
             mul_quat: sym!("mju_mulQuat"),
             quat2vel: sym!("mju_quat2Vel"),
+            set_tls_log_handler: sym!("_mjPRIVATE_setTlsLogHandler"),
             version,
             _lib: lib,
+            path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()),
         })
     }
 
     /// `mj_version()` of the loaded library.
     pub fn version(&self) -> i32 {
         self.version
+    }
+
+    /// Runs `f` (MuJoCo calls on this thread) with MuJoCo's errors turned into
+    /// [`SimError::Simulation`] instead of `exit()`; returns `f`'s value and the warnings
+    /// MuJoCo printed meanwhile (kept from the console).
+    pub fn guarded<T>(&self, f: impl FnOnce() -> T) -> Result<(T, Vec<String>)> {
+        let outer = WARNINGS.with(|w| std::mem::take(&mut *w.borrow_mut()));
+        // SAFETY: the handler matches mjfLogHandler's signature; the previous handler of this
+        // thread is restored below whatever `f` does.
+        let previous = unsafe { (self.set_tls_log_handler)(Some(on_mujoco_message)) };
+        let result = catch_unwind(AssertUnwindSafe(f));
+        // SAFETY: as above.
+        unsafe { (self.set_tls_log_handler)(previous) };
+        let warnings = WARNINGS.with(|w| std::mem::replace(&mut *w.borrow_mut(), outer));
+        match result {
+            Ok(v) => Ok((v, warnings)),
+            Err(payload) => match payload.downcast::<MujocoFatal>() {
+                Ok(fatal) => Err(SimError::Simulation(fatal.0)),
+                Err(other) => resume_unwind(other),
+            },
+        }
     }
 
     /// `R → q` (`mju_mat2Quat`).

@@ -2,6 +2,7 @@
 //! (ids and addresses) resolved from the model by name.
 
 use std::ffi::{c_int, CString};
+use std::sync::Mutex;
 
 use crate::bindings::{mjContact, mjData, mjModel, mjtObj, mjtWarning};
 use crate::error::{Result, SimError};
@@ -34,6 +35,28 @@ unsafe impl Send for SimHandle {}
 // SAFETY: through `&SimHandle` the data is only read (see above).
 unsafe impl Sync for SimHandle {}
 
+/// The `mjData` addresses a native call is running on right now (see [`SimHandle::claim`]).
+static IN_USE: Mutex<Vec<usize>> = Mutex::new(Vec::new());
+
+/// Marks an `mjData` as busy for as long as it lives.
+#[derive(Debug)]
+pub struct DataClaim(usize);
+
+impl Drop for DataClaim {
+    fn drop(&mut self) {
+        let mut busy = IN_USE.lock().unwrap_or_else(|e| e.into_inner());
+        busy.retain(|&d| d != self.0);
+    }
+}
+
+/// MuJoCo warnings that mean the state is no longer physical, with the names the failure
+/// reason gives them (`mjWARN_BADQACC` is reported as an unstable simulation).
+const BAD_STATE_WARNINGS: [(mjtWarning, &str); 3] = [
+    (mjtWarning::mjWARN_BADQPOS, "bad qpos"),
+    (mjtWarning::mjWARN_BADQVEL, "bad qvel"),
+    (mjtWarning::mjWARN_BADCTRL, "bad ctrl"),
+];
+
 fn size(v: i64, what: &str) -> Result<usize> {
     usize::try_from(v).map_err(|_| SimError::Model(format!("negative {what} = {v}")))
 }
@@ -52,6 +75,15 @@ impl SimHandle {
         let m = model as *const mjModel;
         // SAFETY: the caller guarantees a live mjModel at `model`.
         let mr = unsafe { &*m };
+        // SAFETY: the caller guarantees a live mjData at `data`; `narena` is its first field.
+        let arena = unsafe { (*(data as *const mjData)).narena };
+        if arena != mr.narena {
+            return Err(SimError::Model(format!(
+                "the data was not made for this model (arena of {arena} bytes, the model \
+                 asks for {}): pass mujoco.MjData(model)",
+                mr.narena
+            )));
+        }
         Ok(Self {
             m,
             d: data as *mut mjData,
@@ -67,6 +99,27 @@ impl SimHandle {
 
     pub(crate) fn data_ptr(&self) -> *mut mjData {
         self.d
+    }
+
+    /// Marks this handle's data busy until the claim is dropped; [`SimError::InUse`] if a
+    /// native call on another thread holds it (two steppers of one `mjData` would corrupt it).
+    pub fn claim(&self) -> Result<DataClaim> {
+        let address = self.d as usize;
+        let mut busy = IN_USE.lock().unwrap_or_else(|e| e.into_inner());
+        if busy.contains(&address) {
+            return Err(SimError::InUse);
+        }
+        busy.push(address);
+        Ok(DataClaim(address))
+    }
+
+    /// The first of qpos/qvel/ctrl warnings MuJoCo raised since the last reset, by name.
+    pub fn bad_state_warning(&self) -> Option<&'static str> {
+        let w = &self.data().warning;
+        BAD_STATE_WARNINGS
+            .iter()
+            .find(|(kind, _)| w[*kind as usize].number != 0)
+            .map(|(_, name)| *name)
     }
 
     fn model(&self) -> &mjModel {
@@ -258,6 +311,12 @@ impl PandaLayout {
             *q = SimHandle::int_at(m.jnt_qposadr, sim.njnt, j);
             *v = SimHandle::int_at(m.jnt_dofadr, sim.njnt, j);
             joint_range[i] = SimHandle::read::<2>(m.jnt_range, 2 * sim.njnt, 2 * j);
+            let [lo, hi] = joint_range[i];
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(SimError::Model(format!(
+                    "{name} has no finite range (got [{lo}, {hi}])"
+                )));
+            }
         }
         let consecutive = |a: &[i64; 7]| a.windows(2).all(|w| w[1] == w[0] + 1);
         if !consecutive(&qadr) || !consecutive(&dofadr) {

@@ -105,6 +105,10 @@ pub fn sim_to_py(err: mjsim::SimError) -> PyErr {
             name: name.clone(),
             reason: reason.clone(),
         }),
+        S::Convergence { what, reason } => Some(Error::Convergence {
+            what: what.clone(),
+            reason: reason.clone(),
+        }),
         _ => None,
     };
     if let Some(e) = core {
@@ -113,6 +117,8 @@ pub fn sim_to_py(err: mjsim::SimError) -> PyErr {
     let class = match &err {
         S::Library { .. } => "MujocoLibraryError",
         S::Version { .. } => "MujocoVersionError",
+        S::Simulation(_) => "SimulationError",
+        S::InUse => "ConcurrentUseError",
         _ => "InvalidModelError",
     };
     Python::attach(|py| {

@@ -78,15 +78,37 @@ pub struct PyNativeEpisode {
     episode: Option<Episode>,
 }
 
-fn address(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<usize> {
-    obj.getattr("_address")
-        .and_then(|a| a.extract::<usize>())
-        .map_err(|_| {
-            sim_to_py(SimError::Model(format!(
-                "{what} must be a mujoco.{} (it has no _address)",
-                if what == "model" { "MjModel" } else { "MjData" }
-            )))
-        })
+/// `MjModel._address` of a `mujoco.MjModel` (anything else is refused before it could be
+/// dereferenced).
+fn address(obj: &Bound<'_, PyAny>, what: &str, class: &str) -> PyResult<usize> {
+    let expected = obj.py().import("mujoco")?.getattr(class)?;
+    if !obj.is_instance(&expected)? {
+        let got = obj.get_type().name()?;
+        return Err(sim_to_py(SimError::Parameter {
+            name: what.into(),
+            reason: format!("must be a mujoco.{class}, got {got}"),
+        }));
+    }
+    obj.getattr("_address")?.extract::<usize>()
+}
+
+/// The native handle on a `(MjModel, MjData)` pair, after checking that the data was made
+/// for that model (`MjData.model`): a data of another model would be read out of bounds.
+fn handle(model: &Bound<'_, PyAny>, data: &Bound<'_, PyAny>) -> PyResult<SimHandle> {
+    let m = address(model, "model", "MjModel")?;
+    let d = address(data, "data", "MjData")?;
+    let owner = address(&data.getattr("model")?, "data.model", "MjModel")?;
+    if owner != m {
+        return Err(sim_to_py(SimError::Parameter {
+            name: "data".into(),
+            reason: "belongs to another model: pass mujoco.MjData(model) of this model".into(),
+        }));
+    }
+    // SAFETY: `m` and `d` are the addresses of a live MjModel and of an MjData made for it
+    // (the mujoco package's own objects, checked above); the caller keeps both Python
+    // objects alive for as long as the handle is used, and native calls claim the data
+    // (`SimHandle::claim`) so that no two of them step it at once.
+    unsafe { SimHandle::from_raw(m, d) }.map_err(sim_to_py)
 }
 
 impl PyNativeEpisode {
@@ -120,12 +142,8 @@ impl PyNativeEpisode {
         record: bool,
     ) -> PyResult<Self> {
         let lib = Library::load(Path::new(library)).map_err(sim_to_py)?;
-        let (m, d) = (address(model, "model")?, address(data, "data")?);
-        // SAFETY: `m` and `d` are the addresses of a live MjModel and of an MjData made for it
-        // (the mujoco package's own objects, checked through `_address`); this object keeps
-        // both Python objects alive, and the package steps them only from Python, which the
-        // kmpgym runner never does while a native segment runs.
-        let sim = unsafe { SimHandle::from_raw(m, d) }.map_err(sim_to_py)?;
+        // This object holds both Python objects for as long as the episode lives.
+        let sim = handle(model, data)?;
         let params = ControllerParams {
             damping_ratio,
             rotational_stiffness,
@@ -294,9 +312,8 @@ pub fn solve_ik_native(
     iterations: usize,
 ) -> PyResult<[f64; 7]> {
     let lib = Library::load(Path::new(library)).map_err(sim_to_py)?;
-    let (m, d) = (address(model, "model")?, address(data, "data")?);
-    // SAFETY: as in NativeEpisode::new; `model` and `data` are borrowed for this call.
-    let mut sim = unsafe { SimHandle::from_raw(m, d) }.map_err(sim_to_py)?;
+    // `model` and `data` are borrowed for this call.
+    let mut sim = handle(model, data)?;
     let layout = mjsim::PandaLayout::resolve(lib, &sim).map_err(sim_to_py)?;
     py.detach(|| mjsim::ik::solve_ik(lib, &mut sim, &layout, target, quat, home, iterations))
         .map_err(sim_to_py)

@@ -685,7 +685,17 @@ impl Gmm {
     pub fn predict_proba(&self, data: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         self.check_input(data)?;
         let comps = factor_components(self)?;
-        Ok(e_step(&data.transpose(), &comps, true).0.transpose())
+        let proba = e_step(&data.transpose(), &comps, true).0.transpose();
+        // A point ~1e154 away overflows every squared Mahalanobis distance to inf: no
+        // component is nearer in double precision, and the normalisation would give NaN.
+        if proba.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Overflow {
+                what: "predict_proba of a point too far from every component (its squared \
+                       Mahalanobis distances overflow)"
+                    .into(),
+            });
+        }
+        Ok(proba)
     }
 
     fn check_input(&self, data: &DMatrix<f64>) -> Result<()> {

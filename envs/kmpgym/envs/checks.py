@@ -1,0 +1,105 @@
+"""Argument, action and call checks shared by the push-button environments.
+
+One rule per kind of input, so that the one-shot and the closed-loop env refuse the same
+things with the same words: a wrong-sized or complex action is a caller's bug (an error),
+a NaN action is a learner's output (a failed attempt, reported in ``info``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from kmpgym.errors import ConcurrentUseError, InvalidParameterError, ShapeError
+
+MAX_STIFFNESS = 1e5
+"""N/m: the largest stiffness eigenvalue an env accepts in ``stiffness_range`` (the Panda's
+Cartesian impedance tops out near 3000 N/m; beyond 1e5 rewards lose their scale)."""
+
+RESET_OPTIONS = ("context",)
+"""The keys ``reset(options=...)`` accepts."""
+
+
+def action_array(action: Any, space: spaces.Space[Any]) -> NDArray[np.float64]:
+    """``action`` as float64 of the space's shape; a :class:`ShapeError` for another shape,
+    an :class:`InvalidParameterError` for complex numbers. Values are not checked here: a
+    NaN is the env's failed attempt, not an error."""
+    if np.iscomplexobj(action):
+        raise InvalidParameterError(
+            "action must be real numbers, got a complex array (the imaginary part would be dropped)"
+        )
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != space.shape:
+        err = ShapeError(f"action must have shape {space.shape}, got {a.shape}")
+        err.what, err.expected, err.got = "action", str(space.shape), str(a.shape)
+        raise err
+    return a
+
+
+def check_reset_options(options: Any) -> dict[str, Any] | None:
+    """``options`` of ``reset``: ``None`` or a dict with keys among :data:`RESET_OPTIONS`."""
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise TypeError(
+            f"options must be a dict (keys: {', '.join(RESET_OPTIONS)}) or None, "
+            f"got {type(options).__name__}"
+        )
+    unknown = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; accepted: {', '.join(RESET_OPTIONS)}")
+    return dict(options)
+
+
+def check_weights(**weights: float) -> dict[str, float]:
+    """Reward weights: finite and >= 0 (a NaN weight would make every reward NaN)."""
+    out = {}
+    for name, value in weights.items():
+        v = float(value)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        out[name] = v
+    return out
+
+
+def check_stiffness_range(stiffness_range: tuple[float, float]) -> tuple[float, float]:
+    """``0 < low < high <= MAX_STIFFNESS`` (N/m)."""
+    lo, hi = (float(v) for v in stiffness_range)
+    if not (0 < lo < hi <= MAX_STIFFNESS):
+        raise ValueError(
+            f"stiffness_range must be 0 < low < high <= {MAX_STIFFNESS:g} N/m, "
+            f"got {stiffness_range!r}"
+        )
+    return lo, hi
+
+
+class SingleCaller:
+    """Refuses a second concurrent call into an env: two threads stepping one MuJoCo data
+    corrupt it (a crash, not an exception). Gymnasium envs are not thread-safe; a second
+    caller gets a :class:`ConcurrentUseError` instead of a crash."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def __call__(self, what: str) -> Iterator[None]:
+        if not self._lock.acquire(blocking=False):
+            raise ConcurrentUseError(
+                f"{what}() was called while another thread is inside this env; environments "
+                "are not thread-safe: give each thread its own (or a vector env)"
+            )
+        try:
+            yield
+        finally:
+            self._lock.release()
+
+    def __reduce__(self) -> tuple[type[SingleCaller], tuple[()]]:
+        # A copied or pickled env gets its own, unlocked guard.
+        return (SingleCaller, ())
