@@ -356,7 +356,9 @@ def resolve_storage(storage: str | None, study: Path, address: str | None) -> st
 def start_ray(address: str | None) -> None:
     import ray
 
-    env = {"working_dir": None, "env_vars": {"PYTHONPATH": str(ROOT)}}
+    # Workers import agents from this checkout (and whatever the caller's PYTHONPATH adds).
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    env = {"working_dir": None, "env_vars": {"PYTHONPATH": path}}
     if address:
         check_address(address)
         ray.init(address=address, runtime_env=env, log_to_driver=False)
