@@ -37,7 +37,8 @@ class ShapeError(KmpgymError, ValueError):
 
 
 class NonFiniteError(KmpgymError, ValueError):
-    """NaN or infinity in an input. Attributes ``what`` and ``index`` (flat index)."""
+    """NaN or infinity in an input. Attributes ``what`` and ``index`` (the flat index, or the
+    control step for the runner's per-step inputs)."""
 
     what: str
     index: int

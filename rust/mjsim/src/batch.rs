@@ -31,19 +31,19 @@ pub fn run_parallel(
     threads: usize,
 ) -> Result<Vec<usize>> {
     if episodes.len() != segments.len() {
-        return Err(SimError::Shape {
-            what: "batch".into(),
-            expected: format!("{} segments, one per episode", episodes.len()),
-            got: format!("{}", segments.len()),
-        });
+        return Err(SimError::shape(
+            "batch",
+            format!("{} segments, one per episode", episodes.len()),
+            format!("{}", segments.len()),
+        ));
     }
     let mut seen = HashSet::new();
     for e in episodes.iter() {
         if !seen.insert(e.sim().data_ptr() as usize) {
-            return Err(SimError::Parameter {
-                name: "episodes".into(),
-                reason: "two episodes share one MjData; give each environment its own".into(),
-            });
+            return Err(SimError::parameter(
+                "episodes",
+                "two episodes share one MjData; give each environment its own",
+            ));
         }
     }
     for s in segments {
@@ -77,10 +77,7 @@ pub fn run_parallel(
             .into_iter()
             .map(|h| {
                 h.join().unwrap_or_else(|_| {
-                    Err(SimError::Parameter {
-                        name: "episodes".into(),
-                        reason: "a worker thread panicked".into(),
-                    })
+                    Err(SimError::parameter("episodes", "a worker thread panicked"))
                 })
             })
             .collect::<Result<Vec<()>>>()

@@ -43,12 +43,7 @@ pub struct ControllerParams {
 
 impl ControllerParams {
     pub fn validate(&self) -> Result<()> {
-        let bad = |name: &str, reason: &str| {
-            Err(SimError::Parameter {
-                name: name.into(),
-                reason: reason.into(),
-            })
-        };
+        let bad = |name: &str, reason: &str| Err(SimError::parameter(name, reason));
         if !(self.damping_ratio > 0.0 && self.damping_ratio.is_finite()) {
             return bad("damping_ratio", "must be positive and finite");
         }

@@ -34,10 +34,10 @@ impl PressRule {
             ("max_joint_speed", self.max_joint_speed),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(SimError::Parameter {
-                    name: name.into(),
-                    reason: format!("must be finite and >= 0, got {v}"),
-                });
+                return Err(SimError::parameter(
+                    name,
+                    format!("must be finite and >= 0, got {v}"),
+                ));
             }
         }
         Ok(())
@@ -146,30 +146,22 @@ impl Episode {
     pub fn check_segment(p_d: &[[f64; 3]], v_d: &[[f64; 3]], stiffness: &[[f64; 9]]) -> Result<()> {
         let n = p_d.len();
         if v_d.len() != n || stiffness.len() != n {
-            return Err(SimError::Shape {
-                what: "segment".into(),
-                expected: format!(
-                    "p_d [S, 3], v_d [S, 3] and stiffness [S, 3, 3] with the same S = {n}"
-                ),
-                got: format!("S = {}, {} and {}", n, v_d.len(), stiffness.len()),
-            });
+            return Err(SimError::shape(
+                "segment",
+                format!("p_d [S, 3], v_d [S, 3] and stiffness [S, 3, 3] with the same S = {n}"),
+                format!("S = {}, {} and {}", n, v_d.len(), stiffness.len()),
+            ));
         }
         for (what, rows) in [("p_d", p_d as &[[f64; 3]]), ("v_d", v_d)] {
             if let Some(i) = rows.iter().position(|r| !r.iter().all(|v| v.is_finite())) {
-                return Err(SimError::NonFinite {
-                    what: what.into(),
-                    step: i,
-                });
+                return Err(SimError::non_finite(what, i));
             }
         }
         if let Some(i) = stiffness
             .iter()
             .position(|r| !r.iter().all(|v| v.is_finite()))
         {
-            return Err(SimError::NonFinite {
-                what: "stiffness".into(),
-                step: i,
-            });
+            return Err(SimError::non_finite("stiffness", i));
         }
         Ok(())
     }

@@ -21,30 +21,15 @@ pub enum SimError {
     #[error("model is not a push-button scene: {0}")]
     Model(String),
 
-    /// An input array has the wrong length.
-    #[error("{what}: expected {expected}, got {got}")]
-    Shape {
-        what: String,
-        expected: String,
-        got: String,
-    },
-
-    /// NaN or infinity in an input.
-    #[error("{what} contains a non-finite value at step {step}")]
-    NonFinite { what: String, step: usize },
-
-    /// A parameter outside its valid range.
-    #[error("invalid parameter `{name}`: {reason}")]
-    Parameter { name: String, reason: String },
+    /// Bad input, in the core's vocabulary (shape, non-finite, parameter, convergence):
+    /// one set of error kinds, and of Python exceptions, for the whole package.
+    #[error(transparent)]
+    Input(#[from] spdkmp::Error),
 
     /// MuJoCo reported an error inside a native call (its default handler would have exited
     /// the process); the data is left as MuJoCo left it: reset it before reusing it.
     #[error("MuJoCo error: {0}; reset the simulation (mj_resetData) before using it again")]
     Simulation(String),
-
-    /// An iteration (the IK) left the finite numbers or did not converge.
-    #[error("{what} did not converge: {reason}")]
-    Convergence { what: String, reason: String },
 
     /// Another thread is running a native call on the same `mjData`.
     #[error(
@@ -52,6 +37,26 @@ pub enum SimError {
          thread-safe: give each thread its own"
     )]
     InUse,
+}
+
+impl SimError {
+    pub fn shape(
+        what: impl Into<String>,
+        expected: impl Into<String>,
+        got: impl Into<String>,
+    ) -> Self {
+        spdkmp::Error::shape(what, expected, got).into()
+    }
+    /// NaN or infinity in row `step` (a control step) of `what`.
+    pub fn non_finite(what: &str, step: usize) -> Self {
+        spdkmp::Error::non_finite(format!("{what} (index = control step)"), step).into()
+    }
+    pub fn parameter(name: impl Into<String>, reason: impl Into<String>) -> Self {
+        spdkmp::Error::param(name, reason).into()
+    }
+    pub fn convergence(what: impl Into<String>, reason: impl Into<String>) -> Self {
+        spdkmp::Error::convergence(what, reason).into()
+    }
 }
 
 /// Shorthand for `std::result::Result<T, SimError>`.

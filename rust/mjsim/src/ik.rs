@@ -36,25 +36,22 @@ pub fn solve_ik(
     iterations: usize,
 ) -> Result<[f64; 7]> {
     if !target.iter().chain(home.iter()).all(|v| v.is_finite()) {
-        return Err(SimError::NonFinite {
-            what: "IK target or home posture".into(),
-            step: 0,
-        });
+        return Err(SimError::non_finite("IK target or home posture", 0));
     }
     if let Some(q) = quat {
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if !(norm.is_finite() && norm > 1e-9) {
-            return Err(SimError::Parameter {
-                name: "quat".into(),
-                reason: format!("must be a finite, non-zero quaternion, got {q:?}"),
-            });
+            return Err(SimError::parameter(
+                "quat",
+                format!("must be a finite, non-zero quaternion, got {q:?}"),
+            ));
         }
     }
     if iterations == 0 || iterations > MAX_ITERATIONS {
-        return Err(SimError::Parameter {
-            name: "iterations".into(),
-            reason: format!("must be in 1..={MAX_ITERATIONS}, got {iterations}"),
-        });
+        return Err(SimError::parameter(
+            "iterations",
+            format!("must be in 1..={MAX_ITERATIONS}, got {iterations}"),
+        ));
     }
     let _claim = sim.claim()?;
     let request = Request {
@@ -77,13 +74,13 @@ struct Request {
 }
 
 fn diverged(iteration: usize, what: &str) -> SimError {
-    SimError::Convergence {
-        what: "inverse kinematics".into(),
-        reason: format!(
+    SimError::convergence(
+        "inverse kinematics",
+        format!(
             "{what} became non-finite at iteration {iteration}; is the target within reach \
              (metres, near the robot)?"
         ),
-    }
+    )
 }
 
 fn iterate(

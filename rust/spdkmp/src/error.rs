@@ -28,7 +28,9 @@ pub enum Error {
     },
 
     /// NaN or infinity in an input.
-    #[error("{what} contains a non-finite value (NaN or inf) at flat index {index}; clean the data first")]
+    #[error(
+        "{what} contains a non-finite value (NaN or inf) at index {index}; clean the data first"
+    )]
     NonFinite { what: String, index: usize },
 
     /// A parameter outside its valid range.
@@ -66,7 +68,7 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
-    pub(crate) fn shape(
+    pub fn shape(
         what: impl Into<String>,
         expected: impl Into<String>,
         got: impl Into<String>,
@@ -78,17 +80,24 @@ impl Error {
         }
     }
 
-    pub(crate) fn param(name: impl Into<String>, reason: impl Into<String>) -> Self {
+    pub fn param(name: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::InvalidParameter {
             name: name.into(),
             reason: reason.into(),
         }
     }
 
-    pub(crate) fn convergence(what: impl Into<String>, reason: impl Into<String>) -> Self {
+    pub fn convergence(what: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Convergence {
             what: what.into(),
             reason: reason.into(),
+        }
+    }
+
+    pub fn non_finite(what: impl Into<String>, index: usize) -> Self {
+        Error::NonFinite {
+            what: what.into(),
+            index,
         }
     }
 }

@@ -1,16 +1,17 @@
-//! Python bindings of `spdkmp`: the private module `kmpgym._spdkmp`. Glue only: argument
-//! conversion, error mapping, GIL release. The public API lives in the `kmpgym` package.
+//! The Python bindings of the whole package: the private module `kmpgym._spdkmp`. Glue only:
+//! argument conversion, one error mapping, GIL release. `core/` binds the core
+//! (`rust/spdkmp`, one file per core module), `runner.rs` the native MuJoCo runner
+//! (`rust/mjsim`). The public API lives in the `kmpgym` package.
 
 use pyo3::prelude::*;
 
 mod args;
 mod convert;
+mod core;
 mod errors;
-mod gmm;
-mod kmp;
-mod sim;
-mod skill;
-mod spd;
+mod runner;
+
+use crate::core::{gmm, kmp, skill, spd};
 
 #[pymodule]
 fn _spdkmp(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -21,6 +22,6 @@ fn _spdkmp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     kmp::register(m)?;
     skill::register(m)?;
     m.add("LEARN_DEFAULTS", skill::learn_defaults(m.py())?)?;
-    sim::register(m)?;
+    runner::register(m)?;
     Ok(())
 }

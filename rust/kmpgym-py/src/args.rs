@@ -8,19 +8,9 @@ use pyo3::types::{PyBool, PyInt, PyString};
 /// `kmpgym.errors.InvalidParameterError(reason)` (pyo3 does not tell a conversion which
 /// argument it converts; the traceback's call and the message say it).
 fn invalid(reason: String) -> PyErr {
-    Python::attach(|py| {
-        let made = py
-            .import("kmpgym.errors")
-            .and_then(|m| m.getattr("InvalidParameterError"))
-            .and_then(|c| c.call1((reason,)));
-        match made {
-            Ok(exc) => {
-                let _ = exc.setattr("name", "");
-                PyErr::from_value(exc)
-            }
-            Err(e) => e,
-        }
-    })
+    let name = Python::attach(|py| "".into_pyobject(py).map(|s| s.into_any().unbind()));
+    let attrs = name.map(|n| vec![("name", n)]).unwrap_or_default();
+    crate::errors::exception("InvalidParameterError", reason, &attrs)
 }
 
 /// A count, index or seed: a Python int in `[0, 2^64)`.

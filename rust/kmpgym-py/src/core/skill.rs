@@ -15,8 +15,8 @@ use crate::convert::{
     square_matrices, stacked_matrices, stacked_square,
 };
 use crate::errors::IntoPy;
-use crate::gmm::{init_name, parse_init};
-use crate::kmp::insert_mode_name;
+use super::gmm::{init_name, parse_init};
+use super::kmp::insert_mode_name;
 
 /// The keyword options of `learn` (see `LEARN_DEFAULTS`).
 const LEARN_OPTIONS: &[&str] = &[
@@ -353,7 +353,7 @@ impl PySpdSkill {
             let v = self
                 .inner
                 .to_euclidean(x)
-                .map_err(|e| crate::spd::reindex(e, i))
+                .map_err(|e| super::spd::reindex(e, i))
                 .py()?;
             out.set_row(i, &v.transpose());
         }

@@ -84,10 +84,10 @@ fn address(obj: &Bound<'_, PyAny>, what: &str, class: &str) -> PyResult<usize> {
     let expected = obj.py().import("mujoco")?.getattr(class)?;
     if !obj.is_instance(&expected)? {
         let got = obj.get_type().name()?;
-        return Err(sim_to_py(SimError::Parameter {
-            name: what.into(),
-            reason: format!("must be a mujoco.{class}, got {got}"),
-        }));
+        return Err(sim_to_py(SimError::parameter(
+            what,
+            format!("must be a mujoco.{class}, got {got}"),
+        )));
     }
     obj.getattr("_address")?.extract::<usize>()
 }
@@ -99,10 +99,10 @@ fn handle(model: &Bound<'_, PyAny>, data: &Bound<'_, PyAny>) -> PyResult<SimHand
     let d = address(data, "data", "MjData")?;
     let owner = address(&data.getattr("model")?, "data.model", "MjModel")?;
     if owner != m {
-        return Err(sim_to_py(SimError::Parameter {
-            name: "data".into(),
-            reason: "belongs to another model: pass mujoco.MjData(model) of this model".into(),
-        }));
+        return Err(sim_to_py(SimError::parameter(
+            "data",
+            "belongs to another model: pass mujoco.MjData(model) of this model",
+        )));
     }
     // SAFETY: `m` and `d` are the addresses of a live MjModel and of an MjData made for it
     // (the mujoco package's own objects, checked above); the caller keeps both Python
@@ -259,11 +259,11 @@ pub fn run_native_batch(
 ) -> PyResult<Vec<usize>> {
     let n = episodes.len();
     if p_d.len() != n || v_d.len() != n || stiffness.len() != n {
-        return Err(sim_to_py(SimError::Shape {
-            what: "run_native_batch".into(),
-            expected: format!("one p_d, v_d and stiffness per episode ({n})"),
-            got: format!("{}, {} and {}", p_d.len(), v_d.len(), stiffness.len()),
-        }));
+        return Err(sim_to_py(SimError::shape(
+            "run_native_batch",
+            format!("one p_d, v_d and stiffness per episode ({n})"),
+            format!("{}, {} and {}", p_d.len(), v_d.len(), stiffness.len()),
+        )));
     }
     let inputs = p_d
         .iter()
