@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 import kmpgym  # noqa: E402, F401  (registers the environments)
-from kmpgym.pushbutton.task import sample_context  # noqa: E402
+from kmpgym.envs.base import ContextDistribution  # noqa: E402
 from kmpgym.sim.scene import TaskContext  # noqa: E402
 from kmpgym.stats import wilson_interval  # noqa: E402, F401  (re-exported for the agents)
 
@@ -34,10 +34,14 @@ its periodic evaluations."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
 
 
-def evaluation_contexts(n: int, seed: int = EVAL_SEED) -> list[TaskContext]:
-    """``n`` seeded contexts drawn like the environment draws them."""
+def evaluation_contexts(
+    n: int, seed: int = EVAL_SEED, distribution: ContextDistribution | None = None
+) -> list[TaskContext]:
+    """``n`` seeded contexts drawn like the environment draws them: from ``distribution``
+    (an env's ``contexts``; the default ranges when ``None``)."""
     rng = np.random.default_rng(seed)
-    return [sample_context(rng) for _ in range(n)]
+    distribution = distribution or ContextDistribution()
+    return [distribution.sample(rng) for _ in range(n)]
 
 
 class FixedContexts(gym.Wrapper):  # type: ignore[type-arg]

@@ -285,11 +285,11 @@ def evaluate(
     (methods: agent, hold, random). With ``replan_model``, a closed-loop agent's rows
     ("closed-loop agent", "closed-loop hold") join a one-shot evaluation on the same contexts.
     """
-    contexts = evaluation_contexts(episodes, seed)
     closed_loop = env_id == REPLAN_ID
     if closed_loop:
         want = want - {"baseline", "reproduction"}
     env = gym.make(env_id, **(env_kwargs or {}))
+    contexts = evaluation_contexts(episodes, seed, env.unwrapped.contexts)  # type: ignore[attr-defined]
     results: dict[str, Any] = {}
     for name, act in methods(model, want, seed).items():
         t0 = time.perf_counter()

@@ -59,15 +59,11 @@ class Scorer:
         for lo in range(0, len(actions), self.n):
             acts = actions[lo : lo + self.n]
             ctxs = contexts[lo : lo + self.n]
-            envs = self.venv.unwrapped.envs  # type: ignore[attr-defined]
             k = len(acts)
-            for env, ctx in zip(envs[:k], ctxs, strict=True):
-                env.reset(options={"context": ctx})
+            # A partial batch is padded with copies of its first context (results dropped).
+            self.venv.unwrapped.reset_contexts(ctxs)  # type: ignore[attr-defined]
             batch = np.zeros((self.n, self.dim), np.float32)
             batch[:k] = np.clip(np.asarray(acts), -1, 1)
-            # Pad a partial batch with copies (their results are dropped).
-            for j in range(k, self.n):
-                envs[j].reset(options={"context": ctxs[0]})
             _, rewards, _, _, info = self.venv.step(batch)
             final = info["final_info"]
             for i in range(k):

@@ -252,18 +252,7 @@ def test_two_native_calls_on_one_data_are_refused() -> None:
     from kmpgym._spdkmp import NativeEpisode
 
     other = NativeEpisode(
-        sim.model,
-        sim.data,
-        mujoco_library(),
-        press_threshold=0.004,
-        hold_time=0.2,
-        travel_limit=0.016,
-        max_joint_speed=20.0,
-        damping_ratio=1.0,
-        rotational_stiffness=40.0,
-        posture_stiffness=5.0,
-        inertia_every=10,
-        posture=HOME_TUPLE,
+        sim.model, sim.data, mujoco_library(), sim.gains, sim.press_rule(), HOME_TUPLE
     )
     n = 150_000  # ~1 s of native stepping with the GIL released
     p = np.tile([0.5, 0.0, 0.3], (n, 1))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import kmpgym
-from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, NativeEpisode
+from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, ControllerGains, NativeEpisode, PressRule
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
 from kmpgym.pushbutton import BASELINE_VIA_POINTS
@@ -65,7 +65,7 @@ def test_segments_equal_one_run_and_traces_match() -> None:
     for lo in range(0, len(p_d), 125):  # 16 segments of 0.25 s
         execution.run(p_d[lo : lo + 125], v_d[lo : lo + 125], k[lo : lo + 125])
     seg = execution.outcome()
-    assert execution.steps_done == len(p_d)
+    assert execution._impl.outcome().steps == len(p_d)
     assert seg.pressed == whole.pressed
     assert _close(seg.peak_force, whole.peak_force)
     assert seg.traces is not None and whole.traces is not None
@@ -111,19 +111,21 @@ def _native(sim: PushButtonSim, **kw: object) -> NativeEpisode:
 
 
 def _episode(model: object, data: object, **kw: object) -> NativeEpisode:
-    args: dict[str, object] = dict(
-        press_threshold=0.008,
-        hold_time=0.2,
-        travel_limit=TRAVEL_LIMIT,
-        max_joint_speed=MAX_JOINT_SPEED,
-        damping_ratio=1.0,
-        rotational_stiffness=40.0,
-        posture_stiffness=5.0,
-        inertia_every=10,
-        posture=(0.0,) * 7,
+    rule = dict(threshold=0.008, hold_time=0.2, travel_limit=TRAVEL_LIMIT,
+                max_joint_speed=MAX_JOINT_SPEED)  # fmt: skip
+    gains: dict[str, object] = {}
+    record = bool(kw.pop("record", False))
+    for k, v in kw.items():
+        (rule if k in rule else gains)[k] = v  # type: ignore[index]
+    return NativeEpisode(
+        model,
+        data,
+        mujoco_library(),
+        ControllerGains(**gains),  # type: ignore[arg-type]
+        PressRule(**rule),  # type: ignore[arg-type]
+        (0.0,) * 7,
+        record,
     )
-    args.update(kw)
-    return NativeEpisode(model, data, mujoco_library(), **args)  # type: ignore[arg-type]
 
 
 def test_struct_layout_matches_the_python_binding() -> None:
@@ -144,7 +146,7 @@ def test_struct_layout_matches_the_python_binding() -> None:
     np.testing.assert_array_equal(tr["qpos"][-1], sim.data.qpos)  # same memory, bitwise
     np.testing.assert_array_equal(tr["p"][-1], sim.data.site_xpos[sim.model.site("tcp").id])
     assert sim.data.ncon > 0  # pressing: the contact force is read through mjContact
-    from kmpgym.sim.episode import contact_force_on
+    from kmpgym.sim.reference import contact_force_on
 
     fc = contact_force_on(sim.model, sim.data, sim.peg, sim.cap)
     np.testing.assert_allclose(tr["contact_force"][-1], fc, rtol=1e-12, atol=1e-12)
@@ -213,7 +215,8 @@ def test_random_and_extreme_actions_never_crash_the_process() -> None:
 
 def test_native_ik_equals_the_numpy_reference() -> None:
     from kmpgym._spdkmp import solve_ik_native
-    from kmpgym.sim.episode import HOME_TUPLE, solve_ik
+    from kmpgym.sim.episode import HOME_TUPLE
+    from kmpgym.sim.reference import solve_ik
 
     sim = PushButtonSim(TaskContext())
     for target in ([0.4, 0.0, 0.4], [0.45, 0.05, 0.3], [0.55, -0.08, 0.25]):

@@ -4,7 +4,7 @@ The numerical core (SPD geometry, GMM/EM, GMR, KMP) is written in Rust; this pac
 re-exports it and adds the MuJoCo push-button task and Gymnasium environments.
 """
 
-from kmpgym import spd
+from kmpgym import errors, spd
 from kmpgym._spdkmp import (
     LEARN_DEFAULTS,
     SKILL_FORMAT_VERSION,
@@ -15,24 +15,7 @@ from kmpgym._spdkmp import (
     gmr,
 )
 from kmpgym._spdkmp import __version__ as _core_version
-from kmpgym.errors import (
-    ConcurrentUseError,
-    ConvergenceError,
-    InvalidContextError,
-    InvalidModelError,
-    InvalidParameterError,
-    KmpgymError,
-    MujocoLibraryError,
-    MujocoVersionError,
-    NonFiniteError,
-    NotSpdError,
-    NotSymmetricError,
-    NumericalOverflowError,
-    ProblemTooLargeError,
-    ShapeError,
-    SimulationError,
-    SkillFormatError,
-)
+from kmpgym.errors import *  # noqa: F403  (the error classes, listed once in errors.py)
 
 __version__ = _core_version
 
@@ -41,27 +24,12 @@ from kmpgym.envs import ENV_IDS, register_envs
 register_envs()
 
 __all__ = [
+    *errors.__all__,
     "ENV_IDS",
     "LEARN_DEFAULTS",
     "SKILL_FORMAT_VERSION",
-    "ConcurrentUseError",
-    "ConvergenceError",
     "Gmm",
-    "InvalidContextError",
-    "InvalidModelError",
-    "InvalidParameterError",
     "Kmp",
-    "KmpgymError",
-    "MujocoLibraryError",
-    "MujocoVersionError",
-    "NonFiniteError",
-    "NotSpdError",
-    "NotSymmetricError",
-    "NumericalOverflowError",
-    "ProblemTooLargeError",
-    "ShapeError",
-    "SimulationError",
-    "SkillFormatError",
     "SpdSkill",
     "TrajectorySkill",
     "__version__",

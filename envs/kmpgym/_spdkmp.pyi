@@ -10,9 +10,12 @@ __all__ = [
     "LEARN_DEFAULTS",
     "MUJOCO_HEADER_VERSION",
     "SKILL_FORMAT_VERSION",
+    "ControllerGains",
+    "ExecutionState",
     "Gmm",
     "Kmp",
     "NativeEpisode",
+    "PressRule",
     "SpdSkill",
     "TrajectorySkill",
     "__version__",
@@ -153,30 +156,35 @@ class Gmm:
     ) -> Gmm: ...
     def fit(self, data: _Array) -> Gmm:
         """Fits to data [N, D]; returns self. ConvergenceError if a component collapses."""
-    def fit_from(
-        self, data: _Array, weights: _Array, means: _Array, covariances: _Array
-    ) -> Gmm: ...
+    def fit_from(self, data: _Array, weights: _Array, means: _Array, covariances: _Array) -> Gmm:
+        """Runs EM from given initial parameters; returns ``self``."""
     def score(self, data: _Array) -> float:
         """Mean per-sample log-likelihood of data [N ≥ 1, D]."""
     def predict_proba(self, data: _Array) -> _F64:
         """Posterior responsibilities [N, G]."""
-    def regress(
-        self, inputs: _Array, in_dims: list[int], out_dims: list[int]
-    ) -> tuple[_F64, _F64]: ...
+    def regress(self, inputs: _Array, in_dims: list[int], out_dims: list[int]) -> tuple[_F64, _F64]:
+        """GMR of the fitted model: conditional mean ``[Q, O]`` and covariance ``[Q, O, O]``."""
     @property
-    def n_components(self) -> int: ...
+    def n_components(self) -> int:
+        """Number of mixture components G."""
     @property
-    def weights(self) -> _F64: ...
+    def weights(self) -> _F64:
+        """Mixing weights π_g, shape [G] (after a fit)."""
     @property
-    def means(self) -> _F64: ...
+    def means(self) -> _F64:
+        """Component means μ_g, shape [G, D] (after a fit)."""
     @property
-    def covariances(self) -> _F64: ...
+    def covariances(self) -> _F64:
+        """Component covariances Σ_g, shape [G, D, D] (after a fit)."""
     @property
-    def log_likelihood_history(self) -> _F64: ...
+    def log_likelihood_history(self) -> _F64:
+        """Mean per-sample log-likelihood at the start of each EM iteration."""
     @property
-    def n_iter(self) -> int: ...
+    def n_iter(self) -> int:
+        """EM iterations the last fit ran."""
     @property
-    def converged(self) -> bool: ...
+    def converged(self) -> bool:
+        """Whether the last fit met its tolerance."""
 
 class _NumericsInfo(TypedDict):
     kernel_simd: str
@@ -210,41 +218,58 @@ class Kmp:
     def clear_points(self) -> None:
         """Drops the inserted points; back to the prior without a solve."""
     @overload
-    def predict(self, queries: _Array, return_cov: Literal[False] = False) -> _F64: ...
+    def predict(self, queries: _Array, return_cov: Literal[False] = False) -> _F64:
+        """Mean ``[Q, n]`` (and covariance ``[Q, n, n]`` when ``return_cov``) at ``queries`` ``[Q,
+        b]``."""
     @overload
     def predict(self, queries: _Array, return_cov: Literal[True]) -> tuple[_F64, _F64]: ...
     @overload
     def predict(self, queries: _Array, return_cov: bool) -> Any: ...
     @property
-    def sigma_f2(self) -> float: ...
+    def sigma_f2(self) -> float:
+        """Kernel signal variance σf² (from the data when not given)."""
     @property
-    def r(self) -> float: ...
+    def r(self) -> float:
+        """Kernel length scale r (from the input spacing when not given)."""
     @property
-    def lam(self) -> float: ...
+    def lam(self) -> float:
+        """Regularisation λ of the mean prediction."""
     @property
-    def lambda_c(self) -> float: ...
+    def lambda_c(self) -> float:
+        """Regularisation λ_c of the covariance prediction."""
     @property
-    def insert_mode(self) -> str: ...
+    def insert_mode(self) -> str:
+        """How added points combine with the reference: "append" or "replace"."""
     @property
-    def n_points(self) -> int: ...
+    def n_points(self) -> int:
+        """Points of the KMP system: the reference plus the added ones."""
     @property
-    def n_added(self) -> int: ...
+    def n_added(self) -> int:
+        """Points added by ``add_points`` (via-points)."""
     @property
-    def input_dim(self) -> int: ...
+    def input_dim(self) -> int:
+        """Input dimension."""
     @property
-    def output_dim(self) -> int: ...
+    def output_dim(self) -> int:
+        """Output dimension."""
 
 @final
 class SpdSkill:
     """Algorithm 1 over SPD outputs: SPD → R^n (Cholesky or Riemannian), GMM/GMR, KMP."""
 
+    def copy(self) -> SpdSkill:
+        """An independent copy (its adaptation included): adapting one never changes the other."""
     @staticmethod
     def learn(inputs: _Array, spd: _Array, **options: Unpack[_SpdLearnOptions]) -> SpdSkill:
         """Learns from inputs [L, T, b] and SPD matrices [L, T, m, m]; options and their
         defaults: LEARN_DEFAULTS."""
-    def adapt(self, inputs: _Array, spd: _Array, covariances: _Array | None = None) -> None: ...
-    def clear_adaptation(self) -> None: ...
-    def predict(self, inputs: _Array) -> _F64: ...
+    def adapt(self, inputs: _Array, spd: _Array, covariances: _Array | None = None) -> None:
+        """Inserts desired SPD points: ``inputs [k, b]``, ``spd [k, m, m]`` (or one ``[m, m]``),
+        Euclidean covariances as a scalar, ``[n, n]`` or ``[k, n, n]``."""
+    def clear_adaptation(self) -> None:
+        """Drops every adaptation: back to the learned prior."""
+    def predict(self, inputs: _Array) -> _F64:
+        """SPD predictions ``[Q, m, m]`` at ``inputs [Q, b]``."""
     def predict_adapted(
         self, inputs: _Array, spd: _Array, queries: _Array, covariances: _Array | None = None
     ) -> _F64:
@@ -261,67 +286,100 @@ class SpdSkill:
     ) -> tuple[_F64, int]:
         """``(profile [Q, m, m], n_saturated)``: predictions (adapted when ``inputs``/``spd``
         are given) with eigenvalues saturated to [low, high] instead of SPD-checked."""
-    def predict_euclidean(self, inputs: _Array) -> tuple[_F64, _F64]: ...
-    def to_euclidean(self, spd: _Array) -> _F64: ...
-    def from_euclidean(self, vectors: _Array) -> _F64: ...
-    def to_json(self) -> str: ...
+    def predict_euclidean(self, inputs: _Array) -> tuple[_F64, _F64]:
+        """Euclidean mean ``[Q, n]`` and covariance ``[Q, n, n]`` at ``inputs [Q, b]``."""
+    def to_euclidean(self, spd: _Array) -> _F64:
+        """Euclidean vectors ``[N, n]`` of SPD matrices ``[N, m, m]`` under the skill's mapping."""
+    def from_euclidean(self, vectors: _Array) -> _F64:
+        """SPD matrices ``[N, m, m]`` of Euclidean vectors ``[N, n]``."""
+    def to_json(self) -> str:
+        """The skill as JSON text (the skill file format, ``docs/skill-format.md``)."""
     @staticmethod
-    def from_json(text: str) -> SpdSkill: ...
-    def save(self, path: str | PathLike[str]) -> None: ...
+    def from_json(text: str) -> SpdSkill:
+        """A skill from JSON text; ``SkillFormatError`` if corrupt or of another format version."""
+    def save(self, path: str | PathLike[str]) -> None:
+        """Writes the skill file to ``path``."""
     @staticmethod
-    def load(path: str | PathLike[str]) -> SpdSkill: ...
+    def load(path: str | PathLike[str]) -> SpdSkill:
+        """Reads the skill file at ``path``; ``SkillFormatError`` when corrupt."""
     @property
-    def mapping(self) -> str: ...
+    def mapping(self) -> str:
+        """``"cholesky"`` or ``"riemannian"``: the map of the SPD outputs to Euclidean space."""
     @property
-    def base(self) -> _F64 | None: ...
+    def base(self) -> _F64 | None:
+        """Karcher mean of the demonstrations (base of the log map), ``None`` under Cholesky."""
     @property
-    def matrix_dim(self) -> int: ...
+    def matrix_dim(self) -> int:
+        """m of the m×m SPD outputs."""
     @property
-    def input_dim(self) -> int: ...
+    def input_dim(self) -> int:
+        """Input dimension."""
     @property
-    def n_added(self) -> int: ...
+    def n_added(self) -> int:
+        """Via-points added by ``adapt`` (cleared by ``clear_adaptation``)."""
     @property
-    def sigma_f2(self) -> float: ...
+    def sigma_f2(self) -> float:
+        """Kernel signal variance σf² of the KMP."""
     @property
-    def r(self) -> float: ...
+    def r(self) -> float:
+        """Kernel length scale r of the KMP."""
     @property
-    def reference(self) -> tuple[_F64, _F64, _F64]: ...
+    def reference(self) -> tuple[_F64, _F64, _F64]:
+        """GMR reference in Euclidean space: ``(inputs [T, b], means [T, n], covariances [T, n,
+        n])``."""
 
 @final
 class TrajectorySkill:
     """Algorithm 1 over vector outputs (e.g. positions over time)."""
 
+    def copy(self) -> TrajectorySkill:
+        """An independent copy (its adaptation included): adapting one never changes the other."""
     @staticmethod
     def learn(inputs: _Array, outputs: _Array, **options: Unpack[_LearnOptions]) -> TrajectorySkill:
         """Learns from inputs [L, T, b] and outputs [L, T, n]; options and their defaults:
         LEARN_DEFAULTS (without mapping)."""
-    def adapt(self, inputs: _Array, outputs: _Array, covariances: _Array | None = None) -> None: ...
-    def clear_adaptation(self) -> None: ...
-    def predict(self, inputs: _Array) -> _F64: ...
+    def adapt(self, inputs: _Array, outputs: _Array, covariances: _Array | None = None) -> None:
+        """Inserts desired points: ``inputs [k, b]``, ``outputs [k, n]``, covariances as for
+        ``SpdSkill.adapt``."""
+    def clear_adaptation(self) -> None:
+        """Drops every adaptation: back to the learned prior."""
+    def predict(self, inputs: _Array) -> _F64:
+        """Mean prediction ``[Q, n]`` at ``inputs [Q, b]``."""
     def predict_adapted(
         self, inputs: _Array, outputs: _Array, queries: _Array, covariances: _Array | None = None
     ) -> _F64:
         """Mean [Q, n] at ``queries`` of the skill adapted to ``outputs`` [k, n] at
         ``inputs`` [k, b]; the skill is not changed."""
-    def predict_with_covariance(self, inputs: _Array) -> tuple[_F64, _F64]: ...
-    def to_json(self) -> str: ...
+    def predict_with_covariance(self, inputs: _Array) -> tuple[_F64, _F64]:
+        """Mean ``[Q, n]`` and covariance ``[Q, n, n]``."""
+    def to_json(self) -> str:
+        """The skill as JSON text (the skill file format, ``docs/skill-format.md``)."""
     @staticmethod
-    def from_json(text: str) -> TrajectorySkill: ...
-    def save(self, path: str | PathLike[str]) -> None: ...
+    def from_json(text: str) -> TrajectorySkill:
+        """A skill from JSON text; ``SkillFormatError`` if corrupt or of another format version."""
+    def save(self, path: str | PathLike[str]) -> None:
+        """Writes the skill file to ``path``."""
     @staticmethod
-    def load(path: str | PathLike[str]) -> TrajectorySkill: ...
+    def load(path: str | PathLike[str]) -> TrajectorySkill:
+        """Reads the skill file at ``path``; ``SkillFormatError`` when corrupt."""
     @property
-    def input_dim(self) -> int: ...
+    def input_dim(self) -> int:
+        """Input dimension."""
     @property
-    def output_dim(self) -> int: ...
+    def output_dim(self) -> int:
+        """Output dimension."""
     @property
-    def n_added(self) -> int: ...
+    def n_added(self) -> int:
+        """Via-points added by ``adapt`` (cleared by ``clear_adaptation``)."""
     @property
-    def sigma_f2(self) -> float: ...
+    def sigma_f2(self) -> float:
+        """Kernel signal variance σf² of the KMP."""
     @property
-    def r(self) -> float: ...
+    def r(self) -> float:
+        """Kernel length scale r of the KMP."""
     @property
-    def reference(self) -> tuple[_F64, _F64, _F64]: ...
+    def reference(self) -> tuple[_F64, _F64, _F64]:
+        """The GMR reference the KMP was fitted to: ``(inputs, means, covariances)``."""
 
 def bounded_exp_map(base: _Array, coordinates: _Array, scale: float, max_log_ratio: float) -> _F64:
     """K = P^½ expm(clip(S)) P^½ with S = unmandel(scale · coordinates), eigenvalues of S
@@ -333,6 +391,74 @@ def saturate_eigenvalues(x: _Array, low: float, high: float) -> tuple[_F64, int]
     [low, high] (one eigen-decomposition each); returns the result and how many changed."""
 
 @final
+class ControllerGains:
+    """Gains of the Cartesian impedance controller, shared by the native runner and the NumPy
+    reference (``kmpgym.sim.reference``): the defaults live here only."""
+
+    def __new__(
+        cls,
+        damping_ratio: float = 1.0,
+        rotational_stiffness: float = 40.0,
+        posture_stiffness: float = 5.0,
+        inertia_every: int = 10,
+    ) -> ControllerGains: ...
+    @property
+    def damping_ratio(self) -> float:
+        """Modal damping ratio ζ of the translational impedance."""
+    @property
+    def rotational_stiffness(self) -> float:
+        """Orientation stiffness (N·m/rad), critically damped with unit inertia."""
+    @property
+    def posture_stiffness(self) -> float:
+        """Nullspace joint stiffness towards the posture (N·m/rad)."""
+    @property
+    def inertia_every(self) -> int:
+        """Control steps between refreshes of the task-space inertia, nullspace and damping."""
+
+@final
+class PressRule:
+    """What counts as a press, and as an exploded simulation (both runners read it)."""
+
+    def __new__(
+        cls, threshold: float, hold_time: float, travel_limit: float, max_joint_speed: float
+    ) -> PressRule: ...
+    @property
+    def threshold(self) -> float:
+        """Travel (m) past which the button counts as pressed."""
+    @property
+    def hold_time(self) -> float:
+        """Seconds the travel must stay past the threshold."""
+    @property
+    def travel_limit(self) -> float:
+        """|travel| (m) beyond which the state is not physical."""
+    @property
+    def max_joint_speed(self) -> float:
+        """Joint speed (rad/s) beyond which the simulation counts as exploded."""
+
+@final
+class ExecutionState:
+    """The state of an execution so far: named fields, the same for both runners."""
+
+    @property
+    def pressed(self) -> bool:
+        """Whether the travel stayed past the threshold for the hold time (and nothing failed)."""
+    @property
+    def max_travel(self) -> float:
+        """Largest button travel (m)."""
+    @property
+    def hold_time(self) -> float:
+        """Longest continuous time (s) past the threshold."""
+    @property
+    def peak_force(self) -> float:
+        """Largest contact force (N) between peg and cap."""
+    @property
+    def failure(self) -> str | None:
+        """Why the execution was cut short, if it was."""
+    @property
+    def steps(self) -> int:
+        """Control steps executed."""
+
+@final
 class NativeEpisode:
     """One push-button execution on a ``(mujoco.MjModel, mujoco.MjData)`` pair, stepped by
     the Rust runner on the wheel's own libmujoco (segment by segment)."""
@@ -342,28 +468,20 @@ class NativeEpisode:
         model: Any,
         data: Any,
         library: str,
-        *,
-        press_threshold: float,
-        hold_time: float,
-        travel_limit: float,
-        max_joint_speed: float,
-        damping_ratio: float,
-        rotational_stiffness: float,
-        posture_stiffness: float,
-        inertia_every: int,
+        gains: ControllerGains,
+        rule: PressRule,
         posture: Sequence[float],
         record: bool = False,
     ) -> NativeEpisode: ...
     def run(self, p_d: _Array, v_d: _Array, stiffness: _Array) -> int:
         """Runs one segment ([S, 3], [S, 3], [S, 3, 3]); returns the steps executed."""
-    def outcome(self) -> tuple[bool, float, float, float, str | None, int]:
-        """``(pressed, max_travel, hold_time, peak_force, failure, steps)`` so far."""
+    def outcome(self) -> ExecutionState:
+        """The state of the execution so far."""
     def traces(self, since: int = 0) -> dict[str, _F64] | None:
         """Recorded traces from control step ``since`` on (``None`` unless ``record``)."""
     @property
-    def last_force(self) -> tuple[float, float, float]: ...
-    @property
-    def mujoco_version(self) -> int: ...
+    def mujoco_version(self) -> int:
+        """``mj_version()`` of the library the runner uses."""
 
 def solve_ik_native(
     model: Any,
@@ -375,7 +493,7 @@ def solve_ik_native(
     iterations: int = 200,
 ) -> tuple[float, float, float, float, float, float, float]:
     """Joint angles putting the tcp at ``target`` (damped least squares from ``home``, as
-    ``kmpgym.sim.episode.solve_ik``); ``data`` is overwritten as scratch."""
+    ``kmpgym.sim.reference.solve_ik``); ``data`` is overwritten as scratch."""
 
 def run_native_batch(
     episodes: list[NativeEpisode],

@@ -7,7 +7,6 @@ a NaN action is a learner's output (a failed attempt, reported in ``info``).
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -56,17 +55,6 @@ def check_reset_options(options: Any) -> dict[str, Any] | None:
     if unknown:
         raise ValueError(f"unknown reset option(s) {unknown}; accepted: {', '.join(RESET_OPTIONS)}")
     return dict(options)
-
-
-def check_weights(**weights: float) -> dict[str, float]:
-    """Reward weights: finite and >= 0 (a NaN weight would make every reward NaN)."""
-    out = {}
-    for name, value in weights.items():
-        v = float(value)
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        out[name] = v
-    return out
 
 
 def check_stiffness_range(stiffness_range: tuple[float, float]) -> tuple[float, float]:

@@ -4,19 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.envs.checks import (
-    SingleCaller,
-    action_array,
-    check_reset_options,
-    check_stiffness_range,
-    check_weights,
-)
+from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
+from kmpgym.envs.checks import action_array, check_reset_options, check_stiffness_range
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.pushbutton.task import (
@@ -27,7 +21,6 @@ from kmpgym.pushbutton.task import (
     Attempt,
     PushButtonTask,
     check_finite,
-    check_ranges,
     episode_context,
 )
 from kmpgym.sim.episode import Outcome
@@ -42,7 +35,7 @@ VIA_POINT_WIDTH = 7
 """Action entries per via-point: a phase and the 6 tangent (Mandel) coordinates of a 3×3."""
 
 
-class PushButtonViaSPDEnv(gym.Env[F32, F32]):
+class PushButtonViaSPDEnv(PushButtonEnvBase):
     """Push a spring-loaded button with a Panda whose stiffness comes from a KMP prior.
 
     ## Description
@@ -127,13 +120,27 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     ## Arguments
 
-    ``gymnasium.make("kmpgym/PushButtonViaSPD-v0", n_via=2, success_bonus=1.0,
-    progress_weight=0.3, force_penalty_weight=1.0, effort_weight=0.1,
-    safety_force_limit=40.0, stiffness_range=(10, 3000), tangent_scale=2.5,
-    max_log_ratio=2.0, via_covariance=1e-6, mapping="cholesky",
-    render_mode=None, prior=None, runner="native")``; ``runner="python"`` executes with the
-    NumPy reference controller (same numbers to ~1e-13, 4–5× slower). N envs in one process:
-    ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``.
+    | argument | default | meaning |
+    |---|---|---|
+    | ``n_via`` | 2 | via-points per action (1–16) |
+    | ``success_bonus`` … ``effort_weight`` | 1, 0.3, 1, 0.1 | weights (``RewardWeights``, >= 0) |
+    | ``safety_force_limit`` | 40.0 | N; a press above it is no success |
+    | ``stiffness_range`` | (10, 3000) | N/m; the executed eigenvalues are saturated to it |
+    | ``tangent_scale`` | 2.5 | c: tangent coordinates are c · action |
+    | ``max_log_ratio`` | 2.0 | ρ: eigenvalues of S clipped to ±ρ (K within e^±ρ of the prior) |
+    | ``via_covariance`` | 1e-6 | KMP covariance of each via-point |
+    | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
+    | ``force_margin`` | None | N; fragile buttons: peak within required + margin |
+    | ``position_noise`` | 0.0 | m; σ of the perceived button position per axis |
+    | ``observe_force`` | True | the required force is part of the observation |
+    | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
+    | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
+    | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
+    | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
+
+    The closed-loop env shares most arguments; where the same name has another default there,
+    it is said in :class:`~kmpgym.envs.push_button_replan.PushButtonReplanSPDEnv` (one table).
+    N envs in one process: ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``.
 
     ## Version History
 
@@ -141,11 +148,6 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
       numbers to rounding; executed profiles saturated before the SPD check, so every in-Box
       action executes.
     """
-
-    metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
-        "render_modes": ["rgb_array", "rgb_array_list"],
-        "render_fps": 30,
-    }
 
     def __init__(
         self,
@@ -171,11 +173,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
     ) -> None:
         if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
             raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
-        weights = check_weights(
-            success_bonus=success_bonus,
-            progress_weight=progress_weight,
-            force_penalty_weight=force_penalty_weight,
-            effort_weight=effort_weight,
+        self._init_common(
+            render_mode,
+            RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
+            ContextDistribution(position_range, force_range),
         )
         stiffness_range = check_stiffness_range(stiffness_range)
         check_finite(
@@ -187,21 +188,13 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
             },
             {"position_noise": position_noise},
         )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.n_via = int(n_via)
-        self.success_bonus = weights["success_bonus"]
-        self.progress_weight = weights["progress_weight"]
-        self.force_penalty_weight = weights["force_penalty_weight"]
-        self.effort_weight = weights["effort_weight"]
         self.safety_force_limit = safety_force_limit
         self.tangent_scale = tangent_scale
         self.max_log_ratio = max_log_ratio
         self.via_covariance = via_covariance
-        self.render_mode = render_mode
         self.position_noise = float(position_noise)
         self.observe_force = bool(observe_force)
-        self.position_range, self.force_range = check_ranges(position_range, force_range)
         self.task = PushButtonTask(
             prior or PushButtonPrior(mapping=mapping),
             runner=runner,
@@ -217,7 +210,6 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self._last_outcome: Outcome | None = None
         self._frames: list[NDArray[np.uint8]] = []
-        self._single_caller = SingleCaller()
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -304,7 +296,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
 
     def failed_attempt(self, reason: str) -> Attempt:
         """An attempt that could not be executed (scored with the worst reward)."""
-        return Attempt(Outcome(False, 0.0, 0.0, 0.0, failure=reason), False, 0.0, None)
+        return Attempt(Outcome.failed(reason), False, 0.0, None)
 
     def step_via_points(
         self, points: list[ViaPoint]
@@ -331,12 +323,7 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         mean = attempt.mean_stiffness
         info: dict[str, Any] = {
             "is_success": attempt.success,
-            "pressed": outcome.pressed,
-            "peak_force": outcome.peak_force,
-            "travel": outcome.max_travel,
-            "hold_time": outcome.hold_time,
-            "failure": outcome.failure,
-            "required_force": self.context.required_force,
+            **self.outcome_info(outcome),
             "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
             "stiffness_clipped": attempt.stiffness_saturated,
@@ -344,28 +331,10 @@ class PushButtonViaSPDEnv(gym.Env[F32, F32]):
         }
         return self.observe(self.context), reward, True, False, info
 
-    def _render_last(self) -> list[NDArray[np.uint8]]:
+    def _recent_frames(self) -> list[NDArray[np.uint8]]:
         traces = None if self._last_outcome is None else self._last_outcome.traces
         if not self._frames and traces is not None:
             from kmpgym.render import render_frames
 
             self._frames = render_frames(self.task.sim.model, traces)
         return self._frames
-
-    def render(self) -> Any:
-        """``rgb_array``: the last frame of the last execution (the start state before one);
-        ``rgb_array_list``: every frame of the last execution at ``render_fps`` (the start
-        state alone before one). ``kmpgym.wrappers.RecordVideo`` records whole executions."""
-        if self.render_mode not in ("rgb_array", "rgb_array_list"):
-            return None
-        frames = self._render_last()
-        if not frames:
-            from kmpgym.render import render_state
-
-            frames = [render_state(self.task.sim.model, self.task.sim.data)]
-        return list(frames) if self.render_mode == "rgb_array_list" else frames[-1]
-
-    @property
-    def frames(self) -> list[NDArray[np.uint8]]:
-        """Frames of the last execution (``render_mode`` must be set)."""
-        return list(self._render_last())

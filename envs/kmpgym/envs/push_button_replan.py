@@ -3,6 +3,7 @@ from what the robot senses, while the press runs."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -12,14 +13,9 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from kmpgym import SpdSkill, spd
-from kmpgym.envs.checks import (
-    SingleCaller,
-    action_array,
-    check_reset_options,
-    check_stiffness_range,
-    check_weights,
-)
+from kmpgym import spd
+from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
+from kmpgym.envs.checks import action_array, check_reset_options, check_stiffness_range
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
@@ -30,7 +26,6 @@ from kmpgym.pushbutton.task import (
     STIFFNESS_RANGE,
     PushButtonTask,
     check_finite,
-    check_ranges,
     episode_context,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
@@ -52,7 +47,7 @@ NOMINAL_STIFFNESS = 200.0
 """N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
 
 
-class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
+class PushButtonReplanSPDEnv(PushButtonEnvBase):
     """Press an uncertain, fragile button by replanning the stiffness while pressing.
 
     ## Description
@@ -125,14 +120,36 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
 
     ## Arguments
 
-    ``gymnasium.make("kmpgym/PushButtonReplanSPD-v0", decision_period=0.25,
-    first_decision=1.4, offset_range=(0.25, 0.5), min_spacing=0.002, tangent_scale=1.0,
-    max_log_ratio=1.0,
-    via_covariance=1e-6, pin_covariance=1e-8, force_margin=8.0, position_noise=0.01,
-    force_noise=0.5, success_bonus=1.0, progress_weight=0.3, force_penalty_weight=1.0,
-    effort_weight=0.1, safety_force_limit=40.0, stiffness_range=(10, 3000),
-    mapping="cholesky", stiffness_length_scale=0.005, position_range=0.03,
-    force_range=(6, 30), render_mode=None, prior=None, runner="native")``. Every float is
+    | argument | default | meaning |
+    |---|---|---|
+    | ``decision_period`` | 0.25 | s between decisions (>= 10 control steps) |
+    | ``first_decision`` | 1.4 | s; the prior runs alone until then |
+    | ``offset_range`` | (0.25, 0.5) | s ahead of now where a decision's via-point goes |
+    | ``min_spacing`` | 0.002 | m; no replan where the path moves less |
+    | ``tangent_scale`` | 1.0 | c: tangent coordinates are c · action |
+    | ``max_log_ratio`` | 1.0 | ρ: eigenvalues of S clipped to ±ρ |
+    | ``via_covariance``, ``pin_covariance`` | 1e-6, 1e-8 | KMP covariances: via-point, pin |
+    | ``force_margin`` | 8.0 | N; success needs the peak within required + margin |
+    | ``position_noise`` | 0.01 | m; σ of the perceived button position per axis |
+    | ``force_noise`` | 0.5 | N; σ of the force sensor |
+    | ``success_bonus`` … ``effort_weight`` | 1, 0.3, 1, 0.1 | reward weights (``RewardWeights``) |
+    | ``safety_force_limit`` | 40.0 | N |
+    | ``stiffness_range`` | (10, 3000) | N/m |
+    | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
+    | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
+    | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
+    | ``render_mode``, ``prior``, ``runner`` | None, None, ``"native"`` | as in the one-shot env |
+
+    Same names, other defaults than the one-shot ``kmpgym/PushButtonViaSPD-v0``:
+
+    | argument | one-shot | closed loop | why |
+    |---|---|---|---|
+    | ``tangent_scale`` | 2.5 | 1.0 | many decisions per episode: smaller steps |
+    | ``max_log_ratio`` | 2.0 | 1.0 | the same: a bounded change per decision |
+    | ``force_margin`` | None (fragile id: 8 N) | 8.0 | posed on the fragile family |
+    | ``position_noise`` | 0.0 (fragile id: 1 cm) | 0.01 | the same |
+
+    Every float is
     checked finite and in range at construction (a ``ValueError`` naming it):
     ``decision_period`` in [10 control steps = 0.02 s, 4 s], ``first_decision`` in
     [dt, 4 s − 2 dt], ``0 < offset_range`` low <= high <= 4 s, reward weights >= 0,
@@ -160,10 +177,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
       ``info["stiffness_clipped"]`` counts executed steps (same dynamics).
     """
 
-    metadata: dict[str, Any] = {  # noqa: RUF012  (Gymnasium's own convention)
-        "render_modes": ["rgb_array", "rgb_array_list"],
-        "render_fps": 30,
-    }
+    RGB_ARRAY_FROM_FRAMES = False  # rgb_array: the current state
 
     def __init__(
         self,
@@ -206,11 +220,10 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
             },
             {"position_noise": position_noise, "force_noise": force_noise},
         )
-        weights = check_weights(
-            success_bonus=success_bonus,
-            progress_weight=progress_weight,
-            force_penalty_weight=force_penalty_weight,
-            effort_weight=effort_weight,
+        self._init_common(
+            render_mode,
+            RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
+            ContextDistribution(position_range, force_range),
         )
         stiffness_range = check_stiffness_range(stiffness_range)
         if not decision_period <= DURATION:
@@ -220,9 +233,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
             raise ValueError(
                 f"offset_range must be 0 < low <= high <= {DURATION} s, got {offset_range}"
             )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
-        self.render_mode = render_mode
         self.decision_period = float(decision_period)
         self.first_decision = float(first_decision)
         self.offset_range = (float(lo), float(hi))
@@ -233,11 +243,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.min_spacing = float(min_spacing)
         self.position_noise = float(position_noise)
         self.force_noise = float(force_noise)
-        self.position_range, self.force_range = check_ranges(position_range, force_range)
-        self.success_bonus = weights["success_bonus"]
-        self.progress_weight = weights["progress_weight"]
-        self.force_penalty_weight = weights["force_penalty_weight"]
-        self.effort_weight = weights["effort_weight"]
         self.task = PushButtonTask(
             prior
             or PushButtonPrior(mapping=mapping, stiffness_length_scale=stiffness_length_scale),
@@ -249,7 +254,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.stiffness_range = self.task.stiffness_range
         # The episode's own copy of the stiffness skill: decisions adapt it in place (block by
         # block) and reset clears them; the shared prior is never changed.
-        self.skill = SpdSkill.from_json(self.task.prior.stiffness.to_json())
+        self.skill = self.task.prior.stiffness.copy()
         self.dt = self.task.sim.dt
         self.steps = self.task.prior.steps
         self.period_steps = round(self.decision_period / self.dt)
@@ -270,7 +275,6 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         self.context = TaskContext()
         self._tcp = self.task.sim.model.site("tcp").id
         self._jacp = np.zeros((3, self.task.sim.model.nv))
-        self._single_caller = SingleCaller()
         self._reset_episode_state()
 
     def _reset_episode_state(self) -> None:
@@ -476,9 +480,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         outcome = self._execution.summary()
         progress, over = self.task.press_scores(outcome)
         if failure is not None:
-            outcome = Outcome(
-                False, outcome.max_travel, outcome.hold_time, outcome.peak_force, failure=failure
-            )
+            outcome = dataclasses.replace(outcome, pressed=False, failure=failure)
             over = 1.0  # an action that cannot be executed ends with the worst force term
         terminated = self._step_index >= self.steps or outcome.failure is not None
         # The first decision also pays for the steps before it.
@@ -501,12 +503,7 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
             "via_point": via,
             "stiffness": self._k_now.tolist(),
             "measured_force": self._sensor_mean,
-            "peak_force": outcome.peak_force,
-            "travel": outcome.max_travel,
-            "hold_time": outcome.hold_time,
-            "pressed": outcome.pressed,
-            "failure": outcome.failure,
-            "required_force": self.context.required_force,
+            **self.outcome_info(outcome),
             "force_budget": self.force_budget,
             "knots": self.skill.n_added,
         }
@@ -526,7 +523,8 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
         """The outcome of the execution so far (with its traces)."""
         return None if self._execution is None else self._execution.outcome()
 
-    def _render_segment(self) -> list[NDArray[np.uint8]]:
+    def _recent_frames(self) -> list[NDArray[np.uint8]]:
+        """The frames of the segment the last step executed."""
         if self._frames or self._execution is None:
             return self._frames
         from kmpgym.render import render_frames
@@ -538,23 +536,3 @@ class PushButtonReplanSPDEnv(gym.Env[F32, F32]):
                 self.task.sim.model, traces, self.metadata["render_fps"], since=start * self.dt
             )
         return self._frames
-
-    def render(self) -> Any:
-        """``rgb_array``: the current state; ``rgb_array_list``: the frames of the segment the
-        last step executed (the current state alone after reset)."""
-        if self.render_mode not in ("rgb_array", "rgb_array_list"):
-            return None
-        frames = self._render_segment() if self.render_mode == "rgb_array_list" else []
-        if not frames:
-            from kmpgym.render import render_state
-
-            frames = [render_state(self.task.sim.model, self.task.sim.data)]
-        return list(frames) if self.render_mode == "rgb_array_list" else frames[-1]
-
-    @property
-    def frames(self) -> list[NDArray[np.uint8]]:
-        """Frames of the segment the last step executed (in order, at ``render_fps``;
-        ``kmpgym.wrappers.RecordVideo`` strings them into one video per episode)."""
-        if self.render_mode is None:
-            return []
-        return list(self._render_segment())

@@ -18,6 +18,7 @@ from kmpgym.envs.checks import SingleCaller
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
 from kmpgym.pushbutton.prior import PushButtonPrior
+from kmpgym.sim.scene import TaskContext
 
 F32 = NDArray[np.float32]
 StepResult = tuple[F32, float, bool, bool, "dict[str, Any] | None", "dict[str, Any]"]
@@ -123,6 +124,25 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self._needs_reset[mask] = False
         self._lost[mask] = False
         return self._obs.copy(), infos
+
+    def reset_contexts(
+        self, contexts: list[TaskContext], seed: int | None = None
+    ) -> tuple[F32, dict[str, Any]]:
+        """Resets env ``i`` to ``contexts[i]`` (the envs beyond the list to its first
+        context): a batch of chosen contexts, as optimisers and evaluations need."""
+        if not 1 <= len(contexts) <= self.num_envs:
+            raise ValueError(f"give 1 to {self.num_envs} contexts, got {len(contexts)}")
+        with self._single_caller("reset_contexts"):
+            self._check_open()
+            infos: dict[str, Any] = {}
+            for i in range(self.num_envs):
+                context = contexts[i] if i < len(contexts) else contexts[0]
+                env_seed = None if seed is None else seed + i
+                self._obs[i], info = self.envs[i].reset(seed=env_seed, options={"context": context})
+                infos = self._add_info(infos, info, i)
+            self._needs_reset[:] = False
+            self._lost[:] = False
+            return self._obs.copy(), infos
 
     def step(
         self, actions: F32

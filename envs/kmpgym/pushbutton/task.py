@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kmpgym._spdkmp import ControllerGains
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.sim.episode import Outcome, PushButtonSim, run_batch
 from kmpgym.sim.scene import TaskContext
@@ -133,8 +134,9 @@ class PushButtonTask:
     force_margin
         Fragile buttons: when given, the peak force must also stay within the context's
         required force plus this margin (N).
-    controller_kwargs
-        Passed on to the impedance controller (e.g. ``damping_ratio``).
+    gains
+        :class:`kmpgym._spdkmp.ControllerGains` of the impedance controller (default gains
+        when ``None``).
     """
 
     def __init__(
@@ -145,7 +147,7 @@ class PushButtonTask:
         stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
         safety_force_limit: float = SAFETY_FORCE_LIMIT,
         force_margin: float | None = None,
-        **controller_kwargs: Any,
+        gains: ControllerGains | None = None,
     ) -> None:
         if force_margin is not None and not (np.isfinite(force_margin) and force_margin > 0):
             raise ValueError(f"force_margin must be positive and finite, got {force_margin}")
@@ -158,7 +160,7 @@ class PushButtonTask:
         self.safety_force_limit = float(safety_force_limit)
         self.prior = prior or PushButtonPrior()
         self.context = context or TaskContext()
-        self.sim = PushButtonSim(self.context, runner=runner, **controller_kwargs)
+        self.sim = PushButtonSim(self.context, runner=runner, gains=gains)
         self._path = self.prior.desired_path(self.context)
 
     def set_context(self, context: TaskContext) -> None:
@@ -213,9 +215,7 @@ class PushButtonTask:
         try:
             return self.executed_profile(via_points)
         except ValueError as e:  # kmpgym errors are ValueErrors: report, don't crash
-            return self._score(
-                Outcome(False, 0.0, 0.0, 0.0, failure=f"stiffness profile: {e}"), None, 0.0
-            )
+            return self._score(Outcome.failed(f"stiffness profile: {e}"), None, 0.0)
 
     def attempt(self, via_points: Sequence[ViaPoint] = (), record: bool = False) -> Attempt:
         """The whole execution: profile, saturation, run, success rule. Never raises on a bad

@@ -2,24 +2,26 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym._spdkmp import NativeEpisode, run_native_batch, solve_ik_native
-from kmpgym.errors import (
-    ConvergenceError,
-    InvalidParameterError,
-    NonFiniteError,
-    SimulationError,
+from kmpgym._spdkmp import (
+    ControllerGains,
+    NativeEpisode,
+    PressRule,
+    run_native_batch,
+    solve_ik_native,
 )
-from kmpgym.sim.controller import CartesianImpedanceController
+from kmpgym.errors import InvalidParameterError, NonFiniteError
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
+
+if TYPE_CHECKING:
+    from kmpgym.sim.reference import CartesianImpedanceController, PythonExecution
 from kmpgym.sim.scene import (
     BUTTON_TRAVEL,
     CAP_HALF_HEIGHT,
@@ -34,14 +36,6 @@ MAX_JOINT_SPEED = 20.0
 """rad/s; faster means the simulation blew up."""
 TRAVEL_LIMIT = 2 * BUTTON_TRAVEL
 """|travel| (m) beyond which the button state is not physical."""
-CHECK_EVERY = 10
-"""Steps between the joint-speed / bad-acceleration checks."""
-BAD_STATE_WARNINGS = (
-    (mujoco.mjtWarning.mjWARN_BADQPOS, "bad qpos"),
-    (mujoco.mjtWarning.mjWARN_BADQVEL, "bad qvel"),
-    (mujoco.mjtWarning.mjWARN_BADCTRL, "bad ctrl"),
-)
-"""MuJoCo warnings that end an execution as unstable (as ``rust/mjsim``'s ``sim.rs``)."""
 RUNNERS = ("native", "python")
 HOME_TUPLE = tuple(float(v) for v in HOME_QPOS)
 """``"native"``: the Rust step loop (default); ``"python"``: the NumPy reference."""
@@ -98,6 +92,11 @@ class Outcome:
     failure: str | None = None
     traces: Traces | None = field(default=None, repr=False)
 
+    @classmethod
+    def failed(cls, reason: str) -> Outcome:
+        """An execution that could not run at all (``reason`` in ``failure``)."""
+        return cls(False, 0.0, 0.0, 0.0, failure=reason)
+
     def as_dict(self) -> dict[str, object]:
         return {
             "pressed": self.pressed,
@@ -108,89 +107,6 @@ class Outcome:
         }
 
 
-def solve_ik(
-    model: mujoco.MjModel, target: F64, quat: F64 | None = None, iterations: int = 200
-) -> F64:
-    """Joint angles (7,) that put the ``tcp`` at ``target`` with the home orientation
-    (damped least squares from the home posture, within the joint limits). A state that
-    leaves the finite numbers is a :class:`ConvergenceError`, as in the native IK."""
-    target = np.asarray(target, float)
-    if not np.all(np.isfinite(target)):
-        raise NonFiniteError(f"IK target {target} contains a non-finite value")
-    if quat is not None:
-        quat = np.asarray(quat, float)
-        if not (np.all(np.isfinite(quat)) and np.linalg.norm(quat) > 1e-9):
-            raise InvalidParameterError(f"quat must be a finite, non-zero quaternion, got {quat}")
-    data = mujoco.MjData(model)
-    qadr = [model.joint(n).qposadr[0] for n in JOINT_NAMES]
-    dofs = [model.joint(n).dofadr[0] for n in JOINT_NAMES]
-    lo, hi = model.jnt_range[[model.joint(n).id for n in JOINT_NAMES]].T
-    data.qpos[qadr] = HOME_QPOS
-    mujoco.mj_forward(model, data)
-    site = model.site("tcp").id
-    if quat is None:
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, data.site_xmat[site])
-    jacp = np.zeros((3, model.nv))
-    jacr = np.zeros((3, model.nv))
-    cur, neg, err_q, err_r = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(3)
-    for it in range(iterations):
-        mujoco.mj_forward(model, data)
-        err_p = target - data.site_xpos[site]
-        mujoco.mju_mat2Quat(cur, data.site_xmat[site])
-        mujoco.mju_negQuat(neg, cur)
-        mujoco.mju_mulQuat(err_q, quat, neg)
-        mujoco.mju_quat2Vel(err_r, err_q, 1.0)
-        err = np.concatenate([err_p, err_r])
-        norm = np.linalg.norm(err)
-        if not math.isfinite(norm):
-            raise _ik_diverged(it, "the pose error")
-        if norm < 1e-9:
-            break
-        mujoco.mj_jacSite(model, data, jacp, jacr, site)
-        j = np.vstack([jacp[:, dofs], jacr[:, dofs]])
-        dq = j.T @ np.linalg.solve(j @ j.T + 1e-6 * np.eye(6), err)
-        dq += 0.05 * (np.eye(7) - np.linalg.pinv(j) @ j) @ (HOME_QPOS - data.qpos[qadr])
-        data.qpos[qadr] = np.clip(data.qpos[qadr] + dq, lo, hi)
-        if not np.all(np.isfinite(data.qpos[qadr])):
-            raise _ik_diverged(it, "the joint angles")
-    return data.qpos[qadr].copy()
-
-
-def _ik_diverged(iteration: int, what: str) -> ConvergenceError:
-    err = ConvergenceError(
-        f"inverse kinematics failed: {what} became non-finite at iteration {iteration}; is "
-        "the target within reach (metres, near the robot)?"
-    )
-    err.what = "inverse kinematics"
-    return err
-
-
-@lru_cache(maxsize=256)
-def _ik_cached(target: tuple[float, float, float]) -> tuple[float, ...]:
-    # The robot is the same in every scene: the nominal model serves all contexts.
-    return tuple(solve_ik(_nominal_model(), np.array(target)))
-
-
-@lru_cache(maxsize=1)
-def _nominal_model() -> mujoco.MjModel:
-    return build_model(TaskContext())
-
-
-def contact_force_on(model: mujoco.MjModel, data: mujoco.MjData, geom_a: int, geom_b: int) -> F64:
-    """Total contact force (world frame, N) that ``geom_a`` exerts on ``geom_b``."""
-    total = np.zeros(3)
-    f6 = np.zeros(6)
-    for i in range(data.ncon):
-        c = data.contact[i]
-        if {c.geom1, c.geom2} != {geom_a, geom_b}:
-            continue
-        mujoco.mj_contactForce(model, data, i, f6)
-        f = c.frame.reshape(3, 3).T @ f6[:3]  # force on geom2 from geom1, world frame
-        total += f if c.geom2 == geom_b else -f
-    return total
-
-
 def check_stiffness_profile(stiffness: F64) -> None:
     """Raises :class:`NotSpdError` / :class:`NotSymmetricError` (``index`` = the step) unless
     every K(t) is symmetric positive definite: the core's ``spd.check_spd``, one rule for
@@ -198,119 +114,6 @@ def check_stiffness_profile(stiffness: F64) -> None:
     from kmpgym import spd
 
     spd.check_spd(stiffness)
-
-
-class _PythonExecution:
-    """The NumPy reference of one execution, run in segments (see :class:`Execution`)."""
-
-    def __init__(self, sim: PushButtonSim, record: bool) -> None:
-        self.sim = sim
-        self.record = record
-        self.step = 0
-        self.travel_max = self.hold = self.hold_best = self.peak = 0.0
-        self.failure: str | None = None
-        self._rows: dict[str, list[F64]] = {
-            "p": [],
-            "force": [],
-            "contact": [],
-            "qpos": [],
-            "torque": [],
-        }
-        self._travel: list[float] = []
-        ctrl = sim.controller
-        if not np.array_equal(ctrl.actuators, np.arange(len(ctrl.actuators))):
-            raise ValueError("actuator1..7 must be the model's first actuators")
-
-    def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
-        if self.failure is not None:
-            return 0
-        try:
-            return self._steps(p_d, v_d, stiffness)
-        except mujoco.FatalError as e:  # the native runner's SimulationError, same wording
-            self.failure = f"MuJoCo error: {e}"
-            raise SimulationError(
-                f"{self.failure}; reset the simulation (mj_resetData) before using it again"
-            ) from e
-
-    def _steps(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
-        sim, m, d, ctrl = self.sim, self.sim.model, self.sim.data, self.sim.controller
-        threshold = sim.context.press_threshold
-        ctrl_view = d.ctrl[: len(ctrl.actuators)]
-        step1, step2, compute = mujoco.mj_step1, mujoco.mj_step2, ctrl.compute
-        done = 0
-        for k in range(len(p_d)):
-            i = self.step
-            step1(m, d)
-            tau = compute(d, p_d[k], v_d[k], stiffness[k])
-            if not np.all(np.isfinite(tau)):
-                self.failure = (
-                    f"non-finite control torque at t = {(i + 1) * sim.dt:.3f} s (the desired "
-                    "path or stiffness is beyond double precision)"
-                )
-                break
-            ctrl_view[:] = tau
-            step2(m, d)
-            self.step += 1
-            done += 1
-            travel = -float(d.qpos[sim.button_q])
-            warning = None
-            if i % CHECK_EVERY == 0:
-                warning = next(
-                    (name for kind, name in BAD_STATE_WARNINGS if d.warning[kind].number), None
-                )
-            if not (math.isfinite(travel) and abs(travel) < TRAVEL_LIMIT) or (
-                i % CHECK_EVERY == 0
-                and not (
-                    np.abs(d.qvel[ctrl.dofs]).max() <= MAX_JOINT_SPEED
-                    and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
-                    and warning is None
-                )
-            ):
-                self.failure = f"unstable simulation at t = {(i + 1) * sim.dt:.3f} s"
-                if warning is not None:
-                    self.failure += f" (MuJoCo: {warning})"
-                break
-            self.travel_max = max(self.travel_max, travel)
-            self.hold = self.hold + sim.dt if travel > threshold else 0.0
-            self.hold_best = max(self.hold_best, self.hold)
-            if d.ncon:
-                fc = contact_force_on(m, d, sim.peg, sim.cap)
-                self.peak = max(self.peak, float(np.linalg.norm(fc)))
-            else:
-                fc = np.zeros(3)
-            if self.record:
-                self._rows["p"].append(d.site_xpos[ctrl.site].copy())
-                self._rows["force"].append(ctrl.force.copy())
-                self._rows["contact"].append(fc)
-                self._rows["qpos"].append(d.qpos.copy())
-                self._rows["torque"].append(ctrl_view.copy())
-                self._travel.append(travel)
-        return done
-
-    def outcome(self) -> tuple[bool, float, float, float, str | None, int]:
-        """As ``NativeEpisode.outcome``: (pressed, max_travel, hold_time, peak, failure, steps)."""
-        pressed = self.failure is None and self.hold_best >= self.sim.context.hold_time - 1e-9
-        return pressed, self.travel_max, self.hold_best, self.peak, self.failure, self.step
-
-    def traces(self, since: int = 0) -> dict[str, F64] | None:
-        """As ``NativeEpisode.traces``: the recorded rows from step ``since`` on."""
-        if not self.record:
-            return None
-        nq = self.sim.model.nq
-        rows = self._rows
-
-        def stack(v: list[F64], width: int) -> F64:
-            v = v[since:]
-            return np.array(v).reshape(-1, width) if v else np.zeros((0, width))
-
-        return {
-            "p": stack(rows["p"], 3),
-            "force": stack(rows["force"], 3),
-            "contact_force": stack(rows["contact"], 3),
-            "travel": np.asarray(self._travel[since:], float),
-            "qpos": stack(rows["qpos"], nq),
-            "torque": stack(rows["torque"], 7),
-        }
 
 
 class Execution:
@@ -326,33 +129,19 @@ class Execution:
         self._p_d: list[F64] = []
         self._stiffness: list[F64] = []
         self._record = record
+        rule = sim.press_rule()
         if sim.runner == "native":
-            c = sim.controller
-            self._impl: NativeEpisode | _PythonExecution = NativeEpisode(
-                sim.model,
-                sim.data,
-                mujoco_library(),
-                press_threshold=sim.context.press_threshold,
-                hold_time=sim.context.hold_time,
-                travel_limit=TRAVEL_LIMIT,
-                max_joint_speed=MAX_JOINT_SPEED,
-                damping_ratio=c.damping_ratio,
-                rotational_stiffness=c.rot_k,
-                posture_stiffness=c.null_k,
-                inertia_every=c.inertia_every,
-                posture=tuple(float(v) for v in c.posture),
-                record=record,
+            self._impl: NativeEpisode | PythonExecution = NativeEpisode(
+                sim.model, sim.data, mujoco_library(), sim.gains, rule, HOME_TUPLE, record
             )
         else:
-            self._impl = _PythonExecution(sim, record)
+            from kmpgym.sim.reference import PythonExecution
+
+            self._impl = PythonExecution(sim, sim.reference_controller(), rule, record)
 
     @property
     def native(self) -> NativeEpisode | None:
         return self._impl if isinstance(self._impl, NativeEpisode) else None
-
-    @property
-    def steps_done(self) -> int:
-        return self._impl.outcome()[5]
 
     def prepare(
         self, p_d: F64, v_d: F64, stiffness: F64, spd_checked: bool = False
@@ -392,12 +181,14 @@ class Execution:
     def summary(self) -> Outcome:
         """The outcome so far without its traces: what a closed-loop caller reads after every
         segment (no copy of the recorded rows)."""
-        pressed, travel, hold, peak, failure, _ = self._impl.outcome()
-        return Outcome(pressed, travel, hold, peak, failure=failure)
+        state = self._impl.outcome()
+        return Outcome(
+            state.pressed, state.max_travel, state.hold_time, state.peak_force, state.failure
+        )
 
     def outcome(self) -> Outcome:
         """The outcome so far (with the traces when recording)."""
-        pressed, travel, hold, peak, failure, _ = self._impl.outcome()
+        state = self._impl.outcome()
         traces = None
         if self._record:
             tr = self._impl.traces()
@@ -422,7 +213,14 @@ class Execution:
                 qpos=pad(tr["qpos"]),
                 torque=pad(tr["torque"]),
             )
-        return Outcome(bool(pressed), float(travel), float(hold), float(peak), failure, traces)
+        return Outcome(
+            bool(state.pressed),
+            float(state.max_travel),
+            float(state.hold_time),
+            float(state.peak_force),
+            state.failure,
+            traces,
+        )
 
 
 def _segment_arrays(p_d: F64, v_d: F64, stiffness: F64) -> tuple[F64, F64, F64]:
@@ -454,27 +252,42 @@ class PushButtonSim:
         ``"native"`` (default): the step loop and controller in Rust on the wheel's own
         libmujoco, no Python per step; ``"python"``: the NumPy reference implementation
         (:class:`CartesianImpedanceController`), for debugging and cross-checks.
-    controller_kwargs
-        Passed to :class:`CartesianImpedanceController` (both runners use its gains).
+    gains
+        :class:`ControllerGains` of the impedance controller (both runners take the same).
     """
 
     def __init__(
-        self, context: TaskContext, runner: str = "native", **controller_kwargs: Any
+        self, context: TaskContext, runner: str = "native", gains: ControllerGains | None = None
     ) -> None:
         if runner not in RUNNERS:
             raise InvalidParameterError(f"runner must be one of {RUNNERS}, got {runner!r}")
         self.runner = runner
         self.context = context
+        self.gains = gains or ControllerGains()
         self.model = build_model(context)
         self.data = mujoco.MjData(self.model)
-        self.controller = CartesianImpedanceController(self.model, **controller_kwargs)
-        self.qadr = self.controller.qadr
+        first = self.model.joint(JOINT_NAMES[0]).qposadr[0]
+        self.qadr = slice(first, first + len(JOINT_NAMES))
+        self._reference: CartesianImpedanceController | None = None
         self.button_q = self.model.joint("button").qposadr[0]
         self.peg = self.model.geom("peg").id
         self.cap = self.model.geom("cap").id
         self.dt = self.model.opt.timestep
         # The cap body sits half a cap below the button's top surface.
         self._cap_offset = self.model.body("button").pos.copy() - np.asarray(context.button_pos)
+
+    def press_rule(self) -> PressRule:
+        """What counts as a press in the current context (both runners read it)."""
+        c = self.context
+        return PressRule(c.press_threshold, c.hold_time, TRAVEL_LIMIT, MAX_JOINT_SPEED)
+
+    def reference_controller(self) -> CartesianImpedanceController:
+        """The NumPy controller of the Python runner (built on first use)."""
+        if self._reference is None:
+            from kmpgym.sim.reference import CartesianImpedanceController
+
+            self._reference = CartesianImpedanceController(self.model, self.gains)
+        return self._reference
 
     def set_context(self, context: TaskContext) -> None:
         """Moves and re-springs the button in place (no recompilation)."""
@@ -503,10 +316,13 @@ class PushButtonSim:
             )
             mujoco.mj_resetData(self.model, self.data)
         else:
-            q = _ik_cached(tuple(float(v) for v in start))
+            from kmpgym.sim.reference.execution import ik_from_home
+
+            q = ik_from_home(tuple(float(v) for v in start))
         self.data.qpos[self.qadr] = q
         mujoco.mj_forward(self.model, self.data)
-        self.controller.reset(self.data)
+        if self.runner == "python":
+            self.reference_controller().reset(self.data)
 
     def begin(self, start: F64, record: bool = False) -> Execution:
         """Resets the robot at rest at ``start`` and returns an :class:`Execution` to run in
@@ -542,7 +358,7 @@ class PushButtonSim:
                 f"got {p_d.shape} and {stiffness.shape}"
             )
         if not np.all(np.isfinite(stiffness)) or not np.all(np.isfinite(p_d)):
-            failed = Outcome(False, 0.0, 0.0, 0.0, failure="non-finite desired path or stiffness")
+            failed = Outcome.failed("non-finite desired path or stiffness")
             return p_d, stiffness, failed
         if not spd_checked:
             check_stiffness_profile(stiffness)

@@ -69,13 +69,6 @@ class TaskContext:
     def replace(self, **changes: object) -> TaskContext:
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
-    @classmethod
-    def with_required_force(cls, force: float, **kwargs: object) -> TaskContext:
-        """A context whose spring gives the required ``force`` (N), other fields as given."""
-        base = cls(**kwargs)  # type: ignore[arg-type]
-        k = force / (base.preload + base.press_threshold)
-        return base.replace(spring_stiffness=k)
-
 
 def scene_xml(context: TaskContext) -> str:
     """MJCF of the whole scene for ``context``."""

@@ -68,6 +68,135 @@ impl SegmentInput {
     }
 }
 
+/// Gains of the Cartesian impedance controller, shared by the native runner and the NumPy
+/// reference (`kmpgym.sim.reference`): the defaults live here only.
+#[pyclass(name = "ControllerGains", module = "kmpgym._spdkmp", frozen)]
+#[derive(Clone, Copy)]
+pub struct PyControllerGains {
+    /// Modal damping ratio ζ of the translational impedance.
+    #[pyo3(get)]
+    damping_ratio: f64,
+    /// Orientation stiffness (N·m/rad), critically damped with unit inertia.
+    #[pyo3(get)]
+    rotational_stiffness: f64,
+    /// Nullspace joint stiffness towards the posture (N·m/rad).
+    #[pyo3(get)]
+    posture_stiffness: f64,
+    /// Control steps between refreshes of the task-space inertia, nullspace and damping.
+    #[pyo3(get)]
+    inertia_every: usize,
+}
+
+#[pymethods]
+impl PyControllerGains {
+    #[new]
+    #[pyo3(signature = (damping_ratio = 1.0, rotational_stiffness = 40.0, posture_stiffness = 5.0,
+        inertia_every = 10))]
+    fn new(
+        damping_ratio: f64,
+        rotational_stiffness: f64,
+        posture_stiffness: f64,
+        inertia_every: usize,
+    ) -> PyResult<Self> {
+        let gains = Self {
+            damping_ratio,
+            rotational_stiffness,
+            posture_stiffness,
+            inertia_every,
+        };
+        gains.params([0.0; 7]).validate().map_err(sim_to_py)?;
+        Ok(gains)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "ControllerGains(damping_ratio={}, rotational_stiffness={}, posture_stiffness={}, \
+             inertia_every={})",
+            self.damping_ratio,
+            self.rotational_stiffness,
+            self.posture_stiffness,
+            self.inertia_every
+        )
+    }
+}
+
+impl PyControllerGains {
+    fn params(&self, posture: [f64; 7]) -> ControllerParams {
+        ControllerParams {
+            damping_ratio: self.damping_ratio,
+            rotational_stiffness: self.rotational_stiffness,
+            posture_stiffness: self.posture_stiffness,
+            inertia_every: self.inertia_every,
+            posture,
+        }
+    }
+}
+
+/// What counts as a press, and as an exploded simulation (both runners read it).
+#[pyclass(name = "PressRule", module = "kmpgym._spdkmp", frozen)]
+#[derive(Clone, Copy)]
+pub struct PyPressRule {
+    rule: PressRule,
+}
+
+#[pymethods]
+impl PyPressRule {
+    #[new]
+    #[pyo3(signature = (threshold, hold_time, travel_limit, max_joint_speed))]
+    fn new(
+        threshold: f64,
+        hold_time: f64,
+        travel_limit: f64,
+        max_joint_speed: f64,
+    ) -> PyResult<Self> {
+        let rule = PressRule {
+            threshold,
+            hold_time,
+            travel_limit,
+            max_joint_speed,
+        };
+        rule.validate().map_err(sim_to_py)?;
+        Ok(Self { rule })
+    }
+    /// Travel (m) past which the button counts as pressed.
+    #[getter]
+    fn threshold(&self) -> f64 {
+        self.rule.threshold
+    }
+    /// Seconds the travel must stay past the threshold.
+    #[getter]
+    fn hold_time(&self) -> f64 {
+        self.rule.hold_time
+    }
+    /// |travel| (m) beyond which the state is not physical.
+    #[getter]
+    fn travel_limit(&self) -> f64 {
+        self.rule.travel_limit
+    }
+    /// Joint speed (rad/s) beyond which the simulation counts as exploded.
+    #[getter]
+    fn max_joint_speed(&self) -> f64 {
+        self.rule.max_joint_speed
+    }
+}
+
+/// The state of an execution so far: named fields, the same for both runners.
+#[pyclass(name = "ExecutionState", module = "kmpgym._spdkmp", frozen, get_all)]
+pub struct PyExecutionState {
+    /// Whether the travel stayed past the threshold for the hold time (and nothing failed).
+    pressed: bool,
+    /// Largest button travel (m).
+    max_travel: f64,
+    /// Longest continuous time (s) past the threshold.
+    hold_time: f64,
+    /// Largest contact force (N) between peg and cap.
+    peak_force: f64,
+    /// Why the execution was cut short, if it was.
+    failure: Option<String>,
+    /// Control steps executed.
+    steps: usize,
+}
+
 /// An execution on a `(MjModel, MjData)` pair of the `mujoco` package.
 #[pyclass(name = "NativeEpisode", module = "kmpgym._spdkmp")]
 pub struct PyNativeEpisode {
@@ -121,43 +250,25 @@ impl PyNativeEpisode {
 
 #[pymethods]
 impl PyNativeEpisode {
+    /// Starts an execution from the current state of ``data`` (reset and ``mj_forward``
+    /// done by the caller) with the controller ``gains``, the press ``rule`` and the
+    /// nullspace ``posture`` (rad); ``record`` keeps the traces.
     #[new]
-    #[pyo3(signature = (model, data, library, *, press_threshold, hold_time, travel_limit,
-        max_joint_speed, damping_ratio, rotational_stiffness, posture_stiffness, inertia_every,
-        posture, record = false))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (model, data, library, gains, rule, posture, record = false))]
     fn new(
         model: &Bound<'_, PyAny>,
         data: &Bound<'_, PyAny>,
         library: &str,
-        press_threshold: f64,
-        hold_time: f64,
-        travel_limit: f64,
-        max_joint_speed: f64,
-        damping_ratio: f64,
-        rotational_stiffness: f64,
-        posture_stiffness: f64,
-        inertia_every: usize,
+        gains: PyRef<'_, PyControllerGains>,
+        rule: PyRef<'_, PyPressRule>,
         posture: [f64; 7],
         record: bool,
     ) -> PyResult<Self> {
         let lib = Library::load(Path::new(library)).map_err(sim_to_py)?;
         // This object holds both Python objects for as long as the episode lives.
         let sim = handle(model, data)?;
-        let params = ControllerParams {
-            damping_ratio,
-            rotational_stiffness,
-            posture_stiffness,
-            inertia_every,
-            posture,
-        };
-        let rule = PressRule {
-            threshold: press_threshold,
-            hold_time,
-            travel_limit,
-            max_joint_speed,
-        };
-        let episode = Episode::start(lib, sim, params, rule, record).map_err(sim_to_py)?;
+        let episode = Episode::start(lib, sim, gains.params(posture), rule.rule, record)
+            .map_err(sim_to_py)?;
         Ok(Self {
             _model: model.clone().unbind(),
             _data: data.clone().unbind(),
@@ -188,17 +299,17 @@ impl PyNativeEpisode {
         .map_err(sim_to_py)
     }
 
-    /// ``(pressed, max_travel, hold_time, peak_force, failure, steps)`` so far.
-    fn outcome(&self) -> (bool, f64, f64, f64, Option<String>, usize) {
+    /// The state of the execution so far.
+    fn outcome(&self) -> PyExecutionState {
         let o = self.episode().outcome();
-        (
-            o.pressed,
-            o.max_travel,
-            o.hold_time,
-            o.peak_force,
-            o.failure,
-            o.steps,
-        )
+        PyExecutionState {
+            pressed: o.pressed,
+            max_travel: o.max_travel,
+            hold_time: o.hold_time,
+            peak_force: o.peak_force,
+            failure: o.failure,
+            steps: o.steps,
+        }
     }
 
     /// Recorded traces as a dict of arrays (``None`` unless ``record``), from control step
@@ -231,12 +342,6 @@ impl PyNativeEpisode {
             .expect("rows of nq");
         d.set_item("qpos", q.into_pyarray(py))?;
         Ok(Some(d))
-    }
-
-    /// Last commanded translational force F (N).
-    #[getter]
-    fn last_force(&self) -> [f64; 3] {
-        self.episode().last_force()
     }
 
     /// ``mj_version()`` of the library the runner uses.
@@ -321,6 +426,9 @@ pub fn solve_ik_native(
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNativeEpisode>()?;
+    m.add_class::<PyControllerGains>()?;
+    m.add_class::<PyPressRule>()?;
+    m.add_class::<PyExecutionState>()?;
     m.add_function(wrap_pyfunction!(solve_ik_native, m)?)?;
     m.add_function(wrap_pyfunction!(run_native_batch, m)?)?;
     m.add("MUJOCO_HEADER_VERSION", mjsim::bindings::mjVERSION_HEADER)?;

@@ -120,26 +120,8 @@ impl Episode {
         &self.sim
     }
 
-    pub fn layout(&self) -> &PandaLayout {
-        &self.layout
-    }
-
-    /// Control steps executed so far.
-    pub fn steps_done(&self) -> usize {
-        self.step
-    }
-
-    pub fn failure(&self) -> Option<&str> {
-        self.failure.as_deref()
-    }
-
     pub fn traces(&self) -> Option<&Traces> {
         self.traces.as_ref()
-    }
-
-    /// Last commanded translational force (N).
-    pub fn last_force(&self) -> [f64; 3] {
-        self.controller.force
     }
 
     /// Checks a segment's inputs: equal lengths, finite values.

@@ -316,14 +316,20 @@ pub fn sym_eigenvalues(a: &DMatrix<f64>) -> Vec<f64> {
     w
 }
 
-/// $V \mathrm{diag}(f(\lambda)) V^\top$ for a symmetric matrix.
-pub fn sym_apply(a: &DMatrix<f64>, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
-    let (w, v) = sym_eig(a);
-    let m = a.nrows();
+/// $V \mathrm{diag}(f(\lambda)) V^\top$ from a decomposition `(λ, V)`: the one place the
+/// spectral functions (sqrt, log, exp, clipping) are rebuilt.
+fn from_eig(w: &DVector<f64>, v: &DMatrix<f64>, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
+    let m = v.nrows();
     let fw: Vec<f64> = w.iter().map(|&x| f(x)).collect();
     DMatrix::from_fn(m, m, |i, j| {
         (0..m).map(|k| v[(i, k)] * fw[k] * v[(j, k)]).sum()
     })
+}
+
+/// $V \mathrm{diag}(f(\lambda)) V^\top$ for a symmetric matrix.
+pub fn sym_apply(a: &DMatrix<f64>, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
+    let (w, v) = sym_eig(a);
+    from_eig(&w, &v, f)
 }
 
 /// $(A + A^\top)/2$.
@@ -368,17 +374,25 @@ pub fn check_symmetric(a: &DMatrix<f64>, index: usize) -> Result<()> {
 /// largest count as zero). [`nearest_spd`] returns matrices that pass. `index` names `a` in
 /// errors.
 pub fn check_spd(a: &DMatrix<f64>, index: usize) -> Result<()> {
+    spd_eig(a, index).map(|_| ())
+}
+
+/// [`check_spd`] that keeps its decomposition `(λ, V)`, for the callers that need it next
+/// (one decomposition instead of two).
+fn spd_eig(a: &DMatrix<f64>, index: usize) -> Result<(DVector<f64>, DMatrix<f64>)> {
     check_symmetric(a, index)?;
-    let w = sym_eigenvalues(a);
-    let min = w[0];
-    let radius = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let (w, v) = sym_eig(a);
+    let mut sorted: Vec<f64> = w.iter().copied().collect();
+    sorted.sort_by(f64::total_cmp);
+    let min = sorted[0];
+    let radius = sorted.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if min.is_nan() || min <= SPD_RELATIVE_FLOOR * radius {
         return Err(Error::NotSpd {
             index,
             min_eigenvalue: min,
         });
     }
-    Ok(())
+    Ok((w, v))
 }
 
 /// `true` when `a` is square, finite, symmetric and positive definite.
@@ -410,12 +424,7 @@ pub fn nearest_spd(a: &DMatrix<f64>, min_eigenvalue: f64) -> Result<DMatrix<f64>
     // so that the projection always passes the check despite rounding.
     let top = w.iter().fold(min_eigenvalue, |m, x| m.max(*x));
     let floor = min_eigenvalue.max(2.0 * SPD_RELATIVE_FLOOR * top);
-    let m = a.nrows();
-    let out = DMatrix::from_fn(m, m, |i, j| {
-        (0..m)
-            .map(|k| v[(i, k)] * w[k].max(floor) * v[(j, k)])
-            .sum()
-    });
+    let out = from_eig(&w, &v, |x| x.max(floor));
     check_result("nearest_spd", out.iter())?;
     Ok(symmetrize(&out))
 }
@@ -459,8 +468,16 @@ pub fn matrix_dim(n: usize) -> Option<usize> {
 
 /// Cholesky vector (eq. 1): the upper triangle of $A$ (with $X = A^\top A$) row by row.
 pub fn chol_vec(x: &DMatrix<f64>) -> Result<DVector<f64>> {
-    check_spd(x, 0)?;
-    let chol = nalgebra::Cholesky::new(symmetrize(x)).ok_or(Error::NotSpd {
+    check_symmetric(x, 0)?;
+    let sym = symmetrize(x);
+    // λ_min > floor·‖X‖_F ≥ floor·ρ(X) passes check_spd's rule: a shifted Cholesky decides
+    // the usual case without an eigen-decomposition; the borderline ones ask check_spd.
+    let fro = sym.norm();
+    let shifted = &sym - DMatrix::identity(sym.nrows(), sym.nrows()) * (SPD_RELATIVE_FLOOR * fro);
+    if nalgebra::Cholesky::new(shifted).is_none() {
+        check_spd(x, 0)?;
+    }
+    let chol = nalgebra::Cholesky::new(sym).ok_or_else(|| Error::NotSpd {
         index: 0,
         min_eigenvalue: sym_eigenvalues(x)[0],
     })?;
@@ -551,16 +568,12 @@ pub fn unmandel(v: &DVector<f64>) -> Result<DMatrix<f64>> {
 // ---------------------------------------------------------------------------------------------
 // Riemannian maps.
 
-/// $P^{1/2}$ and $P^{-1/2}$ of an SPD matrix from one eigen-decomposition.
-fn sqrt_and_inv_sqrt(p: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
-    let (w, v) = sym_eig(p);
-    let m = p.nrows();
-    let build = |f: &dyn Fn(f64) -> f64| {
-        DMatrix::from_fn(m, m, |i, j| {
-            (0..m).map(|k| v[(i, k)] * f(w[k]) * v[(j, k)]).sum()
-        })
-    };
-    (build(&f64::sqrt), build(&|x: f64| 1.0 / x.sqrt()))
+/// $P^{1/2}$ and $P^{-1/2}$ of an SPD matrix from its decomposition.
+fn sqrt_and_inv_sqrt(w: &DVector<f64>, v: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    (
+        from_eig(w, v, f64::sqrt),
+        from_eig(w, v, |x| 1.0 / x.sqrt()),
+    )
 }
 
 /// An SPD base point with $P^{1/2}$ and $P^{-1/2}$ factored once, for repeated log/exp maps
@@ -575,8 +588,8 @@ pub struct BasePoint {
 impl BasePoint {
     /// Factors `p`; fails unless it is SPD.
     pub fn new(p: &DMatrix<f64>) -> Result<Self> {
-        check_spd(p, 0)?;
-        let (sqrt, inv_sqrt) = sqrt_and_inv_sqrt(p);
+        let (w, v) = spd_eig(p, 0)?;
+        let (sqrt, inv_sqrt) = sqrt_and_inv_sqrt(&w, &v);
         check_result(
             "the square roots of the base point",
             sqrt.iter().chain(inv_sqrt.iter()),
@@ -639,11 +652,11 @@ pub fn bounded_exp_map(
             ));
         }
     }
-    check_spd(p, 0)?;
+    let (w, basis) = spd_eig(p, 0)?;
     crate::error::check_finite("tangent coordinates", v.iter())?;
     let tangent = unmandel(&(v * scale))?;
     same_dims(p, &tangent)?;
-    let (s, _) = sqrt_and_inv_sqrt(p);
+    let s = from_eig(&w, &basis, f64::sqrt);
     let e = sym_apply(&tangent, |w| w.clamp(-max_log_ratio, max_log_ratio).exp());
     finite_result("bounded_exp_map", congruence(&s, &e))
 }
@@ -816,7 +829,8 @@ fn karcher_dyn(xs: &[DMatrix<f64>], tol: f64, max_iter: usize) -> Result<Karcher
     let mut mean = sym_apply(&acc, f64::exp);
     let mut step = f64::INFINITY;
     for it in 1..=max_iter {
-        let (s, si) = sqrt_and_inv_sqrt(&mean);
+        let (w, v) = sym_eig(&mean);
+        let (s, si) = sqrt_and_inv_sqrt(&w, &v);
         let mut h = DMatrix::zeros(m, m);
         for x in xs {
             h += sym_apply(&congruence(&si, x), f64::ln) / n;
@@ -844,13 +858,13 @@ fn log_det_spd(a: &DMatrix<f64>) -> Option<f64> {
 
 /// Distance between two SPD matrices under `metric`.
 pub fn distance(a: &DMatrix<f64>, b: &DMatrix<f64>, metric: Metric) -> Result<f64> {
-    check_spd(a, 0)?;
+    let (wa, va) = spd_eig(a, 0)?;
     check_spd(b, 1)?;
     same_dims(a, b)?;
     Ok(match metric {
-        Metric::LogEuclidean => (sym_apply(a, f64::ln) - sym_apply(b, f64::ln)).norm(),
+        Metric::LogEuclidean => (from_eig(&wa, &va, f64::ln) - sym_apply(b, f64::ln)).norm(),
         Metric::AffineInvariant => {
-            let (_, si) = sqrt_and_inv_sqrt(a);
+            let (_, si) = sqrt_and_inv_sqrt(&wa, &va);
             let (w, _) = sym_eig(&congruence(&si, b));
             w.iter().map(|l| l.ln().powi(2)).sum::<f64>().sqrt()
         }

@@ -129,11 +129,14 @@ impl PyGmm {
         Ok(slf)
     }
 
+    /// Mean per-sample log-likelihood of data [N ≥ 1, D].
     fn score(&self, data: &Bound<'_, PyAny>) -> PyResult<f64> {
         let x = matrix(&array(data, "data")?, "data", None)?;
         self.fitted()?.score(&x).py()
     }
 
+    /// Posterior responsibilities [N, G]; ``NumericalOverflowError`` for a point too far
+    /// from every component.
     fn predict_proba<'py>(&self, py: Python<'py>, data: &Bound<'py, PyAny>) -> PyResult<Py<PyAny>> {
         let x = matrix(&array(data, "data")?, "data", None)?;
         let p = self.fitted()?.predict_proba(&x).py()?;
@@ -151,10 +154,12 @@ impl PyGmm {
         run_gmr(py, self.fitted()?.clone(), inputs, in_dims, out_dims)
     }
 
+    /// Number of mixture components G.
     #[getter]
     fn n_components(&self) -> usize {
         self.params.n_components
     }
+    /// Mixing weights π_g, shape [G] (after a fit).
     #[getter]
     fn weights<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
         Ok(Array1::from_vec(self.fitted()?.weights.clone())
@@ -162,6 +167,7 @@ impl PyGmm {
             .into_any()
             .unbind())
     }
+    /// Component means μ_g, shape [G, D] (after a fit).
     #[getter]
     fn means<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
         let m = self.fitted()?;
@@ -169,6 +175,7 @@ impl PyGmm {
         let mat = nalgebra::DMatrix::from_fn(m.n_components(), d, |k, i| m.means[k][i]);
         Ok(out_matrix(py, &mat).into_any().unbind())
     }
+    /// Component covariances Σ_g, shape [G, D, D] (after a fit).
     #[getter]
     fn covariances<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
         let m = self.fitted()?;
@@ -183,10 +190,12 @@ impl PyGmm {
             .into_any()
             .unbind()
     }
+    /// EM iterations the last fit ran.
     #[getter]
     fn n_iter(&self) -> usize {
         self.n_iter
     }
+    /// Whether the last fit met its tolerance.
     #[getter]
     fn converged(&self) -> bool {
         self.converged

@@ -139,38 +139,47 @@ impl PyKmp {
         }
     }
 
+    /// Kernel signal variance σf² (from the data when not given).
     #[getter]
     fn sigma_f2(&self) -> f64 {
         self.inner.sigma_f2()
     }
+    /// Kernel length scale r (from the input spacing when not given).
     #[getter]
     fn r(&self) -> f64 {
         self.inner.r()
     }
+    /// Regularisation λ of the mean prediction.
     #[getter]
     fn lam(&self) -> f64 {
         self.inner.params().lambda
     }
+    /// Regularisation λ_c of the covariance prediction.
     #[getter]
     fn lambda_c(&self) -> f64 {
         self.inner.params().lambda_c
     }
+    /// How added points combine with the reference: "append" or "replace".
     #[getter]
     fn insert_mode(&self) -> &'static str {
         insert_mode_name(self.inner.params().insert_mode)
     }
+    /// Points of the KMP system: the reference plus the added ones.
     #[getter]
     fn n_points(&self) -> usize {
         self.inner.len()
     }
+    /// Points added by ``add_points`` (via-points).
     #[getter]
     fn n_added(&self) -> usize {
         self.inner.added_points().len()
     }
+    /// Input dimension.
     #[getter]
     fn input_dim(&self) -> usize {
         self.inner.input_dim()
     }
+    /// Output dimension.
     #[getter]
     fn output_dim(&self) -> usize {
         self.inner.output_dim()

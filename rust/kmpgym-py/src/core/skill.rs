@@ -9,14 +9,14 @@ use spdkmp::{
     InsertMode, KernelScale, KernelVariance, SkillParams, SpdMapping, SpdSkill, TrajectorySkill,
 };
 
+use super::gmm::{init_name, parse_init};
+use super::kmp::insert_mode_name;
 use crate::args::{Name, NonNegative};
 use crate::convert::{
     array, covariances, matrix, matrix_or_column, out_matrix, out_square, out_stack,
     square_matrices, stacked_matrices, stacked_square,
 };
 use crate::errors::IntoPy;
-use super::gmm::{init_name, parse_init};
-use super::kmp::insert_mode_name;
 
 /// The keyword options of `learn` (see `LEARN_DEFAULTS`).
 const LEARN_OPTIONS: &[&str] = &[
@@ -220,6 +220,13 @@ impl PySpdSkill {
 
 #[pymethods]
 impl PySpdSkill {
+    /// An independent copy (its adaptation included): adapting one never changes the other.
+    fn copy(&self) -> Self {
+        Self {
+            inner: self.inner.clone(),
+        }
+    }
+
     /// Learns from demonstrations: `inputs [L, T, b]`, `spd [L, T, m, m]`; options (and
     /// their defaults) as in `LEARN_DEFAULTS`.
     #[staticmethod]
@@ -264,6 +271,7 @@ impl PySpdSkill {
         py.detach(|| inner.adapt(x, &s, c)).py()
     }
 
+    /// Drops every adaptation: back to the learned prior.
     fn clear_adaptation(&mut self) {
         self.inner.clear_adaptation();
     }
@@ -373,23 +381,28 @@ impl PySpdSkill {
         Ok(out_stack(py, &out, m, m).into_any().unbind())
     }
 
+    /// The skill as JSON text (the skill file format, ``docs/skill-format.md``).
     fn to_json(&self) -> String {
         self.inner.to_json()
     }
+    /// A skill from JSON text; ``SkillFormatError`` if corrupt or of another format version.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
         Ok(Self {
             inner: SpdSkill::from_json(text).py()?,
         })
     }
+    /// Writes the skill file to ``path``.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
         write_text(&path.to_string_lossy(), &self.inner.to_json())
     }
+    /// Reads the skill file at ``path``; ``SkillFormatError`` when corrupt.
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
         Self::from_json(&read_text(&path.to_string_lossy())?)
     }
 
+    /// ``"cholesky"`` or ``"riemannian"``: the map of the SPD outputs to Euclidean space.
     #[getter]
     fn mapping(&self) -> &'static str {
         self.inner.mapping().name()
@@ -401,22 +414,27 @@ impl PySpdSkill {
             .base()
             .map(|b| out_square(py, std::slice::from_ref(b), false, b.nrows()).unbind())
     }
+    /// m of the m×m SPD outputs.
     #[getter]
     fn matrix_dim(&self) -> usize {
         self.inner.matrix_dim()
     }
+    /// Input dimension.
     #[getter]
     fn input_dim(&self) -> usize {
         self.inner.euclidean().input_dim()
     }
+    /// Via-points added by ``adapt`` (cleared by ``clear_adaptation``).
     #[getter]
     fn n_added(&self) -> usize {
         self.inner.euclidean().kmp().added_points().len()
     }
+    /// Kernel signal variance σf² of the KMP.
     #[getter]
     fn sigma_f2(&self) -> f64 {
         self.inner.euclidean().kmp().sigma_f2()
     }
+    /// Kernel length scale r of the KMP.
     #[getter]
     fn r(&self) -> f64 {
         self.inner.euclidean().kmp().r()
@@ -468,6 +486,13 @@ pub struct PyTrajectorySkill {
 
 #[pymethods]
 impl PyTrajectorySkill {
+    /// An independent copy (its adaptation included): adapting one never changes the other.
+    fn copy(&self) -> Self {
+        Self {
+            inner: self.inner.clone(),
+        }
+    }
+
     /// Learns from demonstrations: `inputs [L, T, b]`, `outputs [L, T, n]`; options (and
     /// their defaults) as in `LEARN_DEFAULTS`, without `mapping`.
     #[staticmethod]
@@ -510,6 +535,7 @@ impl PyTrajectorySkill {
         py.detach(|| inner.adapt(x, y, c)).py()
     }
 
+    /// Drops every adaptation: back to the learned prior.
     fn clear_adaptation(&mut self) {
         self.inner.clear_adaptation();
     }
@@ -560,43 +586,53 @@ impl PyTrajectorySkill {
         ))
     }
 
+    /// The skill as JSON text (the skill file format, ``docs/skill-format.md``).
     fn to_json(&self) -> String {
         self.inner.to_json()
     }
+    /// A skill from JSON text; ``SkillFormatError`` if corrupt or of another format version.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
         Ok(Self {
             inner: TrajectorySkill::from_json(text).py()?,
         })
     }
+    /// Writes the skill file to ``path``.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
         write_text(&path.to_string_lossy(), &self.inner.to_json())
     }
+    /// Reads the skill file at ``path``; ``SkillFormatError`` when corrupt.
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
         Self::from_json(&read_text(&path.to_string_lossy())?)
     }
 
+    /// Input dimension.
     #[getter]
     fn input_dim(&self) -> usize {
         self.inner.input_dim()
     }
+    /// Output dimension.
     #[getter]
     fn output_dim(&self) -> usize {
         self.inner.output_dim()
     }
+    /// Via-points added by ``adapt`` (cleared by ``clear_adaptation``).
     #[getter]
     fn n_added(&self) -> usize {
         self.inner.kmp().added_points().len()
     }
+    /// Kernel signal variance σf² of the KMP.
     #[getter]
     fn sigma_f2(&self) -> f64 {
         self.inner.kmp().sigma_f2()
     }
+    /// Kernel length scale r of the KMP.
     #[getter]
     fn r(&self) -> f64 {
         self.inner.kmp().r()
     }
+    /// The GMR reference the KMP was fitted to: ``(inputs, means, covariances)``.
     #[getter]
     fn reference(&self, py: Python<'_>) -> (Py<PyAny>, Py<PyAny>, Py<PyAny>) {
         reference_tuple(py, &self.inner.reference())

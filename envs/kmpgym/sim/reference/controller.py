@@ -1,4 +1,6 @@
-"""Cartesian variable-impedance control of the Panda's ``tcp`` site (mjctrl style).
+"""The NumPy reference of the Cartesian variable-impedance controller of the Panda's ``tcp``
+site (mjctrl style); the native runner (``rust/mjsim/src/controller.rs``) implements the same
+law step for step, and the tests hold the two together.
 
     τ = Jᵀ [F; M] + N τ_posture + qfrc_bias,
     F = −K (p − p_d) − D (v − v_d),      M = −K_r e_R − D_r ω,
@@ -18,6 +20,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from kmpgym._spdkmp import ControllerGains
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 
 F64 = NDArray[np.float64]
@@ -47,26 +50,17 @@ class CartesianImpedanceController:
     ----------
     model
         A compiled scene with the Panda's ``joint1..7``, ``actuator1..7`` and site ``tcp``.
-    damping_ratio
-        Modal damping ratio ζ of the translational impedance.
-    rotational_stiffness
-        Fixed orientation stiffness in N·m/rad (critically damped with unit inertia).
-    posture_stiffness
-        Nullspace joint stiffness towards the home posture, N·m/rad.
-    inertia_every
-        Steps between refreshes of Λ and the nullspace projector.
+    gains
+        :class:`kmpgym._spdkmp.ControllerGains` (damping ratio, rotational and posture
+        stiffness, inertia refresh period): the same object the native runner takes.
     """
 
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        damping_ratio: float = 1.0,
-        rotational_stiffness: float = 40.0,
-        posture_stiffness: float = 5.0,
-        inertia_every: int = 10,
-    ) -> None:
-        if damping_ratio <= 0 or rotational_stiffness <= 0 or posture_stiffness < 0:
-            raise ValueError("damping_ratio and rotational_stiffness must be > 0, posture >= 0")
+    def __init__(self, model: mujoco.MjModel, gains: ControllerGains | None = None) -> None:
+        gains = gains or ControllerGains()
+        damping_ratio = gains.damping_ratio
+        rotational_stiffness = gains.rotational_stiffness
+        posture_stiffness = gains.posture_stiffness
+        inertia_every = gains.inertia_every
         self.model = model
         self.damping_ratio = damping_ratio
         self.rot_k = rotational_stiffness
