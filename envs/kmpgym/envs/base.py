@@ -11,12 +11,11 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym.envs.checks import SingleCaller
+from kmpgym.envs.checks import SingleCaller, check_ranges
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
     POSITION_RANGE,
     PushButtonTask,
-    check_ranges,
     sample_context,
 )
 from kmpgym.sim.episode import Outcome

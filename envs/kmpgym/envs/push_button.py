@@ -10,7 +10,12 @@ from numpy.typing import NDArray
 
 from kmpgym import spd
 from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
-from kmpgym.envs.checks import action_array, check_reset_options, check_stiffness_range
+from kmpgym.envs.checks import (
+    action_array,
+    check_finite,
+    check_reset_options,
+    check_stiffness_range,
+)
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.pushbutton.task import (
@@ -20,7 +25,6 @@ from kmpgym.pushbutton.task import (
     STIFFNESS_RANGE,
     Attempt,
     PushButtonTask,
-    check_finite,
     episode_context,
 )
 from kmpgym.sim.episode import Outcome

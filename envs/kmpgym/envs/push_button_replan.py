@@ -15,7 +15,12 @@ from numpy.typing import NDArray
 
 from kmpgym import spd
 from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
-from kmpgym.envs.checks import action_array, check_reset_options, check_stiffness_range
+from kmpgym.envs.checks import (
+    action_array,
+    check_finite,
+    check_reset_options,
+    check_stiffness_range,
+)
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
@@ -25,7 +30,6 @@ from kmpgym.pushbutton.task import (
     SAFETY_FORCE_LIMIT,
     STIFFNESS_RANGE,
     PushButtonTask,
-    check_finite,
     episode_context,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity

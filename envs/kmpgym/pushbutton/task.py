@@ -30,29 +30,6 @@ FORCE_RANGE = (6.0, 30.0)
 """Random contexts need between 6 and 30 N to press (nominal: 12 N)."""
 
 
-def check_finite(positive: dict[str, float], nonnegative: dict[str, float] | None = None) -> None:
-    """Constructor checks: a ``ValueError`` naming the first value of ``positive`` that is not
-    finite and > 0, or of ``nonnegative`` that is not finite and >= 0."""
-    for name, value in positive.items():
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive and finite, got {value!r}")
-    for name, value in (nonnegative or {}).items():
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be >= 0 and finite, got {value!r}")
-
-
-def check_ranges(
-    position_range: float, force_range: tuple[float, float]
-) -> tuple[float, tuple[float, float]]:
-    """Validated context ranges: ``position_range`` (m) > 0, 0 < low <= high force (N)."""
-    if not (np.isfinite(position_range) and 0 < position_range <= 0.05):
-        raise ValueError(f"position_range must be in (0, 0.05] m, got {position_range!r}")
-    lo, hi = (float(v) for v in force_range)
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
-        raise ValueError(f"force_range must be 0 < low <= high N, got {force_range!r}")
-    return float(position_range), (lo, hi)
-
-
 def sample_context(
     rng: np.random.Generator,
     nominal: TaskContext | None = None,
