@@ -83,5 +83,13 @@ def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) 
     (ok_again,) = [r for r in again["results"] if not r["failed"]]
     assert ok_again["started_at"] == ok["started_at"]
     assert ok_again["success_rate"] == ok["success_rate"]
+
+    def errors() -> int:
+        return len(list((study / "ray" / "tune").glob("*n_via_0*/error.txt")))
+
+    assert errors() == 1  # the failed trial was not rerun either ...
+    main([*args, "--retry-failed"])  # ... until asked: it runs afresh (and fails) again
+    assert errors() == 2
+    assert json.loads((study / "sweep.json").read_text())["failed"] == 1
     with pytest.raises(SystemExit, match="another grid"):
         main([*args[:-3], "--seeds", "2", "--out", str(tmp_path), "--no-progress"])
