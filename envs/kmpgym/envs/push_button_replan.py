@@ -327,7 +327,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         p_d = self.task.desired_path
         rows = self._plan[: stop - start]
         v_d = self._v_d[start:stop]
-        self._execution.run(p_d[start:stop], v_d, rows)
+        self._execution.run(p_d[start:stop], v_d, rows, spd_checked=True)  # saturated: SPD
         self._stiffness_sum += float(np.trace(rows, axis1=1, axis2=2).sum() / 3.0)
         self._plan = self._plan[stop - start :]
         self._k_now = rows[-1].copy()
