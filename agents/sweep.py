@@ -426,6 +426,8 @@ def run_study(
     storage = resolve_storage(storage, out, address)
     check_same_grid(out, trials)
     os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "2")  # restartable soon after a kill
+    # Keeping one checkpoint per trial forces a state snapshot per checkpoint: expected here.
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     # Tune's CSV/TensorBoard loggers choke on the per-context lists: keep its JSON log only
     # (each trial's results, one line per report, in the storage).
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
