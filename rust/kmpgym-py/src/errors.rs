@@ -1,23 +1,57 @@
 //! The one mapping from Rust errors to Python exceptions: one `kmpgym.errors` class per error
 //! kind of the core (`spdkmp::Error`, which is also the runner's input vocabulary) and of the
 //! runner (`mjsim::SimError`). The classes live in `kmpgym/errors.py` (so that they can
-//! subclass both `KmpgymError` and `ValueError`); the module is imported once.
+//! subclass both `KmpgymError` and `ValueError`); they are resolved once, on the first
+//! error raised.
 
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::PyModule;
 use pyo3::IntoPyObjectExt;
 use spdkmp::Error;
 
-static ERRORS: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+/// Every exception class the bindings raise (all defined in `kmpgym/errors.py`).
+const CLASSES: [&str; 15] = [
+    "NotSpdError",
+    "NotSymmetricError",
+    "ShapeError",
+    "NonFiniteError",
+    "InvalidParameterError",
+    "ConvergenceError",
+    "SkillFormatError",
+    "ProblemTooLargeError",
+    "NumericalOverflowError",
+    "MujocoLibraryError",
+    "MujocoVersionError",
+    "SimulationError",
+    "ConcurrentUseError",
+    "InvalidModelError",
+    "KmpgymError",
+];
+
+/// The classes of [`CLASSES`], resolved once (on the first error raised).
+static RESOLVED: PyOnceLock<Vec<Py<PyAny>>> = PyOnceLock::new();
+
+fn class<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    let classes = RESOLVED.get_or_try_init(py, || {
+        let module = py.import("kmpgym.errors")?;
+        CLASSES
+            .iter()
+            .map(|c| module.getattr(*c).map(Bound::unbind))
+            .collect::<PyResult<Vec<_>>>()
+    })?;
+    debug_assert!(CLASSES.contains(&name), "unknown exception class {name}");
+    let i = CLASSES
+        .iter()
+        .position(|c| *c == name)
+        .unwrap_or(CLASSES.len() - 1);
+    Ok(classes[i].bind(py).clone())
+}
 
 /// `kmpgym.errors.<class>(message)` with `attrs` set on it.
-pub fn exception(class: &str, message: String, attrs: &[(&str, Py<PyAny>)]) -> PyErr {
+pub fn exception(class_name: &str, message: String, attrs: &[(&str, Py<PyAny>)]) -> PyErr {
     Python::attach(|py| {
         let made = (|| -> PyResult<PyErr> {
-            let module =
-                ERRORS.get_or_try_init(py, || py.import("kmpgym.errors").map(Bound::unbind))?;
-            let exc = module.bind(py).getattr(class)?.call1((message,))?;
+            let exc = class(py, class_name)?.call1((message,))?;
             for (name, value) in attrs {
                 exc.setattr(*name, value.bind(py))?;
             }
