@@ -191,6 +191,7 @@ def run_trial(
         "curve": curve,
         "train_seconds": summary["train_seconds"],
         "num_timesteps": summary["num_timesteps"],
+        "resumed_from": summary["resumed_from"],  # > 0: continued from a Tune checkpoint
         "node_id": node,
         "hostname": socket.gethostname(),
         "started_at": started,

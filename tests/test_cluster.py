@@ -32,8 +32,12 @@ GRID = [
 """2 configurations × 2 seeds of a few hundred steps each."""
 
 
-def sweep(*args: str, **popen: Any) -> list[str]:
-    return [sys.executable, "-m", "agents.sweep", *GRID, *args]
+UNEVEN = [*GRID[:2], "--env-kwargs", '{"n_via": [1]}', "--n-timesteps", "64", "512", *GRID[6:]]
+"""One short and one long trial: the driver is killed while the long one runs."""
+
+
+def sweep(*args: str, grid: list[str] = GRID) -> list[str]:
+    return [sys.executable, "-m", "agents.sweep", *grid, *args]
 
 
 def environment() -> dict[str, str]:
@@ -117,7 +121,7 @@ def finished_trials(storage: Path) -> dict[str, float]:
 
 
 def test_a_killed_study_continues_with_the_same_command(tmp_path: Path) -> None:
-    args = sweep("--seeds", "1", "--out", str(tmp_path))
+    args = sweep("--seeds", "1", "--out", str(tmp_path), grid=UNEVEN)
     storage = tmp_path / "study" / "ray"
     driver = subprocess.Popen(
         args, env=environment(), cwd=ROOT, start_new_session=True,
@@ -137,6 +141,8 @@ def test_a_killed_study_continues_with_the_same_command(tmp_path: Path) -> None:
         driver.wait()
     before = finished_trials(storage)
     assert len(before) >= 1
+    # A trial with a checkpoint in the storage at the kill must resume from it, not restart.
+    checkpointed = any(storage.glob("tune/*n_timesteps_512*/checkpoint_*"))
     assert not (tmp_path / "study" / "sweep.json").exists()  # killed before its report
     done = subprocess.run(
         args, capture_output=True, text=True, timeout=240, env=environment(), cwd=ROOT
@@ -147,3 +153,6 @@ def test_a_killed_study_continues_with_the_same_command(tmp_path: Path) -> None:
     started = {f"{r['config']} seed {r['seed']}": r["started_at"] for r in summary["results"]}
     for name, stamp in before.items():
         assert started[name] == stamp  # finished before the kill: kept, not rerun
+    (long,) = [r for r in summary["results"] if r["n_timesteps"] == 512]
+    if checkpointed and "512" not in " ".join(before):
+        assert long["resumed_from"] > 0 and long["num_timesteps"] >= 512
