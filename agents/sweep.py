@@ -259,8 +259,10 @@ def _ray_trainable(config: dict[str, Any]) -> None:
             f"trial {trial['config']} seed {trial['seed']} failed: {type(e).__name__}: {e}\n"
             f"--- the last lines of its log ---\n{_log_tail(work / 'trial.log')}"
         ) from e
-    # The trial's own fields come back with its config ("config" is a key Tune reserves).
-    tune.report({**{k: v for k, v in result.items() if k not in trial}, "final": True})
+    # Under one key of its own, beside the keys Tune adds to every result; the trial's own
+    # fields come back with its config.
+    own = {k: v for k, v in result.items() if k not in trial}
+    tune.report({"final": True, "trial_result": own})
     shutil.rmtree(work, ignore_errors=True)
 
 
@@ -490,7 +492,7 @@ def results_of(grid: Any, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
         metrics = result.metrics or {}
         key = (trial["config"], trial["seed"])
         if result.error is None and metrics.get("final"):
-            by_key[key] = {**trial, **_plain(metrics), "failed": False}
+            by_key[key] = {**trial, **metrics["trial_result"], "failed": False}
         else:
             error = str(result.error) if result.error is not None else "did not finish"
             by_key[key] = {
@@ -505,17 +507,6 @@ def results_of(grid: Any, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
         missing = {**t, "failed": True, "success_rate": None, "error": "not run", "log": None}
         out.append(by_key.get((t["config"], t["seed"]), missing))
     return out
-
-
-def _plain(metrics: dict[str, Any]) -> dict[str, Any]:
-    """A trial's own report, without the bookkeeping Tune adds to every result."""
-    tune_keys = {
-        "timestamp", "checkpoint_dir_name", "time_this_iter_s", "time_total_s", "pid",
-        "date", "time_since_restore", "iterations_since_restore", "training_iteration",
-        "trial_id", "experiment_tag", "config", "should_checkpoint", "trial_timesteps",
-        "final", "done", "node_ip",
-    }  # fmt: skip
-    return {k: v for k, v in metrics.items() if k not in tune_keys}
 
 
 # -- statistics ------------------------------------------------------------------------------

@@ -157,8 +157,8 @@ def save_env_rng(env: Any, path: Path) -> None:
 
 
 def read_env_rng(path: Path, n_envs: int | None) -> list[Any] | None:
-    """The env streams saved at ``path`` (None if absent); an error if unreadable or saved
-    for another number of envs."""
+    """The env streams saved at ``path`` as generators (None if absent); an error if
+    unreadable or saved for another number of envs."""
     import numpy as np
 
     if not path.exists():
@@ -167,21 +167,19 @@ def read_env_rng(path: Path, n_envs: int | None) -> list[Any] | None:
     if not isinstance(states, list) or (n_envs is not None and len(states) != n_envs):
         count = len(states) if isinstance(states, list) else "no"
         raise ValueError(f"{path.name} holds {count} env streams, the run has {n_envs}")
-    for state in states:  # check that each one restores before using any
+    generators = []
+    for state in states:
         g = np.random.Generator(getattr(np.random, state["bit_generator"])())
         g.bit_generator.state = state
-    return states
+        generators.append(g)
+    return generators
 
 
-def restore_env_rng(env: Any, states: list[Any] | None) -> bool:
-    """Continues the training envs' context streams from ``states``; False if None."""
-    import numpy as np
-
-    if states is None:
+def restore_env_rng(env: Any, generators: list[Any] | None) -> bool:
+    """Continues the training envs' context streams with ``generators``; False if None."""
+    if generators is None:
         return False
-    for i, state in enumerate(states):
-        g = np.random.Generator(getattr(np.random, state["bit_generator"])())
-        g.bit_generator.state = state
+    for i, g in enumerate(generators):
         env.set_attr("np_random", g, indices=[i])
     return True
 

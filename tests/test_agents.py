@@ -223,7 +223,9 @@ def test_a_checkpoints_file_is_refused_before_any_log_is_touched(tmp_path):
 def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
     log = tmp_path / "learn"
     # 1000 steps (~15 s on 2 cores): the same seed and settings as the main job's first
-    # 1000 steps, where eval/success_rate had passed 60 %.
+    # 1000 steps. Seeds 0-4 on the 2-core AVX-512 Xeon (pressed of 30, mean reward): 27,
+    # 1.15; 26, 1.10; 25, 1.04; 24, 1.01; 20, 0.85, against random's 9, 0.345: the weakest
+    # clears the reward margin (random + 0.2) by 0.30 and the success one by 11. CI runs seed 0.
     quiet_train("sac", 1000, log)
     report = evaluate(log / "model.zip", {"agent"}, N_EVAL, 20_241_213, tmp_path / "eval")
     agent = report["methods"]["agent"]
@@ -298,11 +300,11 @@ def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
     the default 50k reach 98-99 % on held-out contexts), then the agent against random and
     hold on 30 fixed contexts (seed 20241213).
 
-    Seeds passed on the 2-core AVX-512 Xeon (pressed of 30, mean reward): seed 0: 19, 0.82;
-    seed 1: 24, 1.03; seed 2: 11, 0.47; seed 3: 9, 0.35; seed 4: 16, 0.69. Random: 1, 0.043;
-    hold: 0, -0.020. Thresholds: at least 4 pressed and 3 more than random and hold, and a
-    mean reward of at least random + 0.15 (0.19): the weakest seed clears both by 5 contexts
-    and 0.16. CI runs seed 0.
+    Seeds passed on the 2-core AVX-512 Xeon (pressed of 30, mean reward), remeasured after
+    the runner's new failure checks: seed 0: 16, 0.70; seed 1: 28, 1.19; seed 2: 10, 0.42;
+    seed 3: 11, 0.45; seed 4: 16, 0.69. Random: 1, 0.043; hold: 0, -0.020. Thresholds: at
+    least 4 pressed and 3 more than random and hold, and a mean reward of at least random +
+    0.15 (0.19): the weakest seed clears both by 6 contexts and 0.23. CI runs seed 0.
     """
     log = tmp_path / "replan"
     quiet_train("crossq", GATE_DECISIONS, log, eval_freq=1_000_000, env_id=REPLAN_ID)

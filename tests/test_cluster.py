@@ -116,7 +116,7 @@ def finished_trials(storage: Path) -> dict[str, float]:
             row = json.loads(line)
             if row.get("final"):
                 trial = row["config"]["trial"]
-                out[f"{trial['config']} seed {trial['seed']}"] = row["started_at"]
+                out[f"{trial['config']} seed {trial['seed']}"] = row["trial_result"]["started_at"]
     return out
 
 

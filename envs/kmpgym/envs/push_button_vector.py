@@ -117,12 +117,19 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
                     f"reset_mask must be {self.num_envs} booleans with at least one True, "
                     f"got {mask!r}"
                 )
+        shared = options or None
+        return self._reset_envs({int(i): (seeds[i], shared) for i in np.flatnonzero(mask)})
+
+    def _reset_envs(
+        self, resets: dict[int, tuple[int | None, dict[str, Any] | None]]
+    ) -> tuple[F32, dict[str, Any]]:
+        """Resets env ``i`` with ``(seed, options) = resets[i]``; the batched observations and
+        infos, as ``reset`` returns them."""
         infos: dict[str, Any] = {}
-        for i in np.flatnonzero(mask):
-            self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
-            infos = self._add_info(infos, info, int(i))
-        self._needs_reset[mask] = False
-        self._lost[mask] = False
+        for i, (env_seed, env_options) in resets.items():
+            self._obs[i], info = self.envs[i].reset(seed=env_seed, options=env_options)
+            infos = self._add_info(infos, info, i)
+            self._needs_reset[i] = self._lost[i] = False
         return self._obs.copy(), infos
 
     def reset_contexts(
@@ -134,15 +141,15 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             raise ValueError(f"give 1 to {self.num_envs} contexts, got {len(contexts)}")
         with self._single_caller("reset_contexts"):
             self._check_open()
-            infos: dict[str, Any] = {}
-            for i in range(self.num_envs):
-                context = contexts[i] if i < len(contexts) else contexts[0]
-                env_seed = None if seed is None else seed + i
-                self._obs[i], info = self.envs[i].reset(seed=env_seed, options={"context": context})
-                infos = self._add_info(infos, info, i)
-            self._needs_reset[:] = False
-            self._lost[:] = False
-            return self._obs.copy(), infos
+            return self._reset_envs(
+                {
+                    i: (
+                        None if seed is None else seed + i,
+                        {"context": contexts[i] if i < len(contexts) else contexts[0]},
+                    )
+                    for i in range(self.num_envs)
+                }
+            )
 
     def step(
         self, actions: F32

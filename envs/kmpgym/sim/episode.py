@@ -17,7 +17,7 @@ from kmpgym._spdkmp import (
     run_native_batch,
     solve_ik_native,
 )
-from kmpgym.errors import InvalidParameterError, NonFiniteError
+from kmpgym.errors import InvalidParameterError
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 
 if TYPE_CHECKING:
@@ -146,16 +146,11 @@ class Execution:
     def prepare(
         self, p_d: F64, v_d: F64, stiffness: F64, spd_checked: bool = False
     ) -> tuple[F64, F64, F64]:
-        """Checks a segment (shapes: ``ValueError``; NaN/inf: :class:`NonFiniteError`; every
-        K(t) SPD: :class:`NotSpdError`, as :meth:`PushButtonSim.run`, unless ``spd_checked``)
-        and remembers it for the traces; returns the arrays."""
+        """Checks a segment (shapes: ``ValueError``; every K(t) SPD: :class:`NotSpdError`, as
+        :meth:`PushButtonSim.run`, unless ``spd_checked``) and remembers it for the traces;
+        returns the arrays. NaN/inf is a :class:`NonFiniteError` of the runner itself, before
+        any step (the native one checks in Rust)."""
         p_d, v_d, stiffness = _segment_arrays(p_d, v_d, stiffness)
-        for name, a in (("p_d", p_d), ("v_d", v_d), ("stiffness", stiffness)):
-            if not np.all(np.isfinite(a)):
-                bad = int(np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1))[0])
-                err = NonFiniteError(f"{name} contains a non-finite value at step {bad}")
-                err.what, err.index = name, bad
-                raise err
         if not spd_checked and len(stiffness):
             check_stiffness_profile(stiffness)
         if self._record:

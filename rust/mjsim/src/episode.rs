@@ -167,7 +167,7 @@ impl Episode {
         }
         let _claim = self.sim.claim()?;
         match lib.guarded(|| self.steps(lib, p_d, v_d, stiffness)) {
-            Ok((done, _warnings)) => Ok(done),
+            Ok(done) => Ok(done),
             Err(e) => {
                 self.failure = Some(e.to_string());
                 Err(e)

@@ -60,8 +60,7 @@ pub fn solve_ik(
         home,
         iterations,
     };
-    let (q, _warnings) = lib.guarded(|| iterate(lib, sim, layout, &request))?;
-    q
+    lib.guarded(|| iterate(lib, sim, layout, &request))?
 }
 
 /// A checked IK request.

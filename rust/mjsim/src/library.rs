@@ -1,6 +1,5 @@
 //! Opening the wheel's `libmujoco` and resolving the few functions the runner calls.
 
-use std::cell::RefCell;
 use std::ffi::{c_char, c_int, CStr};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -34,21 +33,16 @@ struct LogMessageHead {
     body: *const c_char,
 }
 
-/// `mjLOG_WARNING` and `mjLOG_ERROR` (mjtLogLevel).
-const LOG_WARNING: c_int = 2;
+/// `mjLOG_ERROR` (mjtLogLevel).
 const LOG_ERROR: c_int = 3;
 
 /// The payload that carries a MuJoCo error from the log handler to [`Library::guarded`].
 struct MujocoFatal(String);
 
-thread_local! {
-    /// MuJoCo's warnings during the current guarded call on this thread.
-    static WARNINGS: RefCell<Vec<String>> = const { RefCell::new(Vec::new()) };
-}
-
 /// MuJoCo's thread-local log handler while a native call runs. An error must not return to
 /// MuJoCo (its default handler calls `exit`): it unwinds to [`Library::guarded`], as the
-/// `mujoco` package's handler throws a C++ exception. Warnings are collected.
+/// `mujoco` package's handler throws a C++ exception. Other messages are dropped: the
+/// warnings that matter are counted in `mjData.warning`, which the step loop reads.
 unsafe extern "C-unwind" fn on_mujoco_message(msg: *const LogMessageHead) {
     if msg.is_null() {
         return;
@@ -67,10 +61,8 @@ unsafe extern "C-unwind" fn on_mujoco_message(msg: *const LogMessageHead) {
         }
         (m.level, text)
     };
-    match level {
-        LOG_ERROR => resume_unwind(Box::new(MujocoFatal(text))),
-        LOG_WARNING => WARNINGS.with(|w| w.borrow_mut().push(text)),
-        _ => {}
+    if level == LOG_ERROR {
+        resume_unwind(Box::new(MujocoFatal(text)));
     }
 }
 
@@ -179,19 +171,16 @@ impl Library {
     }
 
     /// Runs `f` (MuJoCo calls on this thread) with MuJoCo's errors turned into
-    /// [`SimError::Simulation`] instead of `exit()`; returns `f`'s value and the warnings
-    /// MuJoCo printed meanwhile (kept from the console).
-    pub fn guarded<T>(&self, f: impl FnOnce() -> T) -> Result<(T, Vec<String>)> {
-        let outer = WARNINGS.with(|w| std::mem::take(&mut *w.borrow_mut()));
+    /// [`SimError::Simulation`] instead of `exit()`, and its console messages silenced.
+    pub fn guarded<T>(&self, f: impl FnOnce() -> T) -> Result<T> {
         // SAFETY: the handler matches mjfLogHandler's signature; the previous handler of this
         // thread is restored below whatever `f` does.
         let previous = unsafe { (self.set_tls_log_handler)(Some(on_mujoco_message)) };
         let result = catch_unwind(AssertUnwindSafe(f));
         // SAFETY: as above.
         unsafe { (self.set_tls_log_handler)(previous) };
-        let warnings = WARNINGS.with(|w| std::mem::replace(&mut *w.borrow_mut(), outer));
         match result {
-            Ok(v) => Ok((v, warnings)),
+            Ok(v) => Ok(v),
             Err(payload) => match payload.downcast::<MujocoFatal>() {
                 Ok(fatal) => Err(SimError::Simulation(fatal.0)),
                 Err(other) => resume_unwind(other),

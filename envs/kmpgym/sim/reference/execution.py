@@ -167,6 +167,13 @@ class PythonExecution:
             raise ValueError("actuator1..7 must be the model's first actuators")
 
     def run(self, p_d: F64, v_d: F64, stiffness: F64) -> int:
+        for name, a in (("p_d", p_d), ("v_d", v_d), ("stiffness", stiffness)):
+            rows = ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+            if rows.any():  # as the native runner's check, before any step
+                step = int(np.flatnonzero(rows)[0])
+                err = NonFiniteError(f"{name} contains a non-finite value at step {step}")
+                err.what, err.index = name, step
+                raise err
         if self.failure is not None:
             return 0
         try:
