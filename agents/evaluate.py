@@ -32,6 +32,7 @@ from agents.common import (
     require_positive,
     wilson_interval,
 )
+from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 
 
@@ -285,10 +286,10 @@ def evaluate(
     (methods: agent, hold, random). With ``replan_model``, a closed-loop agent's rows
     ("closed-loop agent", "closed-loop hold") join a one-shot evaluation on the same contexts.
     """
-    closed_loop = env_id == REPLAN_ID
+    env = gym.make(env_id, **(env_kwargs or {}))
+    closed_loop = isinstance(env.unwrapped, PushButtonReplanSPDEnv)
     if closed_loop:
         want = want - {"baseline", "reproduction"}
-    env = gym.make(env_id, **(env_kwargs or {}))
     contexts = evaluation_contexts(episodes, seed, env.unwrapped.contexts)  # type: ignore[attr-defined]
     results: dict[str, Any] = {}
     for name, act in methods(model, want, seed).items():

@@ -53,15 +53,26 @@ class Scorer:
         self.episodes = 0
         self.dim = int(np.prod(self.venv.single_action_space.shape or (0,)))
 
-    def run(self, actions: list[np.ndarray], contexts: list[Any]) -> list[dict[str, Any]]:
-        """Reward and success of each action in its context."""
+    @property
+    def distribution(self) -> Any:
+        """The envs' :class:`~kmpgym.envs.base.ContextDistribution` (tilts included)."""
+        return self.venv.unwrapped.envs[0].contexts  # type: ignore[attr-defined]
+
+    def run(
+        self, actions: list[np.ndarray], contexts: list[Any], seeds: list[int] | None = None
+    ) -> list[dict[str, Any]]:
+        """Reward and success of each action in its context; with ``seeds``, context ``i`` is
+        reset with ``seeds[i]`` (a held-out episode: its perception draw fixed), else with the
+        vector env's running streams."""
         out: list[dict[str, Any]] = []
         for lo in range(0, len(actions), self.n):
             acts = actions[lo : lo + self.n]
             ctxs = contexts[lo : lo + self.n]
             k = len(acts)
             # A partial batch is padded with copies of its first context (results dropped).
-            self.venv.unwrapped.reset_contexts(ctxs)  # type: ignore[attr-defined]
+            self.venv.unwrapped.reset_contexts(  # type: ignore[attr-defined]
+                ctxs, seeds=None if seeds is None else seeds[lo : lo + self.n]
+            )
             batch = np.zeros((self.n, self.dim), np.float32)
             batch[:k] = np.clip(np.asarray(acts), -1, 1)
             _, rewards, _, _, info = self.venv.step(batch)
@@ -118,7 +129,9 @@ def oracle(scorer: Scorer, contexts: list[Any], budget: int, seed: int, popsize:
             es = _cma(scorer.dim, run_budget, seed + c + 7919 * restart, pop, x0)
             while not es.stop() and not best_success and spent < budget:
                 xs = es.ask()
-                res = scorer.run(xs, [ctx] * len(xs))
+                # The held-out episode itself (context and perception): what it would have
+                # taken, the truth known.
+                res = scorer.run(xs, [ctx] * len(xs), [HELD_OUT_SEED + c] * len(xs))
                 spent += len(xs)
                 shaped = [r["reward"] + 0.2 * min(r["peak_force"], target) / target for r in res]
                 es.tell(xs, [-v for v in shaped])
@@ -154,14 +167,13 @@ def blind(
     reward, which ranks ties) over resampled training contexts, then scored on the held-out
     contexts. (On the mean reward alone, the force penalty drew the fragile family's optimum
     to compliance: 38 %, below the hand-set baseline's 48 %.)"""
-    from kmpgym.pushbutton.task import sample_context
-
+    distribution = scorer.distribution
     rng = np.random.default_rng(seed)
     es = _cma(scorer.dim, generations * popsize, seed, popsize)
     for _ in range(generations):
         if es.stop():
             break
-        contexts = [sample_context(rng) for _ in range(train_contexts)]
+        contexts = [distribution.sample(rng) for _ in range(train_contexts)]
         xs = es.ask()
         pairs = [(x, c) for x in xs for c in contexts]
         res = scorer.run([p[0] for p in pairs], [p[1] for p in pairs])
@@ -174,7 +186,8 @@ def blind(
             scores.append(-(success + 0.1 * np.mean([r["reward"] for r in chunk])))
         es.tell(xs, scores)
     action = np.asarray(es.result.xfavorite)
-    res = scorer.run([action] * len(held_out), held_out)
+    seeds = [HELD_OUT_SEED + i for i in range(len(held_out))]
+    res = scorer.run([action] * len(held_out), held_out, seeds)
     return {**summarise([r["success"] for r in res]), "action": action.tolist()}
 
 
@@ -198,8 +211,10 @@ def optimize(
 ) -> dict[str, Any]:
     """Runs both baselines on ``contexts`` held-out contexts; writes ``optimize.json``."""
     env_kwargs = env_kwargs or {}
-    held_out = evaluation_contexts(contexts, HELD_OUT_SEED)
     scorer = Scorer(n_envs, env_kwargs, env_id)
+    # The env's own context distribution (the tilted family's axes and force range included).
+    distribution = scorer.distribution
+    held_out = evaluation_contexts(contexts, HELD_OUT_SEED, distribution)
     report: dict[str, Any] = {
         "env_id": env_id,
         "env_kwargs": env_kwargs,

@@ -3,6 +3,7 @@
     python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac]
                            [--vec-env native|subproc|dummy] [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
+                           [--env-kwargs '{"stiffness_structure": "diagonal"}']
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
 envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel
@@ -29,6 +30,7 @@ from typing import Any
 from agents.common import (
     ENV_ID,
     FixedContexts,
+    env_kwargs_json,
     evaluation_contexts,
     load_hyperparams,
     require_kmpgym_env,
@@ -198,7 +200,10 @@ def make_eval_env(
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    contexts = evaluation_contexts(n_episodes)
+    probe = gym.make(f"kmpgym:{env_id}", **(env_kwargs or {}))
+    # Drawn like the env draws its episodes (e.g. the tilted family's axes), not the defaults.
+    contexts = evaluation_contexts(n_episodes, distribution=probe.unwrapped.contexts)  # type: ignore[attr-defined]
+    probe.close()
 
     def thunk() -> gym.Env:  # type: ignore[type-arg]
         env = gym.make(f"kmpgym:{env_id}", **(env_kwargs or {}))
@@ -498,6 +503,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-freq", type=int, default=None, help="timesteps between evals")
     parser.add_argument("--n-envs", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--env-kwargs",
+        type=env_kwargs_json,
+        default={},
+        help='JSON env arguments, e.g. \'{"stiffness_structure": "diagonal"}\'',
+    )
     args = parser.parse_args(argv)
     summary = train(
         args.algo,
@@ -512,6 +523,7 @@ def main(argv: list[str] | None = None) -> None:
         vec_env=args.vec_env,
         env_id=args.env,
         restart=args.restart,
+        env_kwargs=args.env_kwargs or None,
     )
     print(json.dumps(summary, indent=2))
 

@@ -7,5 +7,6 @@ PYTHON="${PYTHON:-python3}"
 if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
 fi
-.venv/bin/python -m pip install -q --upgrade pip "maturin>=1.7,<2"
-.venv/bin/python -m pip install -q -e ".[all]"
+# No wheel cache: torch's CUDA wheels are ~3 GB and a cached copy would double them on disk.
+.venv/bin/python -m pip install -q --no-cache-dir --upgrade pip "maturin>=1.7,<2"
+.venv/bin/python -m pip install -q --no-cache-dir -e ".[all]"

@@ -148,7 +148,7 @@ def test_struct_layout_matches_the_python_binding() -> None:
     assert sim.data.ncon > 0  # pressing: the contact force is read through mjContact
     from kmpgym.sim.reference import contact_force_on
 
-    fc = contact_force_on(sim.model, sim.data, sim.peg, sim.cap)
+    fc = contact_force_on(sim.model, sim.data, sim.peg, sim.cap_body)
     np.testing.assert_allclose(tr["contact_force"][-1], fc, rtol=1e-12, atol=1e-12)
 
 

@@ -20,3 +20,43 @@ kmpgym/PushButtonReplanSPD-v0:
     net_arch:
       pi: [128, 128]
       qf: [128, 128]
+# The tilted, perceived family (kmpgym.envs.TILTED_KWARGS): the same closed-loop problem with
+# the perceived axis and the force vector observed; per-axis gains via the env argument
+# stiffness_structure="diagonal".
+kmpgym/PushButtonTiltedReplanSPD-v0:
+  n_timesteps: 30000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 128
+  gamma: 0.95
+  train_freq: 2
+  gradient_steps: 4
+  n_steps: 3
+  policy_delay: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch:
+      pi: [128, 128]
+      qf: [128, 128]
+# Its one-shot sibling: one decision per episode, the same learner and budget in decisions.
+kmpgym/PushButtonTiltedViaSPD-v0:
+  n_timesteps: 30000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 128
+  gamma: 0.0             # one decision per episode
+  train_freq: 2
+  gradient_steps: 4
+  n_steps: 1
+  policy_delay: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch:
+      pi: [128, 128]
+      qf: [128, 128]

@@ -33,3 +33,6 @@ kmpgym/PushButtonReplanSPD-v0:
   ent_coef: auto
   policy_kwargs:
     net_arch: [128, 128]
+# The tilted, perceived one-shot family: the same one-shot problem.
+kmpgym/PushButtonTiltedViaSPD-v0:
+  <<: *one_shot

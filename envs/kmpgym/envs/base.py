@@ -15,11 +15,15 @@ from kmpgym.envs.checks import SingleCaller, check_ranges
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
     POSITION_RANGE,
+    STIFFNESS_STRUCTURES,
+    Perception,
     PushButtonTask,
+    check_tilt_range,
+    episode_context,
     sample_context,
 )
 from kmpgym.sim.episode import Outcome
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import ConeGuide, TaskContext
 
 F32 = NDArray[np.float32]
 
@@ -50,14 +54,72 @@ class ContextDistribution:
 
     position_range: float = POSITION_RANGE
     force_range: tuple[float, float] = FORCE_RANGE
+    tilt_range: tuple[float, float] = (0.0, 0.0)
+    """deg: the axis is tilted by a uniform angle in it (vertical buttons by default)."""
 
     def __post_init__(self) -> None:
         position, force = check_ranges(self.position_range, self.force_range)
         object.__setattr__(self, "position_range", position)
         object.__setattr__(self, "force_range", force)
+        object.__setattr__(self, "tilt_range", check_tilt_range(self.tilt_range))
 
     def sample(self, rng: np.random.Generator) -> TaskContext:
-        return sample_context(rng, position_range=self.position_range, force_range=self.force_range)
+        return sample_context(
+            rng,
+            position_range=self.position_range,
+            force_range=self.force_range,
+            tilt_range=self.tilt_range,
+        )
+
+
+def as_guide(guide: ConeGuide | dict[str, Any] | None) -> ConeGuide | None:
+    """An env's ``guide`` argument as a :class:`ConeGuide`: one, a dict of its fields (JSON
+    env kwargs; ``{}`` is the default guide) or ``None`` (a flat cap)."""
+    if not isinstance(guide, dict):
+        return guide
+    try:
+        return ConeGuide(**guide)
+    except TypeError as e:
+        raise ValueError(f"guide: {e} (the fields of kmpgym.sim.scene.ConeGuide)") from None
+
+
+@dataclass(frozen=True)
+class ButtonFamily:
+    """The tilted, perceived button family's settings, shared by the one-shot and the
+    closed-loop env (the defaults are the vertical, flat-capped family of the v0 ids).
+
+    ``axis_noise`` (deg, >= 0): σ of the perceived axis; ``guide``: the cap's
+    :class:`~kmpgym.sim.scene.ConeGuide` (or a dict of its fields; ``None``: a flat cap);
+    ``lateral_force_limit`` (N): success also needs the side load within it;
+    ``plan_to_perceived``: the path goes to the perceived seat and axis, not the true ones;
+    ``stiffness_structure``: ``"full"`` SPD or ``"diagonal"`` per-axis gains.
+    """
+
+    axis_noise: float = 0.0
+    guide: ConeGuide | None = None
+    lateral_force_limit: float | None = None
+    plan_to_perceived: bool = False
+    stiffness_structure: str = "full"
+
+    def __post_init__(self) -> None:
+        noise = float(self.axis_noise)
+        if not (math.isfinite(noise) and 0.0 <= noise <= 30.0):
+            raise ValueError(f"axis_noise must be in [0, 30] deg, got {self.axis_noise!r}")
+        object.__setattr__(self, "axis_noise", noise)
+        if self.guide is not None and not isinstance(self.guide, ConeGuide):
+            raise ValueError(f"guide must be a ConeGuide or None, got {type(self.guide).__name__}")
+        limit = self.lateral_force_limit
+        if limit is not None and not (math.isfinite(limit) and limit > 0):
+            raise ValueError(f"lateral_force_limit must be positive and finite, got {limit!r}")
+        if self.stiffness_structure not in STIFFNESS_STRUCTURES:
+            raise ValueError(
+                f"stiffness_structure must be one of {STIFFNESS_STRUCTURES}, got "
+                f"{self.stiffness_structure!r}"
+            )
+
+    @property
+    def diagonal(self) -> bool:
+        return self.stiffness_structure == "diagonal"
 
 
 class PushButtonEnvBase(gym.Env[F32, F32]):
@@ -73,11 +135,14 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
     task: PushButtonTask
     context: TaskContext
 
+    position_noise: float
+
     def _init_common(
         self,
         render_mode: str | None,
         weights: RewardWeights,
         contexts: ContextDistribution,
+        family: ButtonFamily | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
@@ -89,7 +154,51 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
         self.effort_weight = weights.effort_weight
         self.contexts = contexts
         self.position_range, self.force_range = contexts.position_range, contexts.force_range
+        self.family = family or ButtonFamily()
         self._single_caller = SingleCaller()
+
+    # -- the button family -----------------------------------------------------------------
+
+    @property
+    def observes_axis(self) -> bool:
+        """Whether the perceived axis is observed (tilted or axis-noisy families)."""
+        return self.contexts.tilt_range[1] > 0.0 or self.family.axis_noise > 0.0
+
+    @property
+    def tangent_width(self) -> int:
+        """Tangent coordinates per via-point in the action: 6 (full SPD) or 3 (diagonal)."""
+        return 3 if self.family.diagonal else 6
+
+    def tangent(self, coordinates: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The 6 Mandel tangent coordinates of an action's via-point (diagonal first): with
+        per-axis gains the off-diagonal ones are 0, so a diagonal base stays diagonal."""
+        if not self.family.diagonal:
+            return coordinates
+        return np.concatenate([coordinates, np.zeros(3)])
+
+    def family_task_kwargs(self) -> dict[str, Any]:
+        """The :class:`PushButtonTask` arguments of the button family."""
+        f = self.family
+        return {
+            "guide": f.guide,
+            "lateral_force_limit": f.lateral_force_limit,
+            "stiffness_structure": f.stiffness_structure,
+        }
+
+    def draw_episode(self, options: dict[str, Any] | None) -> tuple[TaskContext, Perception]:
+        """The episode's context and perception (from ``self.np_random``), with the task moved
+        to it and its path planned to the perceived pose where the family says so."""
+        context, perception = episode_context(
+            self.np_random,
+            options,
+            self.position_range,
+            self.force_range,
+            self.position_noise,
+            self.contexts.tilt_range,
+            self.family.axis_noise,
+        )
+        self.task.set_context(context, perception if self.family.plan_to_perceived else None)
+        return context, perception
 
     def outcome_info(self, outcome: Outcome) -> dict[str, Any]:
         """The ``info`` entries both envs report for an execution (so far)."""

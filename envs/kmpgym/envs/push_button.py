@@ -9,7 +9,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
+from kmpgym.envs.base import (
+    ButtonFamily,
+    ContextDistribution,
+    PushButtonEnvBase,
+    RewardWeights,
+    as_guide,
+)
 from kmpgym.envs.checks import (
     action_array,
     check_finite,
@@ -24,11 +30,12 @@ from kmpgym.pushbutton.task import (
     SAFETY_FORCE_LIMIT,
     STIFFNESS_RANGE,
     Attempt,
+    Perception,
     PushButtonTask,
-    episode_context,
+    diagonal_part,
 )
 from kmpgym.sim.episode import Outcome
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import ConeGuide, TaskContext
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -36,6 +43,8 @@ F32 = NDArray[np.float32]
 PHASE_RANGE = (0.3, 1.0)
 """Via-points are placed between 30 % of the episode (the approach) and its end."""
 VIA_POINT_WIDTH = 7
+"""Action entries per via-point with full SPD via-points (phase + 6 tangent coordinates);
+per-axis gains (``stiffness_structure="diagonal"``) take 4 (phase + 3)."""
 """Action entries per via-point: a phase and the 6 tangent (Mandel) coordinates of a 3×3."""
 
 
@@ -122,6 +131,28 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     default 0.03) and ``force_range`` (N, default (6, 30)) set the context distribution (and
     the observation's normalisation).
 
+    ## Tilted, perceived buttons
+
+    ``kmpgym/PushButtonTiltedViaSPD-v0`` (``kmpgym.envs.TILTED_KWARGS``): the button's axis
+    is tilted by a uniform angle in ``tilt_range`` (10–25°) about a random horizontal
+    direction; the cap has a conical guide (``guide``, a
+    :class:`~kmpgym.sim.scene.ConeGuide`: a 45° chamfer of 24 capsules whose seat is narrower
+    than the peg's tip); the robot perceives the seat with N(0, ``position_noise``²) per axis
+    (5 mm) and the axis turned by N(0, ``axis_noise``²) about two directions (3°); the
+    **path is planned to the perceived pose** (``plan_to_perceived``: the demonstrated
+    approach and press run along the perceived axis), so the error moves the contact. A
+    success also needs the **side load** — the force across the true axis, averaged over
+    50 ms, while the cap is past the threshold — within ``lateral_force_limit`` (3 N):
+    a tip that lands off-centre is centred by the guide only if the arm is compliant
+    across the axis, and a jammed, side-loaded cap fails. The observation is then the
+    perceived seat offset (3) and the perceived axis (3) (``Box(-1, 1, (6,))``, the force
+    not observed); ``reward_side_load = −force_penalty_weight · min(1, max(0, side load −
+    limit) / limit)`` joins the terms. ``stiffness_structure="diagonal"`` restricts the action
+    to **per-axis gains in world axes** (robosuite's ``variable_kp``, Isaac Lab's
+    ``impedance_mode="variable"``): 4 entries per via-point (phase, 3 diagonal tangent
+    coordinates at the diagonal of the prior) and every executed K(t) is the diagonal of the
+    planned one.
+
     ## Arguments
 
     | argument | default | meaning |
@@ -138,6 +169,12 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     | ``position_noise`` | 0.0 | m; σ of the perceived button position per axis |
     | ``observe_force`` | True | the required force is part of the observation |
     | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
+    | ``tilt_range`` | (0, 0) | deg; axis tilt, uniform in it (0 <= low <= high <= 60) |
+    | ``axis_noise`` | 0.0 | deg; σ of the perceived axis (0–30) |
+    | ``guide`` | None | a ``ConeGuide`` or a dict of its fields (``{}``: the default) |
+    | ``lateral_force_limit`` | None | N; success needs the side load within it |
+    | ``plan_to_perceived`` | False | the path goes to the perceived seat and axis |
+    | ``stiffness_structure`` | ``"full"`` | ``"diagonal"``: per-axis gains only |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
     | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
     | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
@@ -174,13 +211,26 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         observe_force: bool = True,
         position_range: float = POSITION_RANGE,
         force_range: tuple[float, float] = FORCE_RANGE,
+        tilt_range: tuple[float, float] = (0.0, 0.0),
+        axis_noise: float = 0.0,
+        guide: ConeGuide | dict[str, Any] | None = None,
+        lateral_force_limit: float | None = None,
+        plan_to_perceived: bool = False,
+        stiffness_structure: str = "full",
     ) -> None:
         if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
             raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
         self._init_common(
             render_mode,
             RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
-            ContextDistribution(position_range, force_range),
+            ContextDistribution(position_range, force_range, tilt_range),
+            ButtonFamily(
+                axis_noise,
+                as_guide(guide),
+                lateral_force_limit,
+                plan_to_perceived,
+                stiffness_structure,
+            ),
         )
         stiffness_range = check_stiffness_range(stiffness_range)
         check_finite(
@@ -205,12 +255,14 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
             stiffness_range=stiffness_range,
             safety_force_limit=safety_force_limit,
             force_margin=force_margin,
+            **self.family_task_kwargs(),
         )
-        self._perceived = np.zeros(3)
         self.stiffness_range = self.task.stiffness_range
         self.context = TaskContext()
-        self.action_space = spaces.Box(-1.0, 1.0, (VIA_POINT_WIDTH * n_via,), dtype=np.float32)
-        obs_dim = 4 if self.observe_force else 3
+        self._perception = Perception(np.asarray(self.context.button_pos), np.eye(3)[2])
+        self.via_width = 1 + self.tangent_width
+        self.action_space = spaces.Box(-1.0, 1.0, (self.via_width * n_via,), dtype=np.float32)
+        obs_dim = 3 + (3 if self.observes_axis else 0) + (1 if self.observe_force else 0)
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self._last_outcome: Outcome | None = None
         self._frames: list[NDArray[np.uint8]] = []
@@ -220,13 +272,16 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     def observe(self, context: TaskContext) -> F32:
         """The normalised observation of ``context`` (with this episode's perception error of
         the button position; without the force when it is not observed)."""
-        pos = np.asarray(context.button_pos) + self._perceived
-        offset = (pos - TaskContext().button_pos) / self.position_range
-        if not self.observe_force:
-            return np.clip(offset, -1.0, 1.0).astype(np.float32)
-        lo, hi = self.force_range
-        force = (context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
-        return np.clip(np.append(offset, force), -1.0, 1.0).astype(np.float32)
+        error = self._perception.position - np.asarray(self.context.button_pos)
+        seat = np.asarray(context.button_pos) + error
+        offset = (seat - TaskContext().button_pos) / self.position_range
+        parts: list[Any] = [offset]
+        if self.observes_axis:
+            parts.append(self._perception.axis)
+        if self.observe_force:
+            lo, hi = self.force_range
+            parts.append([(context.required_force - 0.5 * (lo + hi)) / (0.5 * (hi - lo))])
+        return np.clip(np.concatenate(parts), -1.0, 1.0).astype(np.float32)
 
     def via_points(self, action: F32 | NDArray[np.float64]) -> list[ViaPoint]:
         """Decodes an action into via-points (see Action Space); a ``ValueError`` for an
@@ -234,16 +289,20 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         a = action_array(action, self.action_space)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {self.action_space.shape} finite numbers")
-        a = np.clip(a, -1.0, 1.0).reshape(self.n_via, VIA_POINT_WIDTH)
+        a = np.clip(a, -1.0, 1.0).reshape(self.n_via, self.via_width)
         p_d = self.task.desired_path
         lo, hi = PHASE_RANGE
         phases = lo + 0.5 * (a[:, 0] + 1.0) * (hi - lo)
         inputs = np.stack([self.task.prior.input_at(float(ph), p_d) for ph in phases])
         bases = self.task.prior.stiffness.predict(inputs)
+        if self.family.diagonal:
+            bases = diagonal_part(bases)
         return [
             ViaPoint(
                 float(phase),
-                spd.bounded_exp_map(base, row[1:], self.tangent_scale, self.max_log_ratio),
+                spd.bounded_exp_map(
+                    base, self.tangent(row[1:]), self.tangent_scale, self.max_log_ratio
+                ),
                 self.via_covariance,
             )
             for phase, base, row in zip(phases, bases, a, strict=True)
@@ -256,21 +315,29 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     def reward_terms(self, attempt: Attempt) -> dict[str, float]:
         """Each reward term of an attempt (see Rewards); the worst ones for an attempt whose
         profile could not be built."""
+        side = self.task.lateral_force_limit is not None
         if attempt.mean_stiffness is None:
-            return {
+            terms = {
                 "reward_success": 0.0,
                 "reward_progress": 0.0,
                 "reward_force": -self.force_penalty_weight,
                 "reward_effort": -self.effort_weight * self.stiffness_range[1] / 1000.0,
             }
+            if side:
+                terms["reward_side_load"] = -self.force_penalty_weight
+            return terms
         # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
         progress, over = self.task.press_scores(attempt.outcome)
-        return {
+        terms = {
             "reward_success": self.success_bonus * float(attempt.success),
             "reward_progress": self.progress_weight * progress,
             "reward_force": -self.force_penalty_weight * over,
             "reward_effort": -self.effort_weight * attempt.mean_stiffness / 1000.0,
         }
+        if side:
+            score = self.task.side_load_score(attempt.side_load)
+            terms["reward_side_load"] = -self.force_penalty_weight * score
+        return terms
 
     # -- Gymnasium API ---------------------------------------------------------------------
 
@@ -280,11 +347,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         options = check_reset_options(options)
         with self._single_caller("reset"):
             super().reset(seed=seed)
-            self.context, perceived = episode_context(
-                self.np_random, options, self.position_range, self.force_range, self.position_noise
-            )
-            self.task.set_context(self.context)
-            self._perceived = perceived
+            self.context, self._perception = self.draw_episode(options)
             self._last_outcome = None
             self._frames = []
             return self.observe(self.context), {"required_force": self.context.required_force}
@@ -331,6 +394,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
             "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
             "stiffness_clipped": attempt.stiffness_saturated,
+            "side_load": attempt.side_load,
             **terms,
         }
         return self.observe(self.context), reward, True, False, info

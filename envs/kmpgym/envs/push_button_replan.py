@@ -14,7 +14,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from kmpgym import spd
-from kmpgym.envs.base import ContextDistribution, PushButtonEnvBase, RewardWeights
+from kmpgym.envs.base import (
+    ButtonFamily,
+    ContextDistribution,
+    PushButtonEnvBase,
+    RewardWeights,
+    as_guide,
+)
 from kmpgym.envs.checks import (
     action_array,
     check_finite,
@@ -29,16 +35,20 @@ from kmpgym.pushbutton.task import (
     POSITION_RANGE,
     SAFETY_FORCE_LIMIT,
     STIFFNESS_RANGE,
+    Perception,
     PushButtonTask,
-    episode_context,
+    diagonal_part,
+    side_load_of,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import ConeGuide, TaskContext
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 OBSERVATION_DIM = 19
+OBSERVATION_DIM_TILTED = 25
+"""With a tilted or axis-noisy family: the perceived axis and the measured force vector too."""
 CONTACT_FORCE_THRESHOLD = 1.0
 """Measured force (N) from which the robot counts the peg as in contact (onset of the press
 depth)."""
@@ -97,7 +107,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | 13..15 | log of the executed diagonal stiffness, ln(K_ii / 200 N/m) | / ln 15 |
     | 16..18 | executed stiffness correlations K_xy, K_xz, K_yz / √(K_ii K_jj) | |
 
-    The spring and the button travel are not observed.
+    The spring and the button travel are not observed. On a tilted or axis-noisy family
+    (``kmpgym/PushButtonTiltedReplanSPD-v0``) the observation is ``Box(-1, 1, (25,))``: the
+    19 above (the depth measured along the perceived axis), then the perceived axis (19..21)
+    and the measured contact force vector (22..24, same filter and noise per component,
+    / 40 N).
 
     ## Rewards
 
@@ -122,6 +136,18 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     step: pressed (travel past the threshold for the hold time) with the peak force within
     the budget min(``safety_force_limit``, required + ``force_margin``).
 
+    ## Tilted, perceived buttons
+
+    ``kmpgym/PushButtonTiltedReplanSPD-v0`` poses this env on the tilted family of
+    :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv` (``kmpgym.envs.TILTED_KWARGS``: axis
+    tilted 10–25°, perceived with 5 mm and 3°, path planned to the perceived pose, conical
+    guide, side load within 3 N). ``reward_side_load`` is potential-based like the force term:
+    −force_penalty_weight · Δ[min(1, max(0, side load − limit) / limit)], the side load of
+    the execution so far, judged on the true axis. ``stiffness_structure="diagonal"`` is the
+    same env with per-axis gains: ``Box(-1, 1, (4,))`` (offset, 3 diagonal tangent
+    coordinates at the executed, diagonal stiffness) and every executed K(t) diagonal in
+    world axes.
+
     ## Arguments
 
     | argument | default | meaning |
@@ -143,6 +169,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
     | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
     | ``render_mode``, ``prior``, ``runner`` | None, None, ``"native"`` | as in the one-shot env |
+    | ``tilt_range`` … ``stiffness_structure`` | the v0 family | as in the one-shot env |
 
     Same names, other defaults than the one-shot ``kmpgym/PushButtonViaSPD-v0``:
 
@@ -209,6 +236,12 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
         runner: str = "native",
+        tilt_range: tuple[float, float] = (0.0, 0.0),
+        axis_noise: float = 0.0,
+        guide: ConeGuide | dict[str, Any] | None = None,
+        lateral_force_limit: float | None = None,
+        plan_to_perceived: bool = False,
+        stiffness_structure: str = "full",
     ) -> None:
         check_finite(
             {
@@ -227,7 +260,14 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._init_common(
             render_mode,
             RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
-            ContextDistribution(position_range, force_range),
+            ContextDistribution(position_range, force_range, tilt_range),
+            ButtonFamily(
+                axis_noise,
+                as_guide(guide),
+                lateral_force_limit,
+                plan_to_perceived,
+                stiffness_structure,
+            ),
         )
         stiffness_range = check_stiffness_range(stiffness_range)
         if not decision_period <= DURATION:
@@ -254,6 +294,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             stiffness_range=stiffness_range,
             safety_force_limit=safety_force_limit,
             force_margin=force_margin,
+            **self.family_task_kwargs(),
         )
         self.stiffness_range = self.task.stiffness_range
         # The episode's own copy of the stiffness skill: decisions adapt it in place (block by
@@ -274,8 +315,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 f"it: in [{self.dt:g}, {(self.steps - 2) * self.dt:g}] s, got {first_decision}"
             )
         self.n_decisions = math.ceil((self.steps - self.first_step) / self.period_steps)
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
-        self.observation_space = spaces.Box(-1.0, 1.0, (OBSERVATION_DIM,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (1 + self.tangent_width,), dtype=np.float32)
+        obs_dim = OBSERVATION_DIM_TILTED if self.observes_axis else OBSERVATION_DIM
+        self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self.context = TaskContext()
         self._tcp = self.task.sim.model.site("tcp").id
         self._jacp = np.zeros((3, self.task.sim.model.nv))
@@ -283,15 +325,17 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     def _reset_episode_state(self) -> None:
         self._execution: Execution | None = None
-        self._perceived = np.zeros(3)
+        self._perception = Perception(np.asarray(self.context.button_pos), np.eye(3)[2])
         self._step_index = 0
         self._plan = np.zeros((0, 3, 3))
         self._v_d = np.zeros((0, 3))
         self._k_now = np.eye(3) * NOMINAL_STIFFNESS
-        self._potential = {"progress": 0.0, "force": 0.0}
-        self._onset_z: float | None = None
+        self._potential = {"progress": 0.0, "force": 0.0, "side_load": 0.0}
+        self._onset: F64 | None = None
         self._peak_measured = 0.0
         self._sensor_mean = 0.0
+        self._sensor_vector = np.zeros(3)
+        self._side_load: float | None = None
         self._stiffness_sum = 0.0
         self._effort_paid = 0.0
         self._saturated = 0
@@ -345,6 +389,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         more, saturated = self.skill.predict_saturated(
             self.task.desired_path[begin:stop], *self.stiffness_range
         )
+        if self.task.diagonal:
+            more = diagonal_part(more)
         self._plan = np.concatenate([self._plan, more]) if len(self._plan) else more
         self._saturated += saturated
 
@@ -352,14 +398,28 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         """Updates the force sensor and the contact onset from the segment just run."""
         assert self._execution is not None
         traces = self._execution.recorded_since(since)
-        force = np.linalg.norm(traces["contact_force"], axis=1)
+        vectors = traces["contact_force"]
+        force = np.linalg.norm(vectors, axis=1)
         self._sensor_mean = float(force[-FORCE_FILTER_STEPS:].mean()) if len(force) else 0.0
+        self._sensor_vector = (
+            vectors[-FORCE_FILTER_STEPS:].mean(axis=0) if len(force) else np.zeros(3)
+        )
         if len(force):
             self._peak_measured = max(self._peak_measured, float(force.max()))
-        if self._onset_z is None:
+        if self._onset is None:
             hit = np.flatnonzero(force > CONTACT_FORCE_THRESHOLD)
             if len(hit):
-                self._onset_z = float(traces["p"][hit[0], 2])
+                self._onset = np.asarray(traces["p"][hit[0]], float)
+        if self.task.lateral_force_limit is not None:
+            # The judge's side load (true axis) of the whole execution so far.
+            rows = self._execution.recorded_since(0)
+            self._side_load = side_load_of(
+                rows["contact_force"],
+                rows["travel"],
+                np.asarray(self.context.axis),
+                self.context.press_threshold,
+                self.dt,
+            )
 
     def observe(self) -> F32:
         """The sensed observation (see Observation Space)."""
@@ -369,27 +429,33 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         p = data.site_xpos[self._tcp].copy()
         mujoco.mj_jacSite(sim.model, data, self._jacp, None, self._tcp)
         v = self._jacp @ data.qvel
-        perceived = np.asarray(self.context.button_pos) + self._perceived - TaskContext().button_pos
+        perceived = self._perception.position - TaskContext().button_pos
         force = self._sensor_mean
         if self.force_noise:
             force += float(self.np_random.normal(0.0, self.force_noise))
-        depth = 0.0 if self._onset_z is None else self._onset_z - float(p[2])
+        # Depth along the perceived axis (vertical for the v0 family: the descent in z).
+        axis = self._perception.axis
+        depth = 0.0 if self._onset is None else float((self._onset - p) @ axis)
         k = self._k_now
         diag = np.clip(np.diag(k), 1e-9, None)
         corr = np.array([k[0, 1], k[0, 2], k[1, 2]]) / np.sqrt(
             np.array([diag[0] * diag[1], diag[0] * diag[2], diag[1] * diag[2]])
         )
-        obs = np.concatenate(
-            [
-                perceived / self.position_range,
-                [2.0 * self.time / DURATION - 1.0],
-                (self.task.desired_path[i] - p) / 0.03,
-                v / 0.2,
-                [force / 40.0, self._peak_measured / 40.0, depth / 0.015],
-                np.log(diag / NOMINAL_STIFFNESS) / np.log(15.0),
-                corr,
-            ]
-        )
+        parts: list[Any] = [
+            perceived / self.position_range,
+            [2.0 * self.time / DURATION - 1.0],
+            (self.task.desired_path[i] - p) / 0.03,
+            v / 0.2,
+            [force / 40.0, self._peak_measured / 40.0, depth / 0.015],
+            np.log(diag / NOMINAL_STIFFNESS) / np.log(15.0),
+            corr,
+        ]
+        if self.observes_axis:
+            vector = self._sensor_vector
+            if self.force_noise:
+                vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
+            parts += [axis, np.asarray(vector) / 40.0]
+        obs = np.concatenate(parts)
         obs = np.nan_to_num(obs, nan=0.0, posinf=1.0, neginf=-1.0)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
@@ -406,7 +472,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         ahead = min(max(1, round(offset / self.dt)), self.steps - self._step_index - 1)
         # At the executed stiffness, not at the plan there (which relaxes towards the prior
         # beyond the last via-point): a zero tangent holds the current stiffness.
-        stiffness = spd.bounded_exp_map(self._k_now, a[1:], self.tangent_scale, self.max_log_ratio)
+        stiffness = spd.bounded_exp_map(
+            self._k_now, self.tangent(a[1:]), self.tangent_scale, self.max_log_ratio
+        )
         return self._step_index + ahead, stiffness
 
     def replan(self, via_step: int, via_stiffness: F64) -> bool:
@@ -439,12 +507,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     def _reset(self, seed: int | None, options: Any) -> tuple[F32, dict[str, Any]]:
         super().reset(seed=seed)
-        self.context, perceived = episode_context(
-            self.np_random, options, self.position_range, self.force_range, self.position_noise
-        )
-        self.task.set_context(self.context)
+        self.context, perception = self.draw_episode(options)
         self._reset_episode_state()
-        self._perceived = perceived
+        self._perception = perception
         self.skill.clear_adaptation()
         p_d = self.task.desired_path
         self._v_d = desired_velocity(p_d, self.dt)
@@ -490,14 +555,25 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         # The first decision also pays for the steps before it.
         segment_effort = self._stiffness_sum - self._effort_paid
         self._effort_paid = self._stiffness_sum
-        success = bool(terminated and outcome.failure is None and self.task.is_success(outcome))
+        side = self.task.side_load_score(self._side_load)
+        if failure is not None:
+            side = 1.0
+        success = bool(
+            terminated
+            and outcome.failure is None
+            and self.task.is_success(outcome, side_load=self._side_load)
+        )
         terms = {
             "reward_success": self.success_bonus * float(success),
             "reward_progress": self.progress_weight * (progress - self._potential["progress"]),
             "reward_force": -self.force_penalty_weight * (over - self._potential["force"]),
             "reward_effort": -self.effort_weight * segment_effort / (self.steps * 1000.0),
         }
-        self._potential = {"progress": progress, "force": over}
+        if self.task.lateral_force_limit is not None:
+            terms["reward_side_load"] = -self.force_penalty_weight * (
+                side - self._potential["side_load"]
+            )
+        self._potential = {"progress": progress, "force": over, "side_load": side}
         reward = float(sum(terms.values()))
         self._frames = []
         info: dict[str, Any] = {
@@ -511,6 +587,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             "force_budget": self.force_budget,
             "knots": self.skill.n_added,
         }
+        if self.task.lateral_force_limit is not None:
+            info["side_load"] = self._side_load
         if terminated:
             info["is_success"] = success
             info["mean_stiffness"] = self._stiffness_sum / max(self._step_index, 1)

@@ -133,23 +133,27 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         return self._obs.copy(), infos
 
     def reset_contexts(
-        self, contexts: list[TaskContext], seed: int | None = None
+        self,
+        contexts: list[TaskContext],
+        seed: int | None = None,
+        seeds: list[int] | None = None,
     ) -> tuple[F32, dict[str, Any]]:
         """Resets env ``i`` to ``contexts[i]`` (the envs beyond the list to its first
-        context): a batch of chosen contexts, as optimisers and evaluations need."""
+        context): a batch of chosen contexts, as optimisers and evaluations need. Env ``i`` is
+        seeded with ``seed + i``, or with ``seeds[i]`` (one per context: the same seed redraws
+        the same perception of a context, i.e. the same episode)."""
         if not 1 <= len(contexts) <= self.num_envs:
             raise ValueError(f"give 1 to {self.num_envs} contexts, got {len(contexts)}")
+        if seeds is not None and (seed is not None or len(seeds) != len(contexts)):
+            raise ValueError("give either seed or one seed per context (seeds), not both")
         with self._single_caller("reset_contexts"):
             self._check_open()
-            return self._reset_envs(
-                {
-                    i: (
-                        None if seed is None else seed + i,
-                        {"context": contexts[i] if i < len(contexts) else contexts[0]},
-                    )
-                    for i in range(self.num_envs)
-                }
-            )
+            resets: dict[int, tuple[int | None, dict[str, Any] | None]] = {}
+            for i in range(self.num_envs):
+                j = i if i < len(contexts) else 0
+                env_seed = seeds[j] if seeds is not None else None if seed is None else seed + i
+                resets[i] = (env_seed, {"context": contexts[j]})
+            return self._reset_envs(resets)
 
     def step(
         self, actions: F32

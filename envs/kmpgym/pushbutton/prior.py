@@ -68,6 +68,17 @@ class ViaPoint:
             raise ValueError(f"covariance must be positive, got {self.covariance}")
 
 
+def rotation_from_z(n: F64) -> F64:
+    """The shortest rotation taking +z onto the unit vector ``n`` (Rodrigues)."""
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, n)
+    c = float(n[2])
+    if c > 1.0 - 1e-12:
+        return np.eye(3)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
 class PushButtonPrior:
     """Trajectory and stiffness skills learned from the demonstrations.
 
@@ -128,15 +139,32 @@ class PushButtonPrior:
         return len(self.time)
 
     def desired_path(self, context: TaskContext) -> F64:
-        """p_d(t) at every control step, [S, 3], adapted to the context's button."""
-        shift = np.asarray(context.button_pos) - self.nominal_button
+        """p_d(t) at every control step, [S, 3], adapted to the context's button (its seat
+        and axis)."""
+        return self.desired_path_to(context.button_pos, context.axis)
+
+    def desired_path_to(
+        self,
+        button_pos: tuple[float, float, float] | F64,
+        axis: tuple[float, float, float] | F64 = (0.0, 0.0, 1.0),
+    ) -> F64:
+        """p_d(t), [S, 3], to a button seated at ``button_pos`` whose axis is ``axis`` (a
+        perceived pose, or a context's true one).
+
+        The pressing part of the path (from the approach point on) moves rigidly with the
+        button and turns with its axis (the shortest rotation of +z onto it), so the approach
+        and the press run along the axis; the part before deforms smoothly towards it.
+        """
+        pos = np.asarray(button_pos, float)
+        n = np.asarray(axis, float)
+        n = n / np.linalg.norm(n)
+        shift = pos - self.nominal_button
         queries = self.time[:, None]
-        if not np.any(np.abs(shift) > 1e-9):
+        if not np.any(np.abs(shift) > 1e-9) and n[2] > 1.0 - 1e-12:
             return self.trajectory.predict(queries)
-        # The pressing part of the path (from the approach point on) moves rigidly with the
-        # button; the approach before it deforms smoothly towards it.
         times = np.arange(PHASE_TIMES[0], DURATION + 1e-9, PATH_POINT_SPACING)[:, None]
-        points = self.trajectory.predict(times) + shift
+        rotation = rotation_from_z(n)
+        points = (self.trajectory.predict(times) - self.nominal_button) @ rotation.T + pos
         return self.trajectory.predict_adapted(
             times, points, queries, covariances=PATH_POINT_COVARIANCE
         )

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from kmpgym._spdkmp import ControllerGains
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.sim.episode import Outcome, PushButtonSim, run_batch
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import MAX_TILT_DEG, ConeGuide, TaskContext
 
 F64 = NDArray[np.float64]
 
@@ -28,6 +28,40 @@ POSITION_RANGE = 0.03
 """Random contexts move the button by up to ±3 cm along x, y and z."""
 FORCE_RANGE = (6.0, 30.0)
 """Random contexts need between 6 and 30 N to press (nominal: 12 N)."""
+SIDE_LOAD_WINDOW = 0.05
+"""s: the side load is the force across the axis averaged over this window (contact
+transients of a few ms do not jam a cap; a sustained side load does)."""
+STIFFNESS_STRUCTURES = ("full", "diagonal")
+"""``full``: every K(t) is a full SPD matrix; ``diagonal``: per-axis gains in world axes
+(each executed K(t) is the diagonal of the planned one, via-points diagonal too)."""
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the robot perceives of the button: its seat position and its axis."""
+
+    position: F64
+    axis: F64
+
+
+def tilted_axis(tilt_deg: float, azimuth: float) -> F64:
+    """The unit axis tilted ``tilt_deg`` from vertical towards the horizontal direction at
+    ``azimuth`` (rad from +x)."""
+    t = np.radians(tilt_deg)
+    return np.array([np.sin(t) * np.cos(azimuth), np.sin(t) * np.sin(azimuth), np.cos(t)])
+
+
+def perturb_axis(rng: np.random.Generator, axis: F64, sigma_deg: float) -> F64:
+    """``axis`` turned by a random small rotation: N(0, ``sigma_deg``²) about each of two
+    directions across it (the perceived axis)."""
+    n = np.asarray(axis, float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    a, b = np.radians(sigma_deg) * rng.normal(size=2)
+    m = n + np.tan(a) * u + np.tan(b) * w
+    return np.asarray(m / np.linalg.norm(m))
 
 
 def sample_context(
@@ -35,14 +69,37 @@ def sample_context(
     nominal: TaskContext | None = None,
     position_range: float = POSITION_RANGE,
     force_range: tuple[float, float] = FORCE_RANGE,
+    tilt_range: tuple[float, float] = (0.0, 0.0),
 ) -> TaskContext:
     """A random context: button within ±``position_range`` of the nominal one, spring such
-    that the required force is uniform in ``force_range``."""
+    that the required force is uniform in ``force_range``; where ``tilt_range`` (deg) is not
+    (0, 0), the axis is tilted by a uniform angle in it about a uniformly random horizontal
+    direction (drawn after the rest, so untilted streams are unchanged)."""
     nominal = nominal or TaskContext()
     pos = np.asarray(nominal.button_pos) + rng.uniform(-position_range, position_range, 3)
     force = rng.uniform(*force_range)
     k = force / (nominal.preload + nominal.press_threshold)
-    return nominal.replace(button_pos=tuple(pos), spring_stiffness=float(k))
+    context = nominal.replace(button_pos=tuple(pos), spring_stiffness=float(k))
+    if tilt_range[1] > 0.0:
+        tilt = rng.uniform(*tilt_range)
+        axis = tilted_axis(tilt, rng.uniform(0.0, 2.0 * np.pi))
+        context = context.replace(axis=tuple(axis))
+    return context
+
+
+def check_tilt_range(tilt_range: tuple[float, float]) -> tuple[float, float]:
+    """``tilt_range`` as two floats with 0 <= low <= high < 90 deg (a ``ValueError`` naming it
+    otherwise; the scene allows up to ``MAX_TILT_DEG``)."""
+    try:
+        lo, hi = (float(v) for v in tilt_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"tilt_range must be two numbers (deg), got {tilt_range!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo <= hi <= MAX_TILT_DEG):
+        raise ValueError(
+            f"tilt_range must be 0 <= low <= high <= {MAX_TILT_DEG} deg (a tilt of 90 deg or "
+            f"more is a wall, not a button), got {tilt_range!r}"
+        )
+    return lo, hi
 
 
 def episode_context(
@@ -51,9 +108,12 @@ def episode_context(
     position_range: float = POSITION_RANGE,
     force_range: tuple[float, float] = FORCE_RANGE,
     position_noise: float = 0.0,
-) -> tuple[TaskContext, F64]:
+    tilt_range: tuple[float, float] = (0.0, 0.0),
+    axis_noise: float = 0.0,
+) -> tuple[TaskContext, Perception]:
     """An env's episode draw at reset: the context (``options["context"]``, or sampled) and
-    then the perception error of the button position, N(0, ``position_noise``²) per axis."""
+    then what the robot perceives of it: the seat with an error N(0, ``position_noise``²) per
+    axis, the axis turned by N(0, ``axis_noise``²) deg (:func:`perturb_axis`, drawn last)."""
     from kmpgym.errors import InvalidContextError
 
     if options and "context" in options:
@@ -63,9 +123,44 @@ def episode_context(
                 f"options['context'] must be a kmpgym TaskContext, got {type(context).__name__}"
             )
     else:
-        context = sample_context(rng, position_range=position_range, force_range=force_range)
+        context = sample_context(
+            rng, position_range=position_range, force_range=force_range, tilt_range=tilt_range
+        )
     error = rng.normal(0.0, position_noise, 3) if position_noise else np.zeros(3)
-    return context, error
+    axis = np.asarray(context.axis)
+    if axis_noise:
+        axis = perturb_axis(rng, axis, axis_noise)
+    return context, Perception(np.asarray(context.button_pos) + error, axis)
+
+
+def side_load(outcome: Outcome, axis: F64, threshold: float, dt: float) -> float:
+    """The largest force (N) across ``axis`` on the cap while it is pressed past
+    ``threshold``, averaged over ``SIDE_LOAD_WINDOW`` (0 when never pressed; needs traces)."""
+    traces = outcome.traces
+    if traces is None:
+        raise ValueError("side_load needs the execution's traces (run with record=True)")
+    return side_load_of(traces.contact_force, traces.travel, axis, threshold, dt)
+
+
+def side_load_of(contact_force: F64, travel: F64, axis: F64, threshold: float, dt: float) -> float:
+    """:func:`side_load` from the recorded rows: contact force on the cap [S, 3] (N, world)
+    and travel [S] (m)."""
+    n = np.asarray(axis, float)
+    f = np.asarray(contact_force, float)
+    pressed = np.asarray(travel) > threshold
+    if not pressed.any():
+        return 0.0
+    lateral = f - np.outer(f @ n, n)
+    width = max(1, round(SIDE_LOAD_WINDOW / dt))
+    kernel = np.ones(width) / width
+    smooth = np.stack([np.convolve(lateral[:, k], kernel, "same") for k in range(3)], axis=1)
+    return float(np.linalg.norm(smooth[pressed], axis=1).max())
+
+
+def diagonal_part(profile: F64) -> F64:
+    """The diagonal of every K(t) of ``profile`` [S, 3, 3] (SPD: an SPD matrix's diagonal is
+    positive and inside its eigenvalue range)."""
+    return np.einsum("sij,ij->sij", profile, np.eye(profile.shape[-1]))
 
 
 def is_success(outcome: Outcome, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
@@ -86,6 +181,9 @@ class Attempt:
     success: bool
     stiffness_saturated: float
     mean_stiffness: float | None
+    side_load: float | None = None
+    """N across the true axis while pressed (:func:`side_load`); ``None`` where the task has
+    no ``lateral_force_limit``."""
 
 
 class PushButtonTask:
@@ -114,6 +212,14 @@ class PushButtonTask:
     gains
         :class:`kmpgym._spdkmp.ControllerGains` of the impedance controller (default gains
         when ``None``).
+    guide
+        :class:`~kmpgym.sim.scene.ConeGuide` of the cap (a flat cap when ``None``).
+    lateral_force_limit
+        When given, a success also needs the :func:`side_load` (N) across the true axis to
+        stay within it (a jammed, side-loaded cap fails); executions are then recorded.
+    stiffness_structure
+        ``"full"`` or ``"diagonal"`` (``STIFFNESS_STRUCTURES``): per-axis gains execute the
+        diagonal of every planned K(t).
     """
 
     def __init__(
@@ -125,7 +231,23 @@ class PushButtonTask:
         safety_force_limit: float = SAFETY_FORCE_LIMIT,
         force_margin: float | None = None,
         gains: ControllerGains | None = None,
+        guide: ConeGuide | None = None,
+        lateral_force_limit: float | None = None,
+        stiffness_structure: str = "full",
     ) -> None:
+        if lateral_force_limit is not None and not (
+            np.isfinite(lateral_force_limit) and lateral_force_limit > 0
+        ):
+            raise ValueError(
+                f"lateral_force_limit must be positive and finite, got {lateral_force_limit}"
+            )
+        if stiffness_structure not in STIFFNESS_STRUCTURES:
+            raise ValueError(
+                f"stiffness_structure must be one of {STIFFNESS_STRUCTURES}, got "
+                f"{stiffness_structure!r}"
+            )
+        self.lateral_force_limit = lateral_force_limit
+        self.stiffness_structure = stiffness_structure
         if force_margin is not None and not (np.isfinite(force_margin) and force_margin > 0):
             raise ValueError(f"force_margin must be positive and finite, got {force_margin}")
         self.force_margin = force_margin
@@ -137,13 +259,23 @@ class PushButtonTask:
         self.safety_force_limit = float(safety_force_limit)
         self.prior = prior or PushButtonPrior()
         self.context = context or TaskContext()
-        self.sim = PushButtonSim(self.context, runner=runner, gains=gains)
+        self.sim = PushButtonSim(self.context, runner=runner, gains=gains, guide=guide)
         self._path = self.prior.desired_path(self.context)
 
-    def set_context(self, context: TaskContext) -> None:
+    @property
+    def diagonal(self) -> bool:
+        """Per-axis gains only (``stiffness_structure="diagonal"``)."""
+        return self.stiffness_structure == "diagonal"
+
+    def set_context(self, context: TaskContext, perceived: Perception | None = None) -> None:
+        """Moves the scene to ``context``; the path is planned to the ``perceived`` seat and
+        axis when given (else to the true ones)."""
         self.context = context
         self.sim.set_context(context)
-        self._path = self.prior.desired_path(context)
+        if perceived is None:
+            self._path = self.prior.desired_path(context)
+        else:
+            self._path = self.prior.desired_path_to(perceived.position, perceived.axis)
 
     @property
     def desired_path(self) -> np.ndarray:
@@ -156,9 +288,10 @@ class PushButtonTask:
     def executed_profile(self, via_points: Sequence[ViaPoint] = ()) -> tuple[F64, float]:
         """The profile that is executed, saturated to ``stiffness_range``, and the fraction
         of steps that needed it."""
-        return self.prior.saturated_stiffness_profile(
+        profile, saturated = self.prior.saturated_stiffness_profile(
             self._path, tuple(via_points), *self.stiffness_range
         )
+        return (diagonal_part(profile) if self.diagonal else profile), saturated
 
     @property
     def force_limit(self) -> float:
@@ -168,8 +301,37 @@ class PushButtonTask:
             return self.safety_force_limit
         return min(self.safety_force_limit, self.context.required_force + self.force_margin)
 
-    def is_success(self, outcome: Outcome) -> bool:
-        return is_success(outcome, self.force_limit)
+    @property
+    def records(self) -> bool:
+        """Whether executions must be recorded to be judged (the side-load rule)."""
+        return self.lateral_force_limit is not None
+
+    def side_load(self, outcome: Outcome) -> float | None:
+        """:func:`side_load` across the true axis, ``None`` without a lateral limit or traces."""
+        if self.lateral_force_limit is None or outcome.traces is None:
+            return None
+        return side_load(
+            outcome, np.asarray(self.context.axis), self.context.press_threshold, self.sim.dt
+        )
+
+    def is_success(self, outcome: Outcome, side_load: float | None = None) -> bool:
+        """Pressed within the force limit and, with a ``lateral_force_limit``, without a side
+        load beyond it (``side_load`` if the caller measured it, else from the outcome's
+        traces; an outcome without either cannot be judged and fails)."""
+        if not is_success(outcome, self.force_limit):
+            return False
+        if self.lateral_force_limit is None:
+            return True
+        load = side_load if side_load is not None else self.side_load(outcome)
+        return load is not None and load <= self.lateral_force_limit
+
+    def side_load_score(self, load: float | None) -> float:
+        """min(1, max(0, side load − limit) / limit): how far past the lateral limit (0
+        without one); the envs' ``reward_side_load`` scales it by the force penalty weight."""
+        limit = self.lateral_force_limit
+        if limit is None or load is None:
+            return 0.0
+        return min(1.0, max(0.0, load - limit) / limit)
 
     def press_scores(self, outcome: Outcome) -> tuple[float, float]:
         """``(progress, over)`` of an outcome in the current context, both in [0, 1]: progress
@@ -185,7 +347,8 @@ class PushButtonTask:
 
     def _score(self, outcome: Outcome, profile: F64 | None, saturated: float) -> Attempt:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)
-        return Attempt(outcome, self.is_success(outcome), saturated, mean)
+        success = self.is_success(outcome)
+        return Attempt(outcome, success, saturated, mean, self.side_load(outcome))
 
     def profile_or_failure(self, via_points: Sequence[ViaPoint]) -> tuple[F64, float] | Attempt:
         """:meth:`executed_profile`, or the failed :class:`Attempt` when none can be built."""
@@ -201,6 +364,7 @@ class PushButtonTask:
         if isinstance(got, Attempt):
             return got
         profile, saturated = got
+        record = record or self.records
         outcome = self.sim.run(self._path, profile, record=record, spd_checked=True)
         return self._score(outcome, profile, saturated)
 
@@ -229,7 +393,7 @@ class PushButtonTask:
             [tasks[i].sim for i, _, _ in pending],
             [tasks[i].desired_path for i, _, _ in pending],
             [k for _, k, _ in pending],
-            record=record,
+            record=record or any(tasks[i].records for i, _, _ in pending),
             threads=threads,
             spd_checked=True,
         )

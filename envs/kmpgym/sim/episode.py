@@ -24,10 +24,10 @@ if TYPE_CHECKING:
     from kmpgym.sim.reference import CartesianImpedanceController, PythonExecution
 from kmpgym.sim.scene import (
     BUTTON_TRAVEL,
-    CAP_HALF_HEIGHT,
-    PEDESTAL_GAP,
+    ConeGuide,
     TaskContext,
     build_model,
+    button_placement,
 )
 
 F64 = NDArray[np.float64]
@@ -252,14 +252,19 @@ class PushButtonSim:
     """
 
     def __init__(
-        self, context: TaskContext, runner: str = "native", gains: ControllerGains | None = None
+        self,
+        context: TaskContext,
+        runner: str = "native",
+        gains: ControllerGains | None = None,
+        guide: ConeGuide | None = None,
     ) -> None:
         if runner not in RUNNERS:
             raise InvalidParameterError(f"runner must be one of {RUNNERS}, got {runner!r}")
         self.runner = runner
         self.context = context
         self.gains = gains or ControllerGains()
-        self.model = build_model(context)
+        self.guide = guide
+        self.model = build_model(context, guide)
         self.data = mujoco.MjData(self.model)
         first = self.model.joint(JOINT_NAMES[0]).qposadr[0]
         self.qadr = slice(first, first + len(JOINT_NAMES))
@@ -267,9 +272,8 @@ class PushButtonSim:
         self.button_q = self.model.joint("button").qposadr[0]
         self.peg = self.model.geom("peg").id
         self.cap = self.model.geom("cap").id
+        self.cap_body = int(self.model.geom_bodyid[self.cap])
         self.dt = self.model.opt.timestep
-        # The cap body sits half a cap below the button's top surface.
-        self._cap_offset = self.model.body("button").pos.copy() - np.asarray(context.button_pos)
 
     def press_rule(self) -> PressRule:
         """What counts as a press in the current context (both runners read it)."""
@@ -287,12 +291,12 @@ class PushButtonSim:
     def set_context(self, context: TaskContext) -> None:
         """Moves and re-springs the button in place (no recompilation)."""
         m = self.model
-        x, y, _ = context.button_pos
+        pos, quat, top = button_placement(context, self.guide)
         button = m.body("button")
-        button.pos[:] = np.asarray(context.button_pos) + self._cap_offset
+        button.pos[:] = pos
+        button.quat[:] = quat
         pedestal = m.geom("pedestal")
-        top = button.pos[2] - CAP_HALF_HEIGHT - BUTTON_TRAVEL - PEDESTAL_GAP
-        pedestal.pos[:] = [x, y, top / 2]
+        pedestal.pos[:] = [pos[0], pos[1], top / 2]
         pedestal.size[2] = top / 2
         joint = m.joint("button")
         m.jnt_stiffness[joint.id] = context.spring_stiffness

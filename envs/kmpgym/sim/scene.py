@@ -1,4 +1,9 @@
-"""The push-button scene: our Panda, a spring-loaded button on a pedestal, a task context."""
+"""The push-button scene: our Panda, a spring-loaded button on a pedestal, a task context.
+
+The button's axis is vertical by default; a tilted context (``TaskContext.axis``) turns the
+button and its slide joint, and a :class:`ConeGuide` gives the cap a chamfered recess (a ring
+of capsules, our own primitives) that centres a tip arriving off-centre when the arm lets it
+slide sideways."""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 from kmpgym.errors import InvalidContextError
 from kmpgym.sim.panda import panda_actuators, panda_assets, panda_defaults, panda_mjcf_body
@@ -18,6 +24,100 @@ CAP_HALF_HEIGHT = 0.01
 TIMESTEP = 0.002
 PEDESTAL_GAP = 0.003
 """Gap (m) between the fully pressed cap and the pedestal: no cap–housing contact."""
+MAX_TILT_DEG = 60.0
+"""Steepest button axis a context may have (deg from vertical): beyond it the peg's side, not
+its tip, would meet the cap."""
+
+
+@dataclass(frozen=True)
+class ConeGuide:
+    """A chamfered recess in the cap: ``segments`` capsules of radius ``rod_radius`` on a
+    cone, from ``floor_radius`` at the cap's pressing surface (``TaskContext.button_pos``, the
+    seat of the tip) to ``top_radius`` ``depth`` above it, on a cap of radius ``cap_radius``
+    (all in m). Its wall's slope from the axis is atan((top − floor) / depth); ``friction`` is
+    the guide's sliding friction (MuJoCo combines the peg's 0.5 and it by maximum).
+
+    The defaults make a 45° chamfer whose seat is narrower than the peg's 10 mm tip: a tip
+    that meets the wall off-centre slides to the axis if the arm is compliant across it, and
+    is held against the wall (a side load on the cap) if it is stiff across it."""
+
+    cap_radius: float = 0.03
+    top_radius: float = 0.026
+    floor_radius: float = 0.004
+    depth: float = 0.022
+    friction: float = 0.5
+    segments: int = 24
+    rod_radius: float = 0.002
+
+    def __post_init__(self) -> None:
+        for name in ("cap_radius", "top_radius", "floor_radius", "depth", "rod_radius"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r} m")
+        if not self.top_radius + self.rod_radius <= self.cap_radius:
+            raise ValueError(
+                f"top_radius + rod_radius = {self.top_radius + self.rod_radius:g} m: the guide "
+                f"is wider than the cap (cap_radius = {self.cap_radius:g} m)"
+            )
+        if not self.floor_radius < self.top_radius:
+            raise ValueError(
+                f"floor_radius ({self.floor_radius:g} m) must be below top_radius "
+                f"({self.top_radius:g} m): the guide narrows towards the seat"
+            )
+        if not 0.0 < self.depth <= 0.05:
+            raise ValueError(f"depth must be in (0, 0.05] m, got {self.depth!r}")
+        if not (np.isfinite(self.friction) and 0.0 <= self.friction <= 2.0):
+            raise ValueError(f"friction must be in [0, 2], got {self.friction!r}")
+        if not (isinstance(self.segments, (int, np.integer)) and 6 <= self.segments <= 64):
+            raise ValueError(f"segments must be an integer in [6, 64], got {self.segments!r}")
+
+    @property
+    def wall_angle_deg(self) -> float:
+        """Slope of the guide's wall from the button axis (deg)."""
+        return float(np.degrees(np.arctan2(self.top_radius - self.floor_radius, self.depth)))
+
+    def geoms_xml(self) -> str:
+        """The guide's capsules in the button body's frame (z along the axis, the seat at
+        z = ``CAP_HALF_HEIGHT``)."""
+        rc, z0 = self.rod_radius, CAP_HALF_HEIGHT + self.rod_radius
+        rows = []
+        for i in range(self.segments):
+            phi = 2.0 * np.pi * i / self.segments
+            c, s = np.cos(phi), np.sin(phi)
+            a = (self.floor_radius + rc) * np.array([c, s])
+            b = (self.top_radius + rc) * np.array([c, s])
+            rows.append(
+                f'<geom name="guide{i}" type="capsule" size="{rc}" fromto="{a[0]:.6f} '
+                f'{a[1]:.6f} {z0:.6f} {b[0]:.6f} {b[1]:.6f} {z0 + self.depth:.6f}" '
+                f'mass="0.001" material="guide" contype="2" conaffinity="2" condim="3" '
+                f'friction="{self.friction}"/>'
+            )
+        return "\n      ".join(rows)
+
+
+def axis_quat(axis: tuple[float, float, float] | NDArray[np.float64]) -> NDArray[np.float64]:
+    """The unit quaternion (w, x, y, z) of the shortest rotation taking +z to ``axis``."""
+    n = np.asarray(axis, float)
+    n = n / np.linalg.norm(n)
+    w = 1.0 + n[2]
+    if w < 1e-12:  # upside down: half a turn about x
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([w, -n[1], n[0], 0.0])
+    return q / np.linalg.norm(q)
+
+
+def button_placement(
+    context: TaskContext, guide: ConeGuide | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Where the button body goes for ``context``: its position (half a cap below the seat
+    along the axis), its orientation quaternion, and the height of the pedestal's top (clear
+    of the fully pressed, possibly tilted cap)."""
+    axis = np.asarray(context.axis)
+    pos = np.asarray(context.button_pos) - CAP_HALF_HEIGHT * axis
+    radius = CAP_RADIUS if guide is None else guide.cap_radius
+    sin_tilt = float(np.sqrt(max(0.0, 1.0 - axis[2] ** 2)))
+    bottom = pos[2] - (CAP_HALF_HEIGHT + BUTTON_TRAVEL + PEDESTAL_GAP) * axis[2]
+    return pos, axis_quat(axis), float(bottom - radius * sin_tilt)
 
 
 @dataclass(frozen=True)
@@ -35,6 +135,9 @@ class TaskContext:
     preload: float = 0.004
     press_threshold: float = 0.008
     hold_time: float = 0.2
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Unit vector out of the cap along the button's stroke (normalised on construction);
+    at most ``MAX_TILT_DEG`` from vertical."""
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.button_pos, dtype=float)
@@ -60,6 +163,24 @@ class TaskContext:
                     f"{name} = {value!r} {unit} is outside [{lo}, {hi}] {unit}"
                 )
         object.__setattr__(self, "button_pos", tuple(float(v) for v in pos))
+        axis = np.asarray(self.axis, dtype=float)
+        norm = float(np.linalg.norm(axis)) if axis.shape == (3,) else float("nan")
+        if not (np.isfinite(norm) and norm > 1e-9):
+            raise InvalidContextError(
+                f"axis must be 3 finite numbers, not all 0, got {self.axis!r}"
+            )
+        axis = axis / norm
+        if not axis[2] >= np.cos(np.radians(MAX_TILT_DEG)) - 1e-12:
+            tilt = np.degrees(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+            raise InvalidContextError(
+                f"axis is tilted {tilt:.1f} deg from vertical; at most {MAX_TILT_DEG} deg"
+            )
+        object.__setattr__(self, "axis", tuple(float(v) for v in axis))
+
+    @property
+    def tilt_deg(self) -> float:
+        """Angle (deg) between the button's axis and the vertical."""
+        return float(np.degrees(np.arccos(np.clip(self.axis[2], -1.0, 1.0))))
 
     @property
     def required_force(self) -> float:
@@ -70,11 +191,12 @@ class TaskContext:
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
 
-def scene_xml(context: TaskContext) -> str:
-    """MJCF of the whole scene for ``context``."""
-    x, y, z_top = context.button_pos
-    cap_z = z_top - CAP_HALF_HEIGHT
-    pedestal_top = cap_z - CAP_HALF_HEIGHT - BUTTON_TRAVEL - PEDESTAL_GAP
+def scene_xml(context: TaskContext, guide: ConeGuide | None = None) -> str:
+    """MJCF of the whole scene for ``context`` (the cap with ``guide``'s recess if given)."""
+    pos, quat, pedestal_top = button_placement(context, guide)
+    x, y, _ = pos
+    cap_radius = CAP_RADIUS if guide is None else guide.cap_radius
+    guide_geoms = "" if guide is None else guide.geoms_xml()
     return f"""
 <mujoco model="kmpgym push-button">
   <compiler angle="radian" autolimits="true"/>
@@ -89,6 +211,7 @@ def scene_xml(context: TaskContext) -> str:
     <material name="floor" rgba="0.85 0.85 0.82 1"/>
     <material name="button" rgba="0.85 0.1 0.1 1"/>
     <material name="pedestal" rgba="0.3 0.3 0.35 1"/>
+    <material name="guide" rgba="0.75 0.75 0.78 1"/>
   </asset>
   <worldbody>
     <light name="top" pos="0.3 -0.5 1.8" dir="0 0.3 -1" directional="true"/>
@@ -98,12 +221,14 @@ def scene_xml(context: TaskContext) -> str:
     {panda_mjcf_body()}
     <geom name="pedestal" type="box" pos="{x} {y} {pedestal_top / 2}"
       size="0.04 0.04 {pedestal_top / 2}" material="pedestal" contype="0" conaffinity="0"/>
-    <body name="button" pos="{x} {y} {cap_z}">
+    <body name="button" pos="{pos[0]} {pos[1]} {pos[2]}"
+      quat="{quat[0]} {quat[1]} {quat[2]} {quat[3]}">
       <joint name="button" type="slide" axis="0 0 1" range="{-BUTTON_TRAVEL} 0"
         stiffness="{context.spring_stiffness}" springref="{context.preload}" damping="2"
         solreflimit="0.005 1" armature="0"/>
-      <geom name="cap" type="cylinder" size="{CAP_RADIUS} {CAP_HALF_HEIGHT}" mass="0.05"
+      <geom name="cap" type="cylinder" size="{cap_radius} {CAP_HALF_HEIGHT}" mass="0.05"
         material="button" contype="2" conaffinity="2" condim="3" friction="0.5"/>
+      {guide_geoms}
     </body>
   </worldbody>
   <actuator>
@@ -113,6 +238,8 @@ def scene_xml(context: TaskContext) -> str:
 """
 
 
-def build_model(context: TaskContext | None = None) -> mujoco.MjModel:
+def build_model(
+    context: TaskContext | None = None, guide: ConeGuide | None = None
+) -> mujoco.MjModel:
     """Compiles the scene for ``context`` (the nominal one by default)."""
-    return mujoco.MjModel.from_xml_string(scene_xml(context or TaskContext()))
+    return mujoco.MjModel.from_xml_string(scene_xml(context or TaskContext(), guide))

@@ -229,7 +229,7 @@ impl Episode {
             };
             self.hold_best = self.hold_best.max(self.hold);
             let fc = if sim.ncon() > 0 {
-                let f = sim.contact_force_between(lib, layout.peg_geom, layout.cap_geom);
+                let f = sim.contact_force_on_body(lib, layout.peg_geom, layout.cap_body);
                 self.peak = self
                     .peak
                     .max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());

@@ -228,21 +228,30 @@ impl SimHandle {
 
     /// Total contact force (world frame, N) that geom `a` exerts on geom `b`; the same sum as
     /// `kmpgym.sim.episode.contact_force_on`.
-    pub fn contact_force_between(&self, lib: &Library, a: usize, b: usize) -> [f64; 3] {
+    /// Total contact force (world frame, N) that geom `a` exerts on the geoms of body `b`
+    /// (the cap and, on guided buttons, the guide around it).
+    pub fn contact_force_on_body(&self, lib: &Library, a: usize, b: usize) -> [f64; 3] {
         let mut total = [0.0; 3];
         let mut f6 = [0.0; 6];
+        let body_of = |g: i64| {
+            usize::try_from(g)
+                .ok()
+                .filter(|&g| g < self.ngeom)
+                .map(|g| SimHandle::int_at(self.model().geom_bodyid, self.ngeom, g))
+        };
         for i in 0..self.ncon() {
             let c = self.contact(i);
             let (g1, g2) = (c.geom[0] as i64, c.geom[1] as i64);
             let (a, b) = (a as i64, b as i64);
-            if !((g1 == a && g2 == b) || (g1 == b && g2 == a)) {
+            let (on1, on2) = (body_of(g1) == Some(b), body_of(g2) == Some(b));
+            if !((g1 == a && on2) || (on1 && g2 == a)) {
                 continue;
             }
             // SAFETY: i < ncon and f6 has the 6 doubles mj_contactForce writes.
             unsafe { (lib.contact_force)(self.m, self.d, i as c_int, f6.as_mut_ptr()) };
             // The contact frame's rows are its axes: world force = frameᵀ f_local.
             let fr = &c.frame;
-            let sign = if g2 == b { 1.0 } else { -1.0 };
+            let sign = if on2 { 1.0 } else { -1.0 };
             for (k, t) in total.iter_mut().enumerate() {
                 let f = fr[k] * f6[0] + fr[3 + k] * f6[1] + fr[6 + k] * f6[2];
                 *t += sign * f;
@@ -287,6 +296,8 @@ pub struct PandaLayout {
     pub tcp_site: usize,
     pub peg_geom: usize,
     pub cap_geom: usize,
+    /// The body of the cap: contacts of the peg with any of its geoms press the button.
+    pub cap_body: usize,
     /// `qpos` address of the button's slide joint.
     pub button_qadr: usize,
     /// `actuator_ctrlrange[:, 1]` of actuator1..7 (N·m).
@@ -346,12 +357,14 @@ impl PandaLayout {
         }
         let as_usize =
             |v: i64| usize::try_from(v).map_err(|_| SimError::Model("bad address".into()));
+        let cap_geom = sim.id(lib, mjtObj::mjOBJ_GEOM, "cap")?;
         Ok(Self {
             qadr: as_usize(qadr[0])?,
             dofadr: as_usize(dofadr[0])?,
             tcp_site: sim.id(lib, mjtObj::mjOBJ_SITE, "tcp")?,
             peg_geom: sim.id(lib, mjtObj::mjOBJ_GEOM, "peg")?,
-            cap_geom: sim.id(lib, mjtObj::mjOBJ_GEOM, "cap")?,
+            cap_geom,
+            cap_body: as_usize(SimHandle::int_at(m.geom_bodyid, sim.ngeom, cap_geom))?,
             button_qadr: as_usize(SimHandle::int_at(m.jnt_qposadr, sim.njnt, button))?,
             torque_limit,
             joint_range,

@@ -122,17 +122,20 @@ def _nominal_model() -> mujoco.MjModel:
     return build_model(TaskContext())
 
 
-def contact_force_on(model: mujoco.MjModel, data: mujoco.MjData, geom_a: int, geom_b: int) -> F64:
-    """Total contact force (world frame, N) that ``geom_a`` exerts on ``geom_b``."""
+def contact_force_on(model: mujoco.MjModel, data: mujoco.MjData, geom_a: int, body_b: int) -> F64:
+    """Total contact force (world frame, N) that ``geom_a`` exerts on the geoms of body
+    ``body_b`` (the cap and, on guided buttons, its guide)."""
     total = np.zeros(3)
     f6 = np.zeros(6)
+    bodies = model.geom_bodyid
     for i in range(data.ncon):
         c = data.contact[i]
-        if {c.geom1, c.geom2} != {geom_a, geom_b}:
+        on1, on2 = bodies[c.geom1] == body_b, bodies[c.geom2] == body_b
+        if not ((c.geom1 == geom_a and on2) or (on1 and c.geom2 == geom_a)):
             continue
         mujoco.mj_contactForce(model, data, i, f6)
         f = c.frame.reshape(3, 3).T @ f6[:3]  # force on geom2 from geom1, world frame
-        total += f if c.geom2 == geom_b else -f
+        total += f if on2 else -f
     return total
 
 
@@ -227,7 +230,7 @@ class PythonExecution:
             self.hold = self.hold + sim.dt if travel > threshold else 0.0
             self.hold_best = max(self.hold_best, self.hold)
             if d.ncon:
-                fc = contact_force_on(m, d, sim.peg, sim.cap)
+                fc = contact_force_on(m, d, sim.peg, sim.cap_body)
                 self.peak = max(self.peak, float(np.linalg.norm(fc)))
             else:
                 fc = np.zeros(3)

@@ -1,0 +1,262 @@
+"""The tilted family's comparison: full SPD stiffness against per-axis gains.
+
+    python -m agents.tilted [--sweep runs/tilted/study/sweep.json]
+                            [--optimize-full runs/optimize_full/optimize.json]
+                            [--optimize-diagonal runs/optimize_diagonal/optimize.json]
+                            [--full-model runs/tilted-full/model.zip]
+                            [--diagonal-model runs/tilted-diagonal/model.zip]
+                            [--contexts 400] [--out runs/tilted/report]
+
+Assembles one table on the same held-out contexts (``HELD_OUT_SEED``; context ``i`` reset
+with the seed ``HELD_OUT_SEED + i``, so every row sees the same perception of it): the
+learned rows of an ``agents.sweep`` study, the CMA-ES oracle and blind rows of
+``agents.optimize`` for both action sets, and three rows evaluated here on the one-shot env:
+the prior, the paper's hand-set via-points, and the same via-points turned to the perceived
+axis (stiff along it, compliant across it). Success rates with 95 % Wilson intervals. With the
+two closed-loop models, draws one held-out button executed by each (``tilted_episode.png``):
+the path and the stiffness ellipses in the plane of the tilt, and the force along and across
+the true axis against time with their limits. Writes ``tilted.json``, ``tilted.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.common import HELD_OUT_SEED, evaluation_contexts, wilson_interval
+from agents.evaluate import load_model, run_method
+from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
+from kmpgym.pushbutton.prior import ViaPoint, rotation_from_z
+from kmpgym.pushbutton.task import SIDE_LOAD_WINDOW
+
+ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
+CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"
+ALONG, ACROSS = (1500.0, 900.0), 200.0
+"""N/m of the hand-set via-points turned to the perceived axis: the paper's stiffening along
+the task direction (1500 before contact, 900 at the end) and its 200 N/m across it."""
+
+
+def axis_via_points(axis: np.ndarray) -> list[ViaPoint]:
+    """The paper's two hand-set via-points with their stiffening turned from z to ``axis``
+    (the perceived axis): R diag(200, 200, k) Rᵀ at the same phases."""
+    r = rotation_from_z(np.asarray(axis, float))
+    return [
+        ViaPoint(v.phase, r @ np.diag([ACROSS, ACROSS, k]) @ r.T)
+        for v, k in zip(BASELINE_VIA_POINTS, ALONG, strict=True)
+    ]
+
+
+def row(successes: list[bool], **extra: Any) -> dict[str, Any]:
+    k, n = int(sum(successes)), len(successes)
+    lo, hi = wilson_interval(k, n)
+    return {"success_rate": k / n, "success_ci95": [lo, hi], "n_contexts": n, **extra}
+
+
+def hand_set_rows(n: int) -> dict[str, dict[str, Any]]:
+    """The prior, the paper's via-points and the axis-turned via-points on ``n`` held-out
+    contexts of the one-shot env (full SPD execution)."""
+    env: Any = gym.make(ONE_SHOT)
+    contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
+    methods = {
+        "prior (no via-points)": lambda e, _o: e.unwrapped.step_via_points([]),
+        "hand-set via-points (paper, along z)": lambda e, _o: e.unwrapped.step_via_points(
+            list(BASELINE_VIA_POINTS)
+        ),
+        "hand-set via-points turned to the perceived axis": lambda e, _o: (
+            e.unwrapped.step_via_points(axis_via_points(e.unwrapped._perception.axis))
+        ),
+    }
+    out = {}
+    for name, act in methods.items():
+        result = run_method(env, contexts, act, HELD_OUT_SEED)
+        out[name] = row([r["is_success"] for r in result["episodes"]], method="hand-set")
+    env.close()
+    return out
+
+
+def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
+    """One row per trial of an ``agents.sweep`` study on the tilted ids."""
+    report = json.loads(sweep.read_text())
+    out = {}
+    for trial in report["trials"]:
+        loop = "closed-loop" if "Replan" in trial["env_id"] else "one-shot"
+        structure = trial["env_kwargs"].get("stiffness_structure", "full")
+        name = f"{loop} agent ({trial['algo']}), {structure}, seed {trial['seed']}"
+        successes = [bool(c["is_success"]) for c in trial["per_context"]]
+        out[name] = row(successes, method="learned", decisions=trial["n_timesteps"])
+    return out
+
+
+def optimizer_rows(path: Path, structure: str) -> dict[str, dict[str, Any]]:
+    report = json.loads(path.read_text())
+    out = {}
+    for key, label in (("oracle", "CMA-ES oracle (true context)"), ("blind", "CMA-ES blind")):
+        r = report[key]
+        n = r["n_contexts"]
+        k = round(r["success_rate"] * n)
+        out[f"{label}, {structure}"] = row([True] * k + [False] * (n - k), method="optimiser")
+    return out
+
+
+def markdown(rows: dict[str, dict[str, Any]]) -> str:
+    lines = ["| method | success | 95 % CI | contexts |", "|---|---|---|---|"]
+    for name, r in rows.items():
+        lo, hi = r["success_ci95"]
+        lines.append(
+            f"| {name} | {100 * r['success_rate']:.1f} % | [{100 * lo:.1f}, {100 * hi:.1f}] "
+            f"| {r['n_contexts']} |"
+        )
+    return "\n".join(lines)
+
+
+def first_steep_context(n: int, min_tilt: float = 15.0) -> int:
+    """The index of the first held-out context tilted at least ``min_tilt`` deg (the figure's
+    rule, fixed before looking at any outcome)."""
+    env: Any = gym.make(CLOSED_LOOP)
+    contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
+    env.close()
+    return next(i for i, c in enumerate(contexts) if c.tilt_deg >= min_tilt)
+
+
+def run_closed_loop(model: Path, structure: str, index: int, n: int) -> dict[str, Any]:
+    """One held-out episode of a closed-loop agent, recorded."""
+    env: Any = gym.make(CLOSED_LOOP, stiffness_structure=structure).unwrapped
+    context = evaluation_contexts(n, HELD_OUT_SEED, env.contexts)[index]
+    policy = load_model(model)
+    obs, _ = env.reset(seed=HELD_OUT_SEED + index, options={"context": context})
+    done, info = False, {}
+    while not done:
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, _, done, _, info = env.step(action)
+    return {
+        "env": env,
+        "context": context,
+        "perception": env._perception,
+        "traces": env.outcome().traces,
+        "info": info,
+    }
+
+
+def plot_tilted_episode(runs: dict[str, dict[str, Any]], path: Path) -> Path | None:
+    """Per-axis gains against full SPD on one held-out tilted button (see the module doc)."""
+    from kmpgym.plots import add_scale_bar, draw_ellipse, have_matplotlib, pyplot
+
+    if not have_matplotlib():
+        return None
+    plt = pyplot()
+    first = next(iter(runs.values()))
+    context, perception = first["context"], first["perception"]
+    n = np.asarray(context.axis)
+    u = np.array([n[0], n[1], 0.0]) / max(np.hypot(n[0], n[1]), 1e-9)  # tilt direction
+    z = np.array([0.0, 0.0, 1.0])
+    seat = np.asarray(context.button_pos)
+    env = first["env"]
+    dt = env.dt
+    budget, limit = env.force_budget, env.task.lateral_force_limit
+
+    def plane(p: np.ndarray) -> np.ndarray:
+        d = np.asarray(p) - seat
+        return np.stack([d @ u, d @ z], axis=-1) * 1000.0  # mm
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    colours = {"full": "tab:blue", "diagonal": "tab:orange"}
+    scale = 0.01  # mm per N/m
+    for label, run in runs.items():
+        tr, colour = run["traces"], colours[label]
+        start = round(1.4 / dt)
+        xy = plane(tr.p[start:])
+        ok = "pressed" if run["info"]["is_success"] else "failed"
+        side = run["info"].get("side_load") or 0.0
+        axes[0].plot(*xy.T, color=colour, label=f"{label}: {ok}, side load {side:.1f} N")
+        for t in np.arange(1.4, 4.0, 0.5):
+            i = round(t / dt)
+            k = tr.stiffness[i]
+            basis = np.stack([u, z])
+            draw_ellipse(
+                axes[0], plane(tr.p[i]), basis @ k @ basis.T, scale, sqrt=False, color=colour, lw=1
+            )
+        f = tr.contact_force
+        along = -(f @ n)
+        lateral = f - np.outer(f @ n, n)
+        width = round(SIDE_LOAD_WINDOW / dt)
+        kernel = np.ones(width) / width
+        smooth = np.stack([np.convolve(lateral[:, j], kernel, "same") for j in range(3)], 1)
+        axes[1].plot(tr.t, along, color=colour, label=label)
+        axes[2].plot(tr.t, np.linalg.norm(smooth, axis=1), color=colour, label=label)
+    for axis_vec, style, name in ((n, "k-", "true axis"), (perception.axis, "k--", "perceived")):
+        origin = plane(perception.position) if name == "perceived" else np.zeros(2)
+        d = np.array([axis_vec @ u, axis_vec @ z])
+        axes[0].plot(*np.stack([origin - 40 * d, origin + 60 * d]).T, style, lw=0.8, label=name)
+    axes[0].set_aspect("equal")
+    axes[0].set_xlabel("along the tilt direction (mm)")
+    axes[0].set_ylabel("z (mm)")
+    axes[0].set_title("path and stiffness in the plane of the tilt")
+    add_scale_bar(axes[0], 500 * scale, "500 N/m")
+    axes[0].legend(fontsize=7, loc="upper left")
+    axes[1].axhline(budget, color="r", ls="--", lw=0.8, label=f"budget {budget:.1f} N")
+    axes[1].axhline(context.required_force, color="g", ls=":", lw=0.8, label="required")
+    axes[1].set_title("force along the true axis")
+    axes[2].axhline(limit, color="r", ls="--", lw=0.8, label=f"limit {limit:g} N")
+    axes[2].set_title(f"force across the axis ({1000 * SIDE_LOAD_WINDOW:.0f} ms mean)")
+    for ax in axes[1:]:
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("N")
+        ax.set_xlim(1.4, 4.0)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        f"one held-out tilted button: {context.tilt_deg:.0f}° tilt, "
+        f"{context.required_force:.1f} N to press; closed-loop agents, per-axis vs full SPD"
+    )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweep", type=Path, default=Path("runs/tilted/study/sweep.json"))
+    parser.add_argument(
+        "--optimize-full", type=Path, default=Path("runs/optimize_full/optimize.json")
+    )
+    parser.add_argument(
+        "--optimize-diagonal", type=Path, default=Path("runs/optimize_diagonal/optimize.json")
+    )
+    parser.add_argument("--full-model", type=Path, default=None)
+    parser.add_argument("--diagonal-model", type=Path, default=None)
+    parser.add_argument("--contexts", type=int, default=400)
+    parser.add_argument("--out", type=Path, default=Path("runs/tilted/report"))
+    args = parser.parse_args(argv)
+    if args.contexts < 1:
+        raise SystemExit(f"--contexts must be >= 1, got {args.contexts}")
+    rows: dict[str, dict[str, Any]] = {}
+    if args.sweep.exists():
+        rows.update(learned_rows(args.sweep))
+    for structure in ("full", "diagonal"):
+        path = getattr(args, f"optimize_{structure}")
+        if path.exists():
+            rows.update(optimizer_rows(path, structure))
+    rows.update(hand_set_rows(args.contexts))
+    args.out.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
+    if args.full_model and args.diagonal_model:
+        index = first_steep_context(args.contexts)
+        runs = {
+            "full": run_closed_loop(args.full_model, "full", index, args.contexts),
+            "diagonal": run_closed_loop(args.diagonal_model, "diagonal", index, args.contexts),
+        }
+        figure = plot_tilted_episode(runs, args.out / "tilted_episode.png")
+        report["figure"] = {"context_index": index, "path": str(figure)}
+    (args.out / "tilted.json").write_text(json.dumps(report, indent=2))
+    (args.out / "tilted.md").write_text(markdown(rows) + "\n")
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()

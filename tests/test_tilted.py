@@ -1,0 +1,227 @@
+"""The tilted, perceived family (``kmpgym/PushButtonTiltedViaSPD-v0``, its closed-loop
+sibling): scene, perception, planning to the perceived pose, the side-load rule, per-axis
+gains, the env API, and the physics that makes the stiffness's orientation matter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import kmpgym
+from kmpgym.envs import TILTED_KWARGS
+from kmpgym.envs.push_button import PushButtonViaSPDEnv
+from kmpgym.envs.push_button_replan import OBSERVATION_DIM_TILTED, PushButtonReplanSPDEnv
+from kmpgym.errors import InvalidContextError
+from kmpgym.pushbutton.demos import PRESS_DEPTH
+from kmpgym.pushbutton.prior import ViaPoint, rotation_from_z
+from kmpgym.pushbutton.task import Perception, PushButtonTask, tilted_axis
+from kmpgym.sim.scene import ConeGuide, TaskContext
+
+ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
+CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"
+
+
+def tilted_context(tilt: float = 20.0, force: float = 20.0) -> TaskContext:
+    c = TaskContext(axis=tuple(tilted_axis(tilt, 0.3)))
+    return c.replace(spring_stiffness=force / (c.preload + c.press_threshold))
+
+
+def constant(k: np.ndarray) -> list[ViaPoint]:
+    return [ViaPoint(phase, k) for phase in (0.45, 0.7, 0.95)]
+
+
+@pytest.mark.parametrize("env_id", [ONE_SHOT, CLOSED_LOOP])
+@pytest.mark.parametrize("structure", ["full", "diagonal"])
+def test_checkers_and_spaces(env_id, structure):
+    env = gym.make(env_id, stiffness_structure=structure)
+    e = env.unwrapped
+    width = 6 if structure == "full" else 3
+    if env_id == ONE_SHOT:
+        assert env.action_space.shape == (2 * (1 + width),)
+        assert env.observation_space.shape == (6,)  # perceived seat offset and axis
+    else:
+        assert env.action_space.shape == (1 + width,)
+        assert env.observation_space.shape == (OBSERVATION_DIM_TILTED,)
+    gym_check_env(e, skip_render_check=True)
+    sb3_check_env(e, warn=True)
+    assert env_id in kmpgym.ENV_IDS
+
+
+@pytest.mark.parametrize("env_class", [PushButtonViaSPDEnv, PushButtonReplanSPDEnv])
+def test_same_seed_same_episode(env_class):
+    runs = []
+    for _ in range(2):
+        env = env_class(**TILTED_KWARGS)
+        rng = np.random.default_rng(1)
+        obs, _ = env.reset(seed=11)
+        trace = [obs]
+        done = False
+        while not done:
+            obs, reward, done, _, info = env.step(
+                rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            )
+            trace += [obs, reward, info["side_load"], info["peak_force"]]
+        runs.append(trace)
+    # The same seed twice on one machine: compared exactly.
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_contexts_are_tilted_and_perceived_with_noise():
+    env = PushButtonViaSPDEnv(**TILTED_KWARGS)
+    tilts, angle_errors, seat_errors = [], [], []
+    for seed in range(60):
+        obs, _ = env.reset(seed=seed)
+        tilts.append(env.context.tilt_deg)
+        p = env._perception
+        np.testing.assert_allclose(obs[3:6], p.axis, atol=1e-6)  # the perceived axis
+        angle_errors.append(np.degrees(np.arccos(np.clip(p.axis @ env.context.axis, -1, 1))))
+        seat_errors.append(p.position - env.context.button_pos)
+    assert 10.0 <= min(tilts) and max(tilts) <= 25.0 and max(tilts) - min(tilts) > 8.0
+    # σ = 3 deg about two directions: the angle is Rayleigh, mean 3 √(π/2) ≈ 3.8 deg.
+    assert 2.5 < np.mean(angle_errors) < 5.0
+    assert 0.003 < np.std(seat_errors) < 0.007  # σ = 5 mm per axis
+
+
+def test_the_path_is_planned_to_the_perceived_pose():
+    env = PushButtonViaSPDEnv(**TILTED_KWARGS)
+    env.reset(seed=4)
+    p, n = env._perception.position, env._perception.axis
+    path = env.task.desired_path
+    # The press ends PRESS_DEPTH beyond the perceived seat along the perceived axis, and the
+    # approach (1.4 s) is 5 cm out along it; the demonstrations' own spread is ±3 mm.
+    np.testing.assert_allclose(path[-1], p - PRESS_DEPTH * n, atol=4e-3)
+    np.testing.assert_allclose(path[round(1.4 / env.task.sim.dt) - 1], p + 0.05 * n, atol=4e-3)
+    true_end = np.asarray(env.context.button_pos) - PRESS_DEPTH * np.asarray(env.context.axis)
+    assert np.linalg.norm(path[-1] - true_end) > 1e-3  # not to the true one
+
+
+def test_bad_arguments_name_what_was_wrong():
+    cases = [
+        ({"tilt_range": (0.0, 95.0)}, "tilt_range"),
+        ({"tilt_range": (20.0, 10.0)}, "tilt_range"),
+        ({"axis_noise": -1.0}, "axis_noise"),
+        ({"position_noise": -0.01}, "position_noise"),
+        ({"guide": {"top_radius": 0.04}}, "wider than the cap"),
+        ({"guide": {"floor_radius": 0.03}}, "floor_radius"),
+        ({"guide": {"depth": -0.01}}, "depth"),
+        ({"guide": {"chamfer": 1.0}}, "guide"),
+        ({"lateral_force_limit": 0.0}, "lateral_force_limit"),
+        ({"stiffness_structure": "upper"}, "stiffness_structure"),
+    ]
+    for env_class in (PushButtonViaSPDEnv, PushButtonReplanSPDEnv):
+        for kwargs, message in cases:
+            with pytest.raises(ValueError, match=message):
+                env_class(**{**TILTED_KWARGS, **kwargs})
+    with pytest.raises(InvalidContextError, match="at most"):
+        TaskContext(axis=(1.0, 0.0, 0.2))
+    with pytest.raises(InvalidContextError, match="axis"):
+        TaskContext(axis=(0.0, 0.0, 0.0))
+    env = PushButtonReplanSPDEnv(**TILTED_KWARGS)
+    with pytest.raises(InvalidContextError):
+        env.reset(options={"context": {"axis": (0, 0, 1)}})
+    env.reset(options={"context": tilted_context()})  # a valid one is taken as is
+    assert env.context.tilt_deg == pytest.approx(20.0)
+
+
+def test_per_axis_gains_execute_diagonal_stiffness():
+    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "stiffness_structure": "diagonal"})
+    env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        k = np.asarray(info["stiffness"])
+        np.testing.assert_array_equal(k, np.diag(np.diag(k)))
+        if info["via_point"] is not None:
+            v = np.asarray(info["via_point"]["stiffness"])
+            np.testing.assert_allclose(v, np.diag(np.diag(v)), atol=1e-9)
+    traces = env.outcome().traces
+    off = traces.stiffness - np.einsum("sij,ij->sij", traces.stiffness, np.eye(3))
+    assert np.abs(off).max() == 0.0
+    one_shot = PushButtonViaSPDEnv(**{**TILTED_KWARGS, "stiffness_structure": "diagonal"})
+    one_shot.reset(seed=2)
+    points = one_shot.via_points(rng.uniform(-1, 1, 8))
+    profile, _ = one_shot.task.executed_profile(points)
+    assert np.abs(profile - np.einsum("sij,ij->sij", profile, np.eye(3))).max() == 0.0
+
+
+def test_contacts_with_the_guide_press_the_button_in_both_runners():
+    context = tilted_context()
+    guide = ConeGuide()
+    n = np.asarray(context.axis)
+    k = rotation_from_z(n) @ np.diag([80.0, 80.0, 900.0]) @ rotation_from_z(n).T
+    outcomes = []
+    for runner in ("native", "python"):
+        task = PushButtonTask(context=context, runner=runner, guide=guide)
+        task.set_context(context, Perception(np.asarray(context.button_pos), n))
+        outcomes.append(task.execute(constant(k), record=True))
+    native, python = outcomes
+    assert native.pressed and python.pressed
+    assert native.peak_force == pytest.approx(python.peak_force, rel=0.05)
+    assert native.max_travel == pytest.approx(python.max_travel, abs=3e-4)
+
+
+def test_the_orientation_of_the_stiffness_decides_the_side_load():
+    """The family's physics: a tip that lands 8 mm off the seat of a 20 deg tilted button
+    (the perception error) is centred by the guide if the arm is compliant across the axis
+    and stiff along it; a stiffness stiff across it (isotropic) or with world-axis gains
+    side-loads the cap past the 3 N limit, at the same stiffness along the axis."""
+    context = tilted_context(tilt=20.0, force=20.0)
+    task = PushButtonTask(context=context, guide=ConeGuide(), lateral_force_limit=3.0)
+    n = np.asarray(context.axis)
+    r = rotation_from_z(n)
+    off_seat = r @ np.array([0.008, 0.0, 0.0])
+    task.set_context(context, Perception(np.asarray(context.button_pos) + off_seat, n))
+    along = 900.0
+    aligned = task.attempt(constant(r @ np.diag([80.0, 80.0, along]) @ r.T))
+    isotropic = task.attempt(constant(np.eye(3) * along))
+    # World-axis gains as close to the aligned matrix as a diagonal gets: its diagonal.
+    per_axis = task.attempt(constant(np.diag(np.diag(r @ np.diag([80.0, 80.0, along]) @ r.T))))
+    assert aligned.success and aligned.side_load < 2.0
+    assert aligned.outcome.pressed and isotropic.outcome.pressed
+    assert not isotropic.success and isotropic.side_load > 4.0
+    assert not per_axis.success
+    assert per_axis.side_load > 3.0 or not per_axis.outcome.pressed
+
+
+def test_vertical_family_is_unchanged_by_the_new_arguments():
+    """Vertical contexts plan exactly the v0 path and draw the v0 random streams."""
+    env = PushButtonViaSPDEnv()
+    env.reset(seed=5)
+    assert env.observation_space.shape == (4,) and env.action_space.shape == (14,)
+    prior = env.task.prior
+    np.testing.assert_array_equal(
+        prior.desired_path(env.context),
+        prior.desired_path_to(env.context.button_pos, (0.0, 0.0, 1.0)),
+    )
+    _, _, _, _, info = env.step(np.zeros(14, np.float32))
+    assert "side_load" in info and info["side_load"] is None
+    assert "reward_side_load" not in info
+
+
+def test_agents_evaluate_and_optimise_on_the_tilted_contexts():
+    """Training-time evaluation, the optimisers and held-out episodes draw the env's own
+    (tilted) contexts; a seed per context fixes the perception of a held-out episode."""
+    from agents.optimize import Scorer
+    from agents.train import make_eval_env
+
+    venv = make_eval_env(3, 0, None, ONE_SHOT)
+    contexts = venv.envs[0].env.contexts
+    assert all(c.tilt_deg >= 10.0 for c in contexts)
+    venv.close()
+    scorer = Scorer(2, {}, ONE_SHOT)
+    assert scorer.distribution.tilt_range == (10.0, 25.0)
+    vec = scorer.venv.unwrapped
+    context = tilted_context()
+    seen = []
+    for _ in range(2):
+        vec.reset_contexts([context, context], seeds=[5, 6])
+        seen.append([e._perception.position.copy() for e in vec.envs])
+    np.testing.assert_array_equal(seen[0][0], seen[1][0])
+    assert not np.array_equal(seen[0][0], seen[0][1])
+    with pytest.raises(ValueError, match="seeds"):
+        vec.reset_contexts([context], seed=1, seeds=[1])
+    scorer.close()
