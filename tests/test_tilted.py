@@ -225,3 +225,42 @@ def test_agents_evaluate_and_optimise_on_the_tilted_contexts():
     with pytest.raises(ValueError, match="seeds"):
         vec.reset_contexts([context], seed=1, seeds=[1])
     scorer.close()
+
+
+def test_comparison_rows_and_hand_set_axis_via_points(tmp_path):
+    import json
+
+    from agents.tilted import axis_via_points, learned_rows, markdown, optimizer_rows
+
+    n = tilted_axis(20.0, 1.0)
+    for v, along in zip(axis_via_points(n), (1500.0, 900.0), strict=True):
+        np.testing.assert_allclose(v.stiffness @ n, along * n, atol=1e-9)  # stiff along n
+        across = np.cross(n, [0.0, 0.0, 1.0])
+        across /= np.linalg.norm(across)
+        np.testing.assert_allclose(v.stiffness @ across, 200.0 * across, atol=1e-9)
+    sweep = {
+        "trials": [
+            {
+                "algo": "crossq",
+                "env_id": CLOSED_LOOP,
+                "env_kwargs": {"stiffness_structure": "diagonal"},
+                "seed": 0,
+                "n_timesteps": 100,
+                "per_context": [{"is_success": s} for s in (True, False, False, False)],
+            }
+        ]
+    }
+    (tmp_path / "sweep.json").write_text(json.dumps(sweep))
+    rows = learned_rows(tmp_path / "sweep.json")
+    (name, r) = next(iter(rows.items()))
+    assert "closed-loop" in name and "diagonal" in name and r["success_rate"] == 0.25
+    lo, hi = r["success_ci95"]
+    assert lo < 0.25 < hi
+    optimised = {
+        "oracle": {"success_rate": 0.975, "n_contexts": 400},
+        "blind": {"success_rate": 0.5, "n_contexts": 400},
+    }
+    (tmp_path / "optimize.json").write_text(json.dumps(optimised))
+    both = optimizer_rows(tmp_path / "optimize.json", "full")
+    assert [r["success_rate"] for r in both.values()] == [0.975, 0.5]
+    assert "97.5 %" in markdown(both)

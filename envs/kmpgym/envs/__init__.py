@@ -33,12 +33,15 @@ TILTED_KWARGS: dict[str, Any] = {
     "plan_to_perceived": True,
     "force_margin": 8.0,
     "force_range": (10.0, 30.0),
+    "side_load_weight": 0.2,
 }
 """The tilted, perceived family: the axis tilted 10–25 deg about a random horizontal
 direction, perceived with σ = 5 mm (seat, per axis) and 3 deg (axis); the path is planned to
 the perceived pose; the cap has the default :class:`~kmpgym.sim.scene.ConeGuide`; a success
 keeps the peak force within required + 8 N and the side load within 3 N; required forces
-10–30 N (README, "Where the geometry of the stiffness matters")."""
+10–30 N; the side-load penalty weighs 0.2, below the progress term's 0.3 (with 1.0 the
+closed-loop agent learned never to press: every press it found side-loaded the cap).
+README, "Where the geometry of the stiffness matters"."""
 
 
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")

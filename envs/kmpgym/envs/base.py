@@ -36,9 +36,17 @@ class RewardWeights:
     progress_weight: float = 0.3
     force_penalty_weight: float = 1.0
     effort_weight: float = 0.1
+    side_load_weight: float = 1.0
+    """Weight of ``reward_side_load`` (only families with a ``lateral_force_limit`` have it)."""
 
     def __post_init__(self) -> None:
-        for name in ("success_bonus", "progress_weight", "force_penalty_weight", "effort_weight"):
+        for name in (
+            "success_bonus",
+            "progress_weight",
+            "force_penalty_weight",
+            "effort_weight",
+            "side_load_weight",
+        ):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
@@ -152,6 +160,7 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
         self.progress_weight = weights.progress_weight
         self.force_penalty_weight = weights.force_penalty_weight
         self.effort_weight = weights.effort_weight
+        self.side_load_weight = weights.side_load_weight
         self.contexts = contexts
         self.position_range, self.force_range = contexts.position_range, contexts.force_range
         self.family = family or ButtonFamily()

@@ -146,8 +146,10 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     a tip that lands off-centre is centred by the guide only if the arm is compliant
     across the axis, and a jammed, side-loaded cap fails. The observation is then the
     perceived seat offset (3) and the perceived axis (3) (``Box(-1, 1, (6,))``, the force
-    not observed); ``reward_side_load = −force_penalty_weight · min(1, max(0, side load −
-    limit) / limit)`` joins the terms. ``stiffness_structure="diagonal"`` restricts the action
+    not observed); ``reward_side_load = −side_load_weight · min(1, max(0, side load −
+    limit) / limit)`` joins the terms (0.2 on the tilted ids: below the progress weight, so
+    that pressing side-loaded still beats not pressing, and the bonus is what rewards a
+    clean press). ``stiffness_structure="diagonal"`` restricts the action
     to **per-axis gains in world axes** (robosuite's ``variable_kp``, Isaac Lab's
     ``impedance_mode="variable"``): 4 entries per via-point (phase, 3 diagonal tangent
     coordinates at the diagonal of the prior) and every executed K(t) is the diagonal of the
@@ -175,6 +177,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     | ``lateral_force_limit`` | None | N; success needs the side load within it |
     | ``plan_to_perceived`` | False | the path goes to the perceived seat and axis |
     | ``stiffness_structure`` | ``"full"`` | ``"diagonal"``: per-axis gains only |
+    | ``side_load_weight`` | 1.0 | weight of ``reward_side_load`` (tilted ids: 0.2) |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
     | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
     | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
@@ -217,12 +220,19 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         lateral_force_limit: float | None = None,
         plan_to_perceived: bool = False,
         stiffness_structure: str = "full",
+        side_load_weight: float = 1.0,
     ) -> None:
         if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
             raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
         self._init_common(
             render_mode,
-            RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
+            RewardWeights(
+                success_bonus,
+                progress_weight,
+                force_penalty_weight,
+                effort_weight,
+                side_load_weight,
+            ),
             ContextDistribution(position_range, force_range, tilt_range),
             ButtonFamily(
                 axis_noise,
@@ -324,7 +334,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
                 "reward_effort": -self.effort_weight * self.stiffness_range[1] / 1000.0,
             }
             if side:
-                terms["reward_side_load"] = -self.force_penalty_weight
+                terms["reward_side_load"] = -self.side_load_weight
             return terms
         # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
         progress, over = self.task.press_scores(attempt.outcome)
@@ -336,7 +346,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         }
         if side:
             score = self.task.side_load_score(attempt.side_load)
-            terms["reward_side_load"] = -self.force_penalty_weight * score
+            terms["reward_side_load"] = -self.side_load_weight * score
         return terms
 
     # -- Gymnasium API ---------------------------------------------------------------------

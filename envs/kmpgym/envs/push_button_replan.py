@@ -142,7 +142,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv` (``kmpgym.envs.TILTED_KWARGS``: axis
     tilted 10–25°, perceived with 5 mm and 3°, path planned to the perceived pose, conical
     guide, side load within 3 N). ``reward_side_load`` is potential-based like the force term:
-    −force_penalty_weight · Δ[min(1, max(0, side load − limit) / limit)], the side load of
+    −side_load_weight · Δ[min(1, max(0, side load − limit) / limit)], the side load of
     the execution so far, judged on the true axis. ``stiffness_structure="diagonal"`` is the
     same env with per-axis gains: ``Box(-1, 1, (4,))`` (offset, 3 diagonal tangent
     coordinates at the executed, diagonal stiffness) and every executed K(t) diagonal in
@@ -242,6 +242,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         lateral_force_limit: float | None = None,
         plan_to_perceived: bool = False,
         stiffness_structure: str = "full",
+        side_load_weight: float = 1.0,
     ) -> None:
         check_finite(
             {
@@ -259,7 +260,13 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         )
         self._init_common(
             render_mode,
-            RewardWeights(success_bonus, progress_weight, force_penalty_weight, effort_weight),
+            RewardWeights(
+                success_bonus,
+                progress_weight,
+                force_penalty_weight,
+                effort_weight,
+                side_load_weight,
+            ),
             ContextDistribution(position_range, force_range, tilt_range),
             ButtonFamily(
                 axis_noise,
@@ -570,7 +577,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             "reward_effort": -self.effort_weight * segment_effort / (self.steps * 1000.0),
         }
         if self.task.lateral_force_limit is not None:
-            terms["reward_side_load"] = -self.force_penalty_weight * (
+            terms["reward_side_load"] = -self.side_load_weight * (
                 side - self._potential["side_load"]
             )
         self._potential = {"progress": progress, "force": over, "side_load": side}

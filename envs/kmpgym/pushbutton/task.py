@@ -327,7 +327,7 @@ class PushButtonTask:
 
     def side_load_score(self, load: float | None) -> float:
         """min(1, max(0, side load − limit) / limit): how far past the lateral limit (0
-        without one); the envs' ``reward_side_load`` scales it by the force penalty weight."""
+        without one); the envs' ``reward_side_load`` scales it by ``side_load_weight``."""
         limit = self.lateral_force_limit
         if limit is None or load is None:
             return 0.0
