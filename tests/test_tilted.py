@@ -264,3 +264,25 @@ def test_comparison_rows_and_hand_set_axis_via_points(tmp_path):
     both = optimizer_rows(tmp_path / "optimize.json", "full")
     assert [r["success_rate"] for r in both.values()] == [0.975, 0.5]
     assert "97.5 %" in markdown(both)
+
+
+def test_the_perceived_action_frame_turns_the_via_points_onto_the_perceived_axis():
+    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "action_frame": "perceived"})
+    env.reset(seed=3)
+    n = env._perception.axis
+    env._k_now = np.eye(3) * 300.0  # an isotropic executed stiffness, to read the rotation
+    a = np.zeros(7, np.float32)
+    a[3] = 1.0  # the third tangent coordinate: stiffen along the frame's z
+    _, k = env.via_point(a)
+    np.testing.assert_allclose(k @ n, 300.0 * np.e * n, rtol=1e-9)
+    world = PushButtonReplanSPDEnv(**TILTED_KWARGS)
+    world.reset(seed=3)
+    world._k_now = np.eye(3) * 300.0
+    _, k_world = world.via_point(a)
+    np.testing.assert_allclose(k_world, np.diag([300.0, 300.0, 300.0 * np.e]), rtol=1e-9)
+    with pytest.raises(ValueError, match="action_frame"):
+        PushButtonReplanSPDEnv(
+            **{**TILTED_KWARGS, "action_frame": "perceived", "stiffness_structure": "diagonal"}
+        )
+    with pytest.raises(ValueError, match="action_frame"):
+        PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action_frame": "tool"})

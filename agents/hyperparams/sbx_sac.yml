@@ -18,3 +18,20 @@ kmpgym/PushButtonReplanSPD-v0:
   ent_coef: auto
   policy_kwargs:
     net_arch: [128, 128]
+# The tilted, perceived family: the same closed-loop settings.
+kmpgym/PushButtonTiltedReplanSPD-v0:
+  n_timesteps: 30000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.01
+  train_freq: 2
+  gradient_steps: 4
+  n_steps: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [128, 128]

@@ -11,7 +11,9 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from kmpgym import spd
 from kmpgym.envs.checks import SingleCaller, check_ranges
+from kmpgym.pushbutton.prior import rotation_from_z
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
     POSITION_RANGE,
@@ -91,6 +93,9 @@ def as_guide(guide: ConeGuide | dict[str, Any] | None) -> ConeGuide | None:
         raise ValueError(f"guide: {e} (the fields of kmpgym.sim.scene.ConeGuide)") from None
 
 
+ACTION_FRAMES = ("world", "perceived")
+
+
 @dataclass(frozen=True)
 class ButtonFamily:
     """The tilted, perceived button family's settings, shared by the one-shot and the
@@ -100,7 +105,10 @@ class ButtonFamily:
     :class:`~kmpgym.sim.scene.ConeGuide` (or a dict of its fields; ``None``: a flat cap);
     ``lateral_force_limit`` (N): success also needs the side load within it;
     ``plan_to_perceived``: the path goes to the perceived seat and axis, not the true ones;
-    ``stiffness_structure``: ``"full"`` SPD or ``"diagonal"`` per-axis gains.
+    ``stiffness_structure``: ``"full"`` SPD or ``"diagonal"`` per-axis gains;
+    ``action_frame``: the frame the via-points' tangent coordinates are written in,
+    ``"world"`` or ``"perceived"`` (the perceived button frame: +z along the perceived axis,
+    as in task-frame impedance control; full SPD only).
     """
 
     axis_noise: float = 0.0
@@ -108,6 +116,7 @@ class ButtonFamily:
     lateral_force_limit: float | None = None
     plan_to_perceived: bool = False
     stiffness_structure: str = "full"
+    action_frame: str = "world"
 
     def __post_init__(self) -> None:
         noise = float(self.axis_noise)
@@ -119,6 +128,15 @@ class ButtonFamily:
         limit = self.lateral_force_limit
         if limit is not None and not (math.isfinite(limit) and limit > 0):
             raise ValueError(f"lateral_force_limit must be positive and finite, got {limit!r}")
+        if self.action_frame not in ACTION_FRAMES:
+            raise ValueError(
+                f"action_frame must be one of {ACTION_FRAMES}, got {self.action_frame!r}"
+            )
+        if self.action_frame != "world" and self.stiffness_structure == "diagonal":
+            raise ValueError(
+                "per-axis gains are gains along the world axes: stiffness_structure='diagonal' "
+                "needs action_frame='world'"
+            )
         if self.stiffness_structure not in STIFFNESS_STRUCTURES:
             raise ValueError(
                 f"stiffness_structure must be one of {STIFFNESS_STRUCTURES}, got "
@@ -144,6 +162,7 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
     context: TaskContext
 
     position_noise: float
+    _perception: Perception
 
     def _init_common(
         self,
@@ -178,12 +197,25 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
         """Tangent coordinates per via-point in the action: 6 (full SPD) or 3 (diagonal)."""
         return 3 if self.family.diagonal else 6
 
+    def action_rotation(self) -> NDArray[np.float64]:
+        """R of the frame the action is written in: the identity (world axes) or, with
+        ``action_frame="perceived"``, the perceived button frame (+z onto the perceived
+        axis)."""
+        if self.family.action_frame == "world":
+            return np.eye(3)
+        return rotation_from_z(np.asarray(self._perception.axis))
+
     def tangent(self, coordinates: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The 6 Mandel tangent coordinates of an action's via-point (diagonal first): with
-        per-axis gains the off-diagonal ones are 0, so a diagonal base stays diagonal."""
-        if not self.family.diagonal:
+        """The 6 Mandel tangent coordinates (world frame, diagonal first) of an action's
+        via-point. Per-axis gains: the off-diagonal ones are 0, so a diagonal base stays
+        diagonal. In the perceived frame: S_world = R S Rᵀ (a rotation keeps the eigenvalues
+        of S, so the same bound on them holds)."""
+        if self.family.diagonal:
+            return np.concatenate([coordinates, np.zeros(3)])
+        if self.family.action_frame == "world":
             return coordinates
-        return np.concatenate([coordinates, np.zeros(3)])
+        r = self.action_rotation()
+        return np.asarray(spd.mandel(r @ spd.unmandel(coordinates) @ r.T))
 
     def family_task_kwargs(self) -> dict[str, Any]:
         """The :class:`PushButtonTask` arguments of the button family."""

@@ -178,6 +178,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     | ``plan_to_perceived`` | False | the path goes to the perceived seat and axis |
     | ``stiffness_structure`` | ``"full"`` | ``"diagonal"``: per-axis gains only |
     | ``side_load_weight`` | 1.0 | weight of ``reward_side_load`` (tilted ids: 0.2) |
+    | ``action_frame`` | ``"world"`` | ``"perceived"``: tangents in the perceived button frame |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
     | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
     | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
@@ -221,6 +222,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         plan_to_perceived: bool = False,
         stiffness_structure: str = "full",
         side_load_weight: float = 1.0,
+        action_frame: str = "world",
     ) -> None:
         if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
             raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
@@ -240,6 +242,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
                 lateral_force_limit,
                 plan_to_perceived,
                 stiffness_structure,
+                action_frame,
             ),
         )
         stiffness_range = check_stiffness_range(stiffness_range)

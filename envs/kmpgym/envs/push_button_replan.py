@@ -169,7 +169,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
     | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
     | ``render_mode``, ``prior``, ``runner`` | None, None, ``"native"`` | as in the one-shot env |
-    | ``tilt_range`` … ``stiffness_structure`` | the v0 family | as in the one-shot env |
+    | ``tilt_range`` … ``action_frame`` | the v0 family | as in the one-shot env |
 
     Same names, other defaults than the one-shot ``kmpgym/PushButtonViaSPD-v0``:
 
@@ -243,6 +243,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         plan_to_perceived: bool = False,
         stiffness_structure: str = "full",
         side_load_weight: float = 1.0,
+        action_frame: str = "world",
     ) -> None:
         check_finite(
             {
@@ -274,6 +275,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 lateral_force_limit,
                 plan_to_perceived,
                 stiffness_structure,
+                action_frame,
             ),
         )
         stiffness_range = check_stiffness_range(stiffness_range)
@@ -443,7 +445,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         # Depth along the perceived axis (vertical for the v0 family: the descent in z).
         axis = self._perception.axis
         depth = 0.0 if self._onset is None else float((self._onset - p) @ axis)
-        k = self._k_now
+        # The executed stiffness (and below the force vector) in the action's frame.
+        r = self.action_rotation()
+        k = r.T @ self._k_now @ r
         diag = np.clip(np.diag(k), 1e-9, None)
         corr = np.array([k[0, 1], k[0, 2], k[1, 2]]) / np.sqrt(
             np.array([diag[0] * diag[1], diag[0] * diag[2], diag[1] * diag[2]])
@@ -461,7 +465,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             vector = self._sensor_vector
             if self.force_noise:
                 vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
-            parts += [axis, np.asarray(vector) / 40.0]
+            parts += [axis, r.T @ np.asarray(vector) / 40.0]
         obs = np.concatenate(parts)
         obs = np.nan_to_num(obs, nan=0.0, posinf=1.0, neginf=-1.0)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
