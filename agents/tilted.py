@@ -1,21 +1,23 @@
 """The tilted family's comparison: full SPD stiffness against per-axis gains.
 
-    python -m agents.tilted [--sweep runs/tilted/study/sweep.json]
+    python -m agents.tilted [--runs runs/closed-full runs/closed-diagonal ...]
+                            [--sweep runs/tilted/study/sweep.json]
                             [--optimize-full runs/optimize_full/optimize.json]
                             [--optimize-diagonal runs/optimize_diagonal/optimize.json]
-                            [--full-model runs/tilted-full/model.zip]
-                            [--diagonal-model runs/tilted-diagonal/model.zip]
+                            [--figure-runs runs/closed-full runs/closed-diagonal]
                             [--contexts 400] [--out runs/tilted/report]
 
 Assembles one table on the same held-out contexts (``HELD_OUT_SEED``; context ``i`` reset
 with the seed ``HELD_OUT_SEED + i``, so every row sees the same perception of it): the
-learned rows of an ``agents.sweep`` study, the CMA-ES oracle and blind rows of
-``agents.optimize`` for both action sets, and three rows evaluated here on the one-shot env:
-the prior, the paper's hand-set via-points, and the same via-points turned to the perceived
-axis (stiff along it, compliant across it). Success rates with 95 % Wilson intervals. With the
-two closed-loop models, draws one held-out button executed by each (``tilted_episode.png``):
-the path and the stiffness ellipses in the plane of the tilt, and the force along and across
-the true axis against time with their limits. Writes ``tilted.json``, ``tilted.md``.
+final models of ``agents.train`` runs (``--runs``, each evaluated here with the env id and
+env kwargs it was trained with), the rows of an ``agents.sweep`` study, the CMA-ES oracle
+and blind rows of ``agents.optimize`` for both action sets, and three rows evaluated here on
+the one-shot env: the prior, the paper's hand-set via-points, and the same via-points turned
+to the perceived axis (stiff along it, compliant across it). Success rates with 95 % Wilson
+intervals. With two closed-loop runs (``--figure-runs FULL DIAGONAL``), draws one held-out
+button executed by each (``tilted_episode.png``): the path and the stiffness ellipses in the
+plane of the tilt, and the force along and across the true axis against time with their
+limits. Writes ``tilted.json``, ``tilted.md``.
 """
 
 from __future__ import annotations
@@ -92,6 +94,35 @@ def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
+    """The final model of each ``agents.train`` run on ``n`` held-out contexts of the env it
+    was trained on (its ``train_summary.json`` says which, with which env kwargs)."""
+    out = {}
+    for run in runs:
+        summary = json.loads((run / "train_summary.json").read_text())
+        kwargs = summary.get("env_kwargs") or {}
+        env: Any = gym.make(summary["env_id"], **kwargs)
+        contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
+        policy = load_model(run / "model.zip")
+
+        def act(e: Any, obs: np.ndarray, policy: Any = policy) -> Any:
+            action, _ = policy.predict(obs, deterministic=True)
+            return e.step(action)
+
+        result = run_method(env, contexts, act, HELD_OUT_SEED)
+        env.close()
+        loop = "closed-loop" if "Replan" in summary["env_id"] else "one-shot"
+        settings = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "defaults"
+        name = f"{loop} agent ({summary['algo']}, {settings}), seed {summary['seed']}"
+        out[name] = row(
+            [r["is_success"] for r in result["episodes"]],
+            method="learned",
+            decisions=summary["n_timesteps"],
+            train_seconds=summary["train_seconds"],
+        )
+    return out
+
+
 def optimizer_rows(path: Path, structure: str) -> dict[str, dict[str, Any]]:
     report = json.loads(path.read_text())
     out = {}
@@ -123,11 +154,12 @@ def first_steep_context(n: int, min_tilt: float = 15.0) -> int:
     return next(i for i, c in enumerate(contexts) if c.tilt_deg >= min_tilt)
 
 
-def run_closed_loop(model: Path, structure: str, index: int, n: int) -> dict[str, Any]:
-    """One held-out episode of a closed-loop agent, recorded."""
-    env: Any = gym.make(CLOSED_LOOP, stiffness_structure=structure).unwrapped
+def run_closed_loop(run: Path, index: int, n: int) -> dict[str, Any]:
+    """One held-out episode of a closed-loop ``agents.train`` run's final model, recorded."""
+    summary = json.loads((run / "train_summary.json").read_text())
+    env: Any = gym.make(summary["env_id"], **(summary.get("env_kwargs") or {})).unwrapped
     context = evaluation_contexts(n, HELD_OUT_SEED, env.contexts)[index]
-    policy = load_model(model)
+    policy = load_model(run / "model.zip")
     obs, _ = env.reset(seed=HELD_OUT_SEED + index, options={"context": context})
     done, info = False, {}
     while not done:
@@ -163,16 +195,16 @@ def plot_tilted_episode(runs: dict[str, dict[str, Any]], path: Path) -> Path | N
         d = np.asarray(p) - seat
         return np.stack([d @ u, d @ z], axis=-1) * 1000.0  # mm
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw={"width_ratios": [1.3, 1, 1]})
     colours = {"full": "tab:blue", "diagonal": "tab:orange"}
-    scale = 0.01  # mm per N/m
+    scale = 0.02  # mm per N/m: 10 mm for 500 N/m
     for label, run in runs.items():
         tr, colour = run["traces"], colours[label]
         start = round(1.4 / dt)
         xy = plane(tr.p[start:])
         ok = "pressed" if run["info"]["is_success"] else "failed"
         side = run["info"].get("side_load") or 0.0
-        axes[0].plot(*xy.T, color=colour, label=f"{label}: {ok}, side load {side:.1f} N")
+        axes[0].plot(*xy.T, color=colour, label=f"{label}: {ok} (side load pressed {side:.1f} N)")
         for t in np.arange(1.4, 4.0, 0.5):
             i = round(t / dt)
             k = tr.stiffness[i]
@@ -221,6 +253,7 @@ def plot_tilted_episode(runs: dict[str, dict[str, Any]], path: Path) -> Path | N
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, nargs="*", default=[], help="agents.train folders")
     parser.add_argument("--sweep", type=Path, default=Path("runs/tilted/study/sweep.json"))
     parser.add_argument(
         "--optimize-full", type=Path, default=Path("runs/optimize_full/optimize.json")
@@ -228,14 +261,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--optimize-diagonal", type=Path, default=Path("runs/optimize_diagonal/optimize.json")
     )
-    parser.add_argument("--full-model", type=Path, default=None)
-    parser.add_argument("--diagonal-model", type=Path, default=None)
+    parser.add_argument(
+        "--figure-runs",
+        type=Path,
+        nargs=2,
+        default=None,
+        metavar=("FULL", "DIAGONAL"),
+        help="two closed-loop agents.train folders: full SPD, per-axis",
+    )
     parser.add_argument("--contexts", type=int, default=400)
     parser.add_argument("--out", type=Path, default=Path("runs/tilted/report"))
     args = parser.parse_args(argv)
     if args.contexts < 1:
         raise SystemExit(f"--contexts must be >= 1, got {args.contexts}")
-    rows: dict[str, dict[str, Any]] = {}
+    rows: dict[str, dict[str, Any]] = trained_rows(args.runs, args.contexts)
     if args.sweep.exists():
         rows.update(learned_rows(args.sweep))
     for structure in ("full", "diagonal"):
@@ -245,11 +284,12 @@ def main(argv: list[str] | None = None) -> None:
     rows.update(hand_set_rows(args.contexts))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
-    if args.full_model and args.diagonal_model:
+    if args.figure_runs:
         index = first_steep_context(args.contexts)
+        full, diagonal = args.figure_runs
         runs = {
-            "full": run_closed_loop(args.full_model, "full", index, args.contexts),
-            "diagonal": run_closed_loop(args.diagonal_model, "diagonal", index, args.contexts),
+            "full": run_closed_loop(full, index, args.contexts),
+            "diagonal": run_closed_loop(diagonal, index, args.contexts),
         }
         figure = plot_tilted_episode(runs, args.out / "tilted_episode.png")
         report["figure"] = {"context_index": index, "path": str(figure)}
