@@ -81,6 +81,51 @@ def hand_set_rows(n: int) -> dict[str, dict[str, Any]]:
     return out
 
 
+AXIAL_GRID = (300.0, 450.0, 650.0, 900.0, 1300.0, 1800.0, 2500.0)
+"""N/m along the axis (or z) that the grid oracles try, softest first."""
+ACROSS_GRID = (80.0, 250.0, 800.0)
+"""N/m across the axis (or along x and y, each) that they try."""
+GRID_PHASES = (0.45, 0.7, 0.95)
+
+
+def grid_candidates(structure: str, axis: np.ndarray) -> list[np.ndarray]:
+    """The grid oracle's constant stiffnesses: ``full``: R diag(a, a, k) Rᵀ turned onto the
+    perceived ``axis`` (21); ``diagonal``: diag(x, y, k) in world axes (63)."""
+    if structure == "full":
+        r = rotation_from_z(np.asarray(axis, float))
+        return [r @ np.diag([a, a, k]) @ r.T for k in AXIAL_GRID for a in ACROSS_GRID]
+    return [np.diag([x, y, k]) for k in AXIAL_GRID for x in ACROSS_GRID for y in ACROSS_GRID]
+
+
+def grid_oracle_rows(n: int) -> dict[str, dict[str, Any]]:
+    """A structured oracle per action set on the first ``n`` held-out episodes: constant
+    stiffness via-points (three, tight) from a grid, the truth known (each candidate run on
+    the episode itself), a context counted solved at its first success. Unlike CMA-ES on the
+    14- or 8-dimensional one-shot action with 100 episodes, it cannot miss a solution in
+    its grid for want of search."""
+    out = {}
+    for structure in ("full", "diagonal"):
+        env: Any = gym.make(ONE_SHOT, stiffness_structure=structure)
+        contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
+        solved, spent = [], 0
+        for i, context in enumerate(contexts):
+            env.reset(seed=HELD_OUT_SEED + i, options={"context": context})
+            e = env.unwrapped
+            ok = False
+            for k in grid_candidates(structure, e._perception.axis):
+                spent += 1
+                if e.task.attempt([ViaPoint(phase, k) for phase in GRID_PHASES]).success:
+                    ok = True
+                    break
+            solved.append(ok)
+        env.close()
+        label = "turned onto the perceived axis" if structure == "full" else "world-axis gains"
+        out[f"grid oracle (true context), {structure}: {label}"] = row(
+            solved, method="oracle", episodes=spent
+        )
+    return out
+
+
 def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
     """One row per trial of an ``agents.sweep`` study on the tilted ids."""
     report = json.loads(sweep.read_text())
@@ -225,6 +270,7 @@ def plot_tilted_episode(runs: dict[str, dict[str, Any]], path: Path) -> Path | N
         d = np.array([axis_vec @ u, axis_vec @ z])
         axes[0].plot(*np.stack([origin - 40 * d, origin + 60 * d]).T, style, lw=0.8, label=name)
     axes[0].set_aspect("equal")
+    axes[0].set_xlim(-45.0, 45.0)
     axes[0].set_xlabel("along the tilt direction (mm)")
     axes[0].set_ylabel("z (mm)")
     axes[0].set_title("path and stiffness in the plane of the tilt")
@@ -270,6 +316,9 @@ def main(argv: list[str] | None = None) -> None:
         help="two closed-loop agents.train folders: full SPD, per-axis",
     )
     parser.add_argument("--contexts", type=int, default=400)
+    parser.add_argument(
+        "--grid-oracle", type=int, default=0, help="held-out contexts for the grid oracles"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/tilted/report"))
     args = parser.parse_args(argv)
     if args.contexts < 1:
@@ -282,6 +331,8 @@ def main(argv: list[str] | None = None) -> None:
         if path.exists():
             rows.update(optimizer_rows(path, structure))
     rows.update(hand_set_rows(args.contexts))
+    if args.grid_oracle:
+        rows.update(grid_oracle_rows(args.grid_oracle))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
     if args.figure_runs:

@@ -286,3 +286,17 @@ def test_the_perceived_action_frame_turns_the_via_points_onto_the_perceived_axis
         )
     with pytest.raises(ValueError, match="action_frame"):
         PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action_frame": "tool"})
+
+
+def test_grid_oracle_candidates_span_both_action_sets():
+    from agents.tilted import grid_candidates
+
+    n = tilted_axis(18.0, 2.0)
+    full = grid_candidates("full", n)
+    diagonal = grid_candidates("diagonal", n)
+    assert len(full) == 21 and len(diagonal) == 63
+    for k in full:  # turned onto the axis: n is an eigenvector
+        along = n @ k @ n
+        np.testing.assert_allclose(k @ n, along * n, atol=1e-9)
+    for k in diagonal:
+        np.testing.assert_array_equal(k, np.diag(np.diag(k)))
