@@ -33,8 +33,9 @@ import numpy as np
 from agents.common import HELD_OUT_SEED, evaluation_contexts, wilson_interval
 from agents.evaluate import load_model, run_method
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
-from kmpgym.pushbutton.prior import ViaPoint, rotation_from_z
+from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.pushbutton.task import SIDE_LOAD_WINDOW
+from kmpgym.sim.scene import rotation_from_z
 
 ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
 CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"

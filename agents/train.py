@@ -200,13 +200,10 @@ def make_eval_env(
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    probe = gym.make(f"kmpgym:{env_id}", **(env_kwargs or {}))
-    # Drawn like the env draws its episodes (e.g. the tilted family's axes), not the defaults.
-    contexts = evaluation_contexts(n_episodes, distribution=probe.unwrapped.contexts)  # type: ignore[attr-defined]
-    probe.close()
-
     def thunk() -> gym.Env:  # type: ignore[type-arg]
         env = gym.make(f"kmpgym:{env_id}", **(env_kwargs or {}))
+        # Drawn like the env draws its episodes (e.g. the tilted family's axes).
+        contexts = evaluation_contexts(n_episodes, distribution=env.unwrapped.contexts)  # type: ignore[attr-defined]
         return Monitor(FixedContexts(env, contexts), info_keywords=("is_success",))
 
     env = DummyVecEnv([thunk])

@@ -16,9 +16,9 @@ from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.envs.push_button_replan import OBSERVATION_DIM_TILTED, PushButtonReplanSPDEnv
 from kmpgym.errors import InvalidContextError
 from kmpgym.pushbutton.demos import PRESS_DEPTH
-from kmpgym.pushbutton.prior import ViaPoint, rotation_from_z
+from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.pushbutton.task import Perception, PushButtonTask, tilted_axis
-from kmpgym.sim.scene import ConeGuide, TaskContext
+from kmpgym.sim.scene import ConeGuide, TaskContext, rotation_from_z
 
 ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
 CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"
@@ -300,3 +300,15 @@ def test_grid_oracle_candidates_span_both_action_sets():
         np.testing.assert_allclose(k @ n, along * n, atol=1e-9)
     for k in diagonal:
         np.testing.assert_array_equal(k, np.diag(np.diag(k)))
+
+
+def test_the_body_quaternion_and_the_path_rotation_agree():
+    import mujoco
+
+    from kmpgym.sim.scene import axis_quat
+
+    for tilt, azimuth in ((0.0, 0.0), (12.0, 0.4), (25.0, 2.5), (60.0, -1.0)):
+        n = tilted_axis(tilt, azimuth)
+        m = np.zeros(9)
+        mujoco.mju_quat2Mat(m, axis_quat(n))
+        np.testing.assert_allclose(m.reshape(3, 3), rotation_from_z(n), atol=1e-12)

@@ -13,11 +13,9 @@ from numpy.typing import NDArray
 
 from kmpgym import spd
 from kmpgym.envs.checks import SingleCaller, check_ranges
-from kmpgym.pushbutton.prior import rotation_from_z
 from kmpgym.pushbutton.task import (
     FORCE_RANGE,
     POSITION_RANGE,
-    STIFFNESS_STRUCTURES,
     Perception,
     PushButtonTask,
     check_tilt_range,
@@ -25,7 +23,7 @@ from kmpgym.pushbutton.task import (
     sample_context,
 )
 from kmpgym.sim.episode import Outcome
-from kmpgym.sim.scene import ConeGuide, TaskContext
+from kmpgym.sim.scene import ConeGuide, TaskContext, rotation_from_z
 
 F32 = NDArray[np.float32]
 
@@ -108,7 +106,9 @@ class ButtonFamily:
     ``stiffness_structure``: ``"full"`` SPD or ``"diagonal"`` per-axis gains;
     ``action_frame``: the frame the via-points' tangent coordinates are written in,
     ``"world"`` or ``"perceived"`` (the perceived button frame: +z along the perceived axis,
-    as in task-frame impedance control; full SPD only).
+    as in task-frame impedance control; full SPD only). ``lateral_force_limit`` and
+    ``stiffness_structure`` are checked where they act, by
+    :class:`~kmpgym.pushbutton.task.PushButtonTask`.
     """
 
     axis_noise: float = 0.0
@@ -125,9 +125,6 @@ class ButtonFamily:
         object.__setattr__(self, "axis_noise", noise)
         if self.guide is not None and not isinstance(self.guide, ConeGuide):
             raise ValueError(f"guide must be a ConeGuide or None, got {type(self.guide).__name__}")
-        limit = self.lateral_force_limit
-        if limit is not None and not (math.isfinite(limit) and limit > 0):
-            raise ValueError(f"lateral_force_limit must be positive and finite, got {limit!r}")
         if self.action_frame not in ACTION_FRAMES:
             raise ValueError(
                 f"action_frame must be one of {ACTION_FRAMES}, got {self.action_frame!r}"
@@ -136,11 +133,6 @@ class ButtonFamily:
             raise ValueError(
                 "per-axis gains are gains along the world axes: stiffness_structure='diagonal' "
                 "needs action_frame='world'"
-            )
-        if self.stiffness_structure not in STIFFNESS_STRUCTURES:
-            raise ValueError(
-                f"stiffness_structure must be one of {STIFFNESS_STRUCTURES}, got "
-                f"{self.stiffness_structure!r}"
             )
 
     @property

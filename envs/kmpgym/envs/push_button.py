@@ -45,7 +45,6 @@ PHASE_RANGE = (0.3, 1.0)
 VIA_POINT_WIDTH = 7
 """Action entries per via-point with full SPD via-points (phase + 6 tangent coordinates);
 per-axis gains (``stiffness_structure="diagonal"``) take 4 (phase + 3)."""
-"""Action entries per via-point: a phase and the 6 tangent (Mandel) coordinates of a 3×3."""
 
 
 class PushButtonViaSPDEnv(PushButtonEnvBase):

@@ -38,7 +38,6 @@ from kmpgym.pushbutton.task import (
     Perception,
     PushButtonTask,
     diagonal_part,
-    side_load_of,
 )
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
 from kmpgym.sim.scene import ConeGuide, TaskContext
@@ -406,8 +405,12 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     def _sense(self, since: int) -> None:
         """Updates the force sensor and the contact onset from the segment just run."""
         assert self._execution is not None
-        traces = self._execution.recorded_since(since)
-        vectors = traces["contact_force"]
+        # One read of the recorded rows: the whole execution when the side load is judged on
+        # it, else the segment alone.
+        judged = self.task.lateral_force_limit is not None
+        rows = self._execution.recorded_since(0 if judged else since)
+        offset = since if judged else 0
+        vectors = rows["contact_force"][offset:]
         force = np.linalg.norm(vectors, axis=1)
         self._sensor_mean = float(force[-FORCE_FILTER_STEPS:].mean()) if len(force) else 0.0
         self._sensor_vector = (
@@ -418,17 +421,10 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         if self._onset is None:
             hit = np.flatnonzero(force > CONTACT_FORCE_THRESHOLD)
             if len(hit):
-                self._onset = np.asarray(traces["p"][hit[0]], float)
-        if self.task.lateral_force_limit is not None:
+                self._onset = np.asarray(rows["p"][offset + hit[0]], float)
+        if judged:
             # The judge's side load (true axis) of the whole execution so far.
-            rows = self._execution.recorded_since(0)
-            self._side_load = side_load_of(
-                rows["contact_force"],
-                rows["travel"],
-                np.asarray(self.context.axis),
-                self.context.press_threshold,
-                self.dt,
-            )
+            self._side_load = self.task.side_load_of(rows["contact_force"], rows["travel"])
 
     def observe(self) -> F32:
         """The sensed observation (see Observation Space)."""
@@ -572,7 +568,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         success = bool(
             terminated
             and outcome.failure is None
-            and self.task.is_success(outcome, side_load=self._side_load)
+            and self.task.is_success(outcome, self._side_load)
         )
         terms = {
             "reward_success": self.success_bonus * float(success),

@@ -22,7 +22,7 @@ from kmpgym.pushbutton.demos import (
     Demonstrations,
     load_demos,
 )
-from kmpgym.sim.scene import TIMESTEP, TaskContext
+from kmpgym.sim.scene import TIMESTEP, TaskContext, rotation_from_z
 
 F64 = NDArray[np.float64]
 
@@ -66,17 +66,6 @@ class ViaPoint:
             raise ValueError(f"phase must be in [0, 1], got {self.phase}")
         if not self.covariance > 0:
             raise ValueError(f"covariance must be positive, got {self.covariance}")
-
-
-def rotation_from_z(n: F64) -> F64:
-    """The shortest rotation taking +z onto the unit vector ``n`` (Rodrigues)."""
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(z, n)
-    c = float(n[2])
-    if c > 1.0 - 1e-12:
-        return np.eye(3)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 
 class PushButtonPrior:

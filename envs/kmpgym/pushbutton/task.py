@@ -133,18 +133,10 @@ def episode_context(
     return context, Perception(np.asarray(context.button_pos) + error, axis)
 
 
-def side_load(outcome: Outcome, axis: F64, threshold: float, dt: float) -> float:
-    """The largest force (N) across ``axis`` on the cap while it is pressed past
-    ``threshold``, averaged over ``SIDE_LOAD_WINDOW`` (0 when never pressed; needs traces)."""
-    traces = outcome.traces
-    if traces is None:
-        raise ValueError("side_load needs the execution's traces (run with record=True)")
-    return side_load_of(traces.contact_force, traces.travel, axis, threshold, dt)
-
-
 def side_load_of(contact_force: F64, travel: F64, axis: F64, threshold: float, dt: float) -> float:
-    """:func:`side_load` from the recorded rows: contact force on the cap [S, 3] (N, world)
-    and travel [S] (m)."""
+    """The largest force (N) across ``axis`` on the cap while it is pressed past
+    ``threshold``, averaged over ``SIDE_LOAD_WINDOW`` (0 when never pressed), from the
+    recorded rows: contact force on the cap [S, 3] (N, world) and travel [S] (m)."""
     n = np.asarray(axis, float)
     f = np.asarray(contact_force, float)
     pressed = np.asarray(travel) > threshold
@@ -182,8 +174,8 @@ class Attempt:
     stiffness_saturated: float
     mean_stiffness: float | None
     side_load: float | None = None
-    """N across the true axis while pressed (:func:`side_load`); ``None`` where the task has
-    no ``lateral_force_limit``."""
+    """N across the true axis while pressed (:func:`side_load_of`); ``None`` where the task
+    has no ``lateral_force_limit``."""
 
 
 class PushButtonTask:
@@ -215,7 +207,7 @@ class PushButtonTask:
     guide
         :class:`~kmpgym.sim.scene.ConeGuide` of the cap (a flat cap when ``None``).
     lateral_force_limit
-        When given, a success also needs the :func:`side_load` (N) across the true axis to
+        When given, a success also needs the :func:`side_load_of` (N) across the true axis to
         stay within it (a jammed, side-loaded cap fails); executions are then recorded.
     stiffness_structure
         ``"full"`` or ``"diagonal"`` (``STIFFNESS_STRUCTURES``): per-axis gains execute the
@@ -307,22 +299,29 @@ class PushButtonTask:
         return self.lateral_force_limit is not None
 
     def side_load(self, outcome: Outcome) -> float | None:
-        """:func:`side_load` across the true axis, ``None`` without a lateral limit or traces."""
+        """:meth:`side_load_of` an outcome's traces, ``None`` without a lateral limit or
+        traces."""
         if self.lateral_force_limit is None or outcome.traces is None:
             return None
-        return side_load(
-            outcome, np.asarray(self.context.axis), self.context.press_threshold, self.sim.dt
+        return self.side_load_of(outcome.traces.contact_force, outcome.traces.travel)
+
+    def side_load_of(self, contact_force: F64, travel: F64) -> float:
+        """:func:`side_load_of` across the current context's true axis, past its threshold."""
+        c = self.context
+        return side_load_of(
+            contact_force, travel, np.asarray(c.axis), c.press_threshold, self.sim.dt
         )
 
-    def is_success(self, outcome: Outcome, side_load: float | None = None) -> bool:
+    def is_success(self, outcome: Outcome, load: float | None = None) -> bool:
         """Pressed within the force limit and, with a ``lateral_force_limit``, without a side
-        load beyond it (``side_load`` if the caller measured it, else from the outcome's
-        traces; an outcome without either cannot be judged and fails)."""
+        load beyond it (``load`` if the caller measured it, else from the outcome's traces;
+        an outcome without either cannot be judged and fails)."""
         if not is_success(outcome, self.force_limit):
             return False
         if self.lateral_force_limit is None:
             return True
-        load = side_load if side_load is not None else self.side_load(outcome)
+        if load is None:
+            load = self.side_load(outcome)
         return load is not None and load <= self.lateral_force_limit
 
     def side_load_score(self, load: float | None) -> float:
@@ -347,8 +346,8 @@ class PushButtonTask:
 
     def _score(self, outcome: Outcome, profile: F64 | None, saturated: float) -> Attempt:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)
-        success = self.is_success(outcome)
-        return Attempt(outcome, success, saturated, mean, self.side_load(outcome))
+        load = self.side_load(outcome)
+        return Attempt(outcome, self.is_success(outcome, load), saturated, mean, load)
 
     def profile_or_failure(self, via_points: Sequence[ViaPoint]) -> tuple[F64, float] | Attempt:
         """:meth:`executed_profile`, or the failed :class:`Attempt` when none can be built."""

@@ -95,15 +95,28 @@ class ConeGuide:
         return "\n      ".join(rows)
 
 
+def rotation_from_z(axis: tuple[float, float, float] | NDArray[np.float64]) -> NDArray[np.float64]:
+    """The shortest rotation taking +z onto the unit vector ``axis`` (Rodrigues), 3×3 (the
+    path's turn onto a button axis; :func:`axis_quat` is the same rotation for the body)."""
+    n = np.asarray(axis, float)
+    c = float(n[2])
+    if c > 1.0 - 1e-12:
+        return np.eye(3)
+    v = np.cross([0.0, 0.0, 1.0], n)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.asarray(np.eye(3) + vx + vx @ vx / (1.0 + c))
+
+
 def axis_quat(axis: tuple[float, float, float] | NDArray[np.float64]) -> NDArray[np.float64]:
-    """The unit quaternion (w, x, y, z) of the shortest rotation taking +z to ``axis``."""
+    """:func:`rotation_from_z` as a unit quaternion (w, x, y, z), for MJCF and ``body_quat``:
+    the half-angle form (1 + n_z, −n_y, n_x, 0) normalised, exact (1, 0, 0, 0) for +z."""
     n = np.asarray(axis, float)
     n = n / np.linalg.norm(n)
     w = 1.0 + n[2]
     if w < 1e-12:  # upside down: half a turn about x
         return np.array([0.0, 1.0, 0.0, 0.0])
     q = np.array([w, -n[1], n[0], 0.0])
-    return q / np.linalg.norm(q)
+    return np.asarray(q / np.linalg.norm(q))
 
 
 def button_placement(
