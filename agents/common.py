@@ -32,6 +32,23 @@ HELD_OUT_SEED = 20_261_213
 """Seed of the held-out contexts of studies (``agents.sweep``): never seen in training or in
 its periodic evaluations."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
+DEFAULT_ALGOS = {
+    "kmpgym/PushButtonViaSPD-v0": "sac",
+    "kmpgym/PushButtonFragileViaSPD-v0": "sac",
+    "kmpgym/PushButtonReplanSPD-v0": "crossq",
+    "kmpgym/PushButtonTiltedViaSPD-v0": "crossq",
+    "kmpgym/PushButtonTiltedReplanSPD-v0": "crossq",
+    "kmpgym/PushButtonTiltedViaSPD-v1": "crossq",
+    "kmpgym/PushButtonTiltedReplanSPD-v1": "crossq",
+}
+"""Each registered id's learner when ``--algo`` is not given: the one its README section
+measured (CrossQ for the closed loop and the tilted family, SAC for the paper's one-shot
+task)."""
+
+
+def default_algo(env_id: str) -> str:
+    """:data:`DEFAULT_ALGOS` of ``env_id`` (CrossQ for an id it does not list)."""
+    return DEFAULT_ALGOS.get(env_id, "crossq")
 
 
 def evaluation_contexts(

@@ -253,7 +253,7 @@ def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
             else:
                 action, _ = policy.predict(obs, deterministic=True)
             obs, _, done, _, info = env.step(action)
-            if info["via_point"] is not None:
+            if "via_point" in info:
                 v = info["via_point"]
                 points.append(ViaPoint(v["phase"], np.asarray(v["stiffness"])))
         outcomes[name] = env.outcome()

@@ -71,7 +71,7 @@ def hand_set_rows(n: int) -> dict[str, dict[str, Any]]:
             list(BASELINE_VIA_POINTS)
         ),
         "hand-set via-points turned to the perceived axis": lambda e, _o: (
-            e.unwrapped.step_via_points(axis_via_points(e.unwrapped._perception.axis))
+            e.unwrapped.step_via_points(axis_via_points(e.unwrapped.perception.axis))
         ),
     }
     out = {}
@@ -82,62 +82,41 @@ def hand_set_rows(n: int) -> dict[str, dict[str, Any]]:
     return out
 
 
-AXIAL_GRID = (300.0, 450.0, 650.0, 900.0, 1300.0, 1800.0, 2500.0)
-"""N/m along the axis (or z) that the grid oracles try, softest first."""
-ACROSS_GRID = (80.0, 250.0, 800.0)
-"""N/m across the axis (or along x and y, each) that they try."""
-GRID_PHASES = (0.45, 0.7, 0.95)
+def grid_oracle_rows(n: int, one_shot: str) -> dict[str, dict[str, Any]]:
+    """The fine-grid oracles of :mod:`agents.grid_oracle` (every action set and frame) on
+    the first ``n`` held-out episodes."""
+    from agents.grid_oracle import SETS, grid_oracle
 
-
-def grid_candidates(structure: str, axis: np.ndarray) -> list[np.ndarray]:
-    """The grid oracle's constant stiffnesses: ``full``: R diag(a, a, k) Rᵀ turned onto the
-    perceived ``axis`` (21); ``diagonal``: diag(x, y, k) in world axes (63)."""
-    if structure == "full":
-        r = rotation_from_z(np.asarray(axis, float))
-        return [r @ np.diag([a, a, k]) @ r.T for k in AXIAL_GRID for a in ACROSS_GRID]
-    return [np.diag([x, y, k]) for k in AXIAL_GRID for x in ACROSS_GRID for y in ACROSS_GRID]
-
-
-def grid_oracle_rows(n: int) -> dict[str, dict[str, Any]]:
-    """A structured oracle per action set on the first ``n`` held-out episodes: constant
-    stiffness via-points (three, tight) from a grid, the truth known (each candidate run on
-    the episode itself), a context counted solved at its first success. Unlike CMA-ES on the
-    14- or 8-dimensional one-shot action with 100 episodes, it cannot miss a solution in
-    its grid for want of search."""
-    out = {}
-    for structure in ("full", "diagonal"):
-        env: Any = gym.make(ONE_SHOT, stiffness_structure=structure)
-        contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
-        solved, spent = [], 0
-        for i, context in enumerate(contexts):
-            env.reset(seed=HELD_OUT_SEED + i, options={"context": context})
-            e = env.unwrapped
-            ok = False
-            for k in grid_candidates(structure, e._perception.axis):
-                spent += 1
-                if e.task.attempt([ViaPoint(phase, k) for phase in GRID_PHASES]).success:
-                    ok = True
-                    break
-            solved.append(ok)
-        env.close()
-        label = "turned onto the perceived axis" if structure == "full" else "world-axis gains"
-        out[f"grid oracle (true context), {structure}: {label}"] = row(
-            solved, method="oracle", episodes=spent
-        )
-    return out
+    rows = grid_oracle(one_shot, n, list(SETS), seed=HELD_OUT_SEED)
+    return {
+        f"grid oracle (true episode), {name}": {
+            **{k: v for k, v in r.items() if k != "solved"},
+            "method": "oracle",
+        }
+        for name, r in rows.items()
+    }
 
 
 def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
     """One row per trial of an ``agents.sweep`` study on the tilted ids."""
     report = json.loads(sweep.read_text())
     out = {}
-    for trial in report["trials"]:
+    for trial in report["results"]:
+        if trial.get("failed"):
+            continue
         loop = "closed-loop" if "Replan" in trial["env_id"] else "one-shot"
-        structure = trial["env_kwargs"].get("stiffness_structure", "full")
+        structure = action_label(trial["env_kwargs"].get("action"))
         name = f"{loop} agent ({trial['algo']}), {structure}, seed {trial['seed']}"
         successes = [bool(c["is_success"]) for c in trial["per_context"]]
         out[name] = row(successes, method="learned", decisions=trial["n_timesteps"])
     return out
+
+
+def action_label(action: Any) -> str:
+    """The structure-frame name of an env's ``action`` argument (``full-world`` by default)."""
+    from kmpgym.envs.actions import StiffnessAction, as_action
+
+    return as_action(action, StiffnessAction()).name
 
 
 def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
@@ -214,7 +193,7 @@ def run_closed_loop(run: Path, index: int, n: int) -> dict[str, Any]:
     return {
         "env": env,
         "context": context,
-        "perception": env._perception,
+        "perception": env.perception,
         "traces": env.outcome().traces,
         "info": info,
     }
@@ -333,7 +312,7 @@ def main(argv: list[str] | None = None) -> None:
             rows.update(optimizer_rows(path, structure))
     rows.update(hand_set_rows(args.contexts))
     if args.grid_oracle:
-        rows.update(grid_oracle_rows(args.grid_oracle))
+        rows.update(grid_oracle_rows(args.grid_oracle, ONE_SHOT))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
     if args.figure_runs:

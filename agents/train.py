@@ -1,9 +1,9 @@
 """Train an SB3 agent on a kmpgym push-button env (``kmpgym/PushButtonViaSPD-v0`` by default).
 
-    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac]
+    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac]  (default: per id)
                            [--vec-env native|subproc|dummy] [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
-                           [--env-kwargs '{"stiffness_structure": "diagonal"}']
+                           [--env-kwargs '{"action": "diagonal-task"}']
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
 envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel
@@ -30,6 +30,7 @@ from typing import Any
 from agents.common import (
     ENV_ID,
     FixedContexts,
+    default_algo,
     env_kwargs_json,
     evaluation_contexts,
     load_hyperparams,
@@ -483,7 +484,9 @@ def train(
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default=ENV_ID, help="registered id (default: %(default)s)")
-    parser.add_argument("--algo", choices=ALGOS, default="sac")
+    parser.add_argument(
+        "--algo", choices=ALGOS, default=None, help="default: the id's measured learner"
+    )
     parser.add_argument(
         "--vec-env", choices=VEC_ENVS, default=None, help="default: native where available"
     )
@@ -504,11 +507,11 @@ def main(argv: list[str] | None = None) -> None:
         "--env-kwargs",
         type=env_kwargs_json,
         default={},
-        help='JSON env arguments, e.g. \'{"stiffness_structure": "diagonal"}\'',
+        help='JSON env arguments, e.g. \'{"action": "diagonal-task"}\'',
     )
     args = parser.parse_args(argv)
     summary = train(
-        args.algo,
+        args.algo or default_algo(args.env),
         args.n_timesteps,
         args.seed,
         args.log_folder,

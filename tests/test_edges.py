@@ -273,14 +273,16 @@ def test_two_native_calls_on_one_data_are_refused() -> None:
 
 
 def test_replan_overflow_in_box_is_a_failed_decision_not_an_escape() -> None:
-    env = gym.make("kmpgym/PushButtonReplanSPD-v0", max_log_ratio=1e6, tangent_scale=1e6)
+    env = gym.make(
+        "kmpgym/PushButtonReplanSPD-v0", action={"max_log_ratio": 1e6, "tangent_scale": 1e6}
+    )
     env.reset(seed=0)
     _, reward, terminated, _, info = env.step(np.ones(7, np.float32))
     assert terminated and info["failure"].startswith("replan:") and np.isfinite(reward)
 
 
 def test_one_shot_unbuildable_profile_is_a_failed_attempt() -> None:
-    env = gym.make("kmpgym/PushButtonViaSPD-v0", via_covariance=1e-300)
+    env = gym.make("kmpgym/PushButtonViaSPD-v0", action={"via_covariance": 1e-300})
     env.reset(seed=0)
     _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
     assert terminated and info["failure"] is not None and np.isfinite(reward)
@@ -345,12 +347,14 @@ def test_gmm_far_from_the_data_is_typed_not_nan() -> None:
         {"progress_weight": float("nan")},
         {"success_bonus": float("inf")},
         {"effort_weight": -1.0},
-        {"stiffness_range": (1e307, 1.7e308)},
-        {"safety_force_limit": float("nan")},
+        {"action": {"stiffness_range": (1e307, 1.7e308)}},
+        {"family": {"safety_force_limit": float("nan")}},
     ],
 )
 def test_replan_constructor_refuses_out_of_range_floats(kwargs: dict) -> None:
-    name = next(iter(kwargs))
+    name, value = next(iter(kwargs.items()))
+    if isinstance(value, dict):  # a field of the family or the action: named itself
+        name = next(iter(value))
     with pytest.raises(ValueError, match=name):
         gym.make("kmpgym/PushButtonReplanSPD-v0", **kwargs)
 
@@ -359,13 +363,18 @@ def test_replan_constructor_refuses_out_of_range_floats(kwargs: dict) -> None:
     "kwargs",
     [
         {"force_penalty_weight": float("nan")},
-        {"stiffness_range": (1e307, 1.7e308)},
+        {"action": {"stiffness_range": (1e307, 1.7e308)}},
         {"n_via": 0},
         {"n_via": 2.5},
+        {"family": {"position_range": (0.1,)}},
+        {"family": {"force_range": 3.0}},
+        {"prior": object()},
     ],
 )
 def test_one_shot_constructor_refuses_out_of_range_values(kwargs: dict) -> None:
-    name = next(iter(kwargs))
+    name, value = next(iter(kwargs.items()))
+    if isinstance(value, dict):  # a field of the family or the action: named itself
+        name = next(iter(value))
     with pytest.raises(ValueError, match=name):
         gym.make("kmpgym/PushButtonViaSPD-v0", **kwargs)
 

@@ -203,7 +203,7 @@ def test_env_arguments_and_options_are_checked() -> None:
     import gymnasium as gym
 
     with pytest.raises(ValueError, match="tangent_scale"):
-        gym.make("kmpgym/PushButtonViaSPD-v0", tangent_scale=float("nan"))
+        gym.make("kmpgym/PushButtonViaSPD-v0", action={"tangent_scale": float("nan")})
     env = gym.make("kmpgym/PushButtonViaSPD-v0")
     with pytest.raises(kmpgym.InvalidContextError):
         env.reset(options={"context": "x"})

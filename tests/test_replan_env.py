@@ -78,7 +78,7 @@ def test_decisions_extend_the_kmp_and_pin_the_executed_stiffness():
         knots.append(info["knots"])
         traces = env.outcome().traces
         i = round(info["time"] / env.dt) - env.period_steps
-        if info["via_point"] is not None and i > 0 and not terminated:
+        if "via_point" in info and i > 0 and not terminated:
             boundaries.append((before, traces.stiffness[i]))
     # Two knots (pin + via) per decision while the path moves; never refit: counts only grow.
     assert knots[0] == 2 and all(b >= a for a, b in itertools.pairwise(knots))
@@ -143,8 +143,11 @@ def test_bad_actions_and_arguments():
         {"first_decision": 5.0},
         {"force_noise": -1.0},
         {"stiffness_length_scale": float("nan")},
-        {"force_range": (20.0, 10.0)},
-        {"position_range": 0.0},
+        {"family": {"force_range": (20.0, 10.0)}},
+        {"family": {"position_range": 0.0}},
+        {"offset_range": 0.3},
+        {"prior": object()},
+        {"action": {"via_covariance": 0.0}},
     ):
         with pytest.raises(ValueError):
             PushButtonReplanSPDEnv(**bad)
@@ -153,7 +156,7 @@ def test_bad_actions_and_arguments():
 
 
 def test_the_context_ranges_are_arguments():
-    env = PushButtonReplanSPDEnv(position_range=0.01, force_range=(12.0, 14.0))
+    env = PushButtonReplanSPDEnv(family={"position_range": 0.01, "force_range": (12.0, 14.0)})
     nominal = np.asarray(TaskContext().button_pos)
     for seed in range(5):
         _, info = env.reset(seed=seed)

@@ -36,7 +36,7 @@ def constant(k: np.ndarray) -> list[ViaPoint]:
 @pytest.mark.parametrize("env_id", [ONE_SHOT, CLOSED_LOOP])
 @pytest.mark.parametrize("structure", ["full", "diagonal"])
 def test_checkers_and_spaces(env_id, structure):
-    env = gym.make(env_id, stiffness_structure=structure)
+    env = gym.make(env_id, action=structure)
     e = env.unwrapped
     width = 6 if structure == "full" else 3
     if env_id == ONE_SHOT:
@@ -76,7 +76,7 @@ def test_contexts_are_tilted_and_perceived_with_noise():
     for seed in range(60):
         obs, _ = env.reset(seed=seed)
         tilts.append(env.context.tilt_deg)
-        p = env._perception
+        p = env.perception
         np.testing.assert_allclose(obs[3:6], p.axis, atol=1e-6)  # the perceived axis
         angle_errors.append(np.degrees(np.arccos(np.clip(p.axis @ env.context.axis, -1, 1))))
         seat_errors.append(p.position - env.context.button_pos)
@@ -89,7 +89,7 @@ def test_contexts_are_tilted_and_perceived_with_noise():
 def test_the_path_is_planned_to_the_perceived_pose():
     env = PushButtonViaSPDEnv(**TILTED_KWARGS)
     env.reset(seed=4)
-    p, n = env._perception.position, env._perception.axis
+    p, n = env.perception.position, env.perception.axis
     path = env.task.desired_path
     # The press ends PRESS_DEPTH beyond the perceived seat along the perceived axis, and the
     # approach (1.4 s) is 5 cm out along it; the demonstrations' own spread is ±3 mm.
@@ -100,7 +100,7 @@ def test_the_path_is_planned_to_the_perceived_pose():
 
 
 def test_bad_arguments_name_what_was_wrong():
-    cases = [
+    family_cases = [
         ({"tilt_range": (0.0, 95.0)}, "tilt_range"),
         ({"tilt_range": (20.0, 10.0)}, "tilt_range"),
         ({"axis_noise": -1.0}, "axis_noise"),
@@ -110,12 +110,26 @@ def test_bad_arguments_name_what_was_wrong():
         ({"guide": {"depth": -0.01}}, "depth"),
         ({"guide": {"chamfer": 1.0}}, "guide"),
         ({"lateral_force_limit": 0.0}, "lateral_force_limit"),
-        ({"stiffness_structure": "upper"}, "stiffness_structure"),
+        ({"plan_to_perceived": "False"}, "plan_to_perceived"),
+        ({"prior_frame": "tool"}, "prior_frame"),
+        ({"tilt": 3.0}, "unknown field"),
+    ]
+    action_cases = [
+        ({"structure": "upper"}, "structure"),
+        ({"frame": "tool"}, "frame"),
+        ({"tangent_scale": float("nan")}, "tangent_scale"),
+        ({"scale": 1.0}, "unknown field"),
+        ("upper", "action must be one of"),
     ]
     for env_class in (PushButtonViaSPDEnv, PushButtonReplanSPDEnv):
-        for kwargs, message in cases:
+        for changes, message in family_cases:
             with pytest.raises(ValueError, match=message):
-                env_class(**{**TILTED_KWARGS, **kwargs})
+                env_class(**{**TILTED_KWARGS, "family": {"base": "tilted", **changes}})
+        for action, message in action_cases:
+            with pytest.raises(ValueError, match=message):
+                env_class(**{**TILTED_KWARGS, "action": action})
+        with pytest.raises(ValueError, match="unknown family"):
+            env_class(family="tilted-v9")
     with pytest.raises(InvalidContextError, match="at most"):
         TaskContext(axis=(1.0, 0.0, 0.2))
     with pytest.raises(InvalidContextError, match="axis"):
@@ -128,20 +142,20 @@ def test_bad_arguments_name_what_was_wrong():
 
 
 def test_per_axis_gains_execute_diagonal_stiffness():
-    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "stiffness_structure": "diagonal"})
+    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "action": "diagonal"})
     env.reset(seed=2)
     rng = np.random.default_rng(0)
     for _ in range(4):
         _, _, _, _, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
         k = np.asarray(info["stiffness"])
         np.testing.assert_array_equal(k, np.diag(np.diag(k)))
-        if info["via_point"] is not None:
+        if "via_point" in info:
             v = np.asarray(info["via_point"]["stiffness"])
             np.testing.assert_allclose(v, np.diag(np.diag(v)), atol=1e-9)
     traces = env.outcome().traces
     off = traces.stiffness - np.einsum("sij,ij->sij", traces.stiffness, np.eye(3))
     assert np.abs(off).max() == 0.0
-    one_shot = PushButtonViaSPDEnv(**{**TILTED_KWARGS, "stiffness_structure": "diagonal"})
+    one_shot = PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action": "diagonal"})
     one_shot.reset(seed=2)
     points = one_shot.via_points(rng.uniform(-1, 1, 8))
     profile, _ = one_shot.task.executed_profile(points)
@@ -198,7 +212,7 @@ def test_vertical_family_is_unchanged_by_the_new_arguments():
         prior.desired_path_to(env.context.button_pos, (0.0, 0.0, 1.0)),
     )
     _, _, _, _, info = env.step(np.zeros(14, np.float32))
-    assert "side_load" in info and info["side_load"] is None
+    assert "side_load" not in info  # not judged: absent (a masked entry in vector envs)
     assert "reward_side_load" not in info
 
 
@@ -219,7 +233,7 @@ def test_agents_evaluate_and_optimise_on_the_tilted_contexts():
     seen = []
     for _ in range(2):
         vec.reset_contexts([context, context], seeds=[5, 6])
-        seen.append([e._perception.position.copy() for e in vec.envs])
+        seen.append([e.perception.position.copy() for e in vec.envs])
     np.testing.assert_array_equal(seen[0][0], seen[1][0])
     assert not np.array_equal(seen[0][0], seen[0][1])
     with pytest.raises(ValueError, match="seeds"):
@@ -238,19 +252,23 @@ def test_comparison_rows_and_hand_set_axis_via_points(tmp_path):
         across = np.cross(n, [0.0, 0.0, 1.0])
         across /= np.linalg.norm(across)
         np.testing.assert_allclose(v.stiffness @ across, 200.0 * across, atol=1e-9)
-    sweep = {
-        "trials": [
-            {
-                "algo": "crossq",
-                "env_id": CLOSED_LOOP,
-                "env_kwargs": {"stiffness_structure": "diagonal"},
-                "seed": 0,
-                "n_timesteps": 100,
-                "per_context": [{"is_success": s} for s in (True, False, False, False)],
-            }
-        ]
+    from agents.sweep import report
+
+    trial = {  # what agents.sweep's trial returns, written by its own report()
+        "config": "crossq diagonal",
+        "algo": "crossq",
+        "env_id": CLOSED_LOOP,
+        "env_kwargs": {"action": "diagonal"},
+        "seed": 0,
+        "n_timesteps": 100,
+        "success_rate": 0.25,
+        "mean_reward": 0.0,
+        "per_context": [{"is_success": s} for s in (True, False, False, False)],
+        "curve": {"timesteps": [], "success": [], "wall_seconds": []},
+        "node_id": None,
     }
-    (tmp_path / "sweep.json").write_text(json.dumps(sweep))
+    failed = {**trial, "seed": 1, "failed": True, "error": "boom", "log": None}
+    report([trial, failed], tmp_path)
     rows = learned_rows(tmp_path / "sweep.json")
     (name, r) = next(iter(rows.items()))
     assert "closed-loop" in name and "diagonal" in name and r["success_rate"] == 0.25
@@ -267,9 +285,9 @@ def test_comparison_rows_and_hand_set_axis_via_points(tmp_path):
 
 
 def test_the_perceived_action_frame_turns_the_via_points_onto_the_perceived_axis():
-    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "action_frame": "perceived"})
+    env = PushButtonReplanSPDEnv(**{**TILTED_KWARGS, "action": "full-task"})
     env.reset(seed=3)
-    n = env._perception.axis
+    n = env.perception.axis
     env._k_now = np.eye(3) * 300.0  # an isotropic executed stiffness, to read the rotation
     a = np.zeros(7, np.float32)
     a[3] = 1.0  # the third tangent coordinate: stiffen along the frame's z
@@ -280,26 +298,45 @@ def test_the_perceived_action_frame_turns_the_via_points_onto_the_perceived_axis
     world._k_now = np.eye(3) * 300.0
     _, k_world = world.via_point(a)
     np.testing.assert_allclose(k_world, np.diag([300.0, 300.0, 300.0 * np.e]), rtol=1e-9)
-    with pytest.raises(ValueError, match="action_frame"):
-        PushButtonReplanSPDEnv(
-            **{**TILTED_KWARGS, "action_frame": "perceived", "stiffness_structure": "diagonal"}
+    with pytest.raises(ValueError, match="frame"):
+        PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action": {"frame": "tool"}})
+
+
+def test_grid_oracle_candidates_span_every_action_set_and_frame():
+    from agents.grid_oracle import AXIAL_GRID, candidates, failure_kind, solve_context
+
+    assert len(AXIAL_GRID) == 13 and AXIAL_GRID[0] == 250.0 and AXIAL_GRID[-1] == 2500.0
+    perceived, true = tilted_axis(18.0, 2.0), tilted_axis(21.0, 2.1)
+    sets = {name: candidates(name, perceived, true) for name in ("full", "diagonal-task")}
+    sets["diagonal-world"] = candidates("diagonal-world", perceived, true)
+    sets["full-true-axis"] = candidates("full-true-axis", perceived, true)
+    assert [len(v) for v in sets.values()] == [741, 117, 117, 39]
+    r = rotation_from_z(perceived)
+    for k in sets["full"][:39]:  # the first 39: turned onto the perceived axis
+        np.testing.assert_allclose(
+            k @ perceived, (perceived @ k @ perceived) * perceived, atol=1e-9
         )
-    with pytest.raises(ValueError, match="action_frame"):
-        PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action_frame": "tool"})
-
-
-def test_grid_oracle_candidates_span_both_action_sets():
-    from agents.tilted import grid_candidates
-
-    n = tilted_axis(18.0, 2.0)
-    full = grid_candidates("full", n)
-    diagonal = grid_candidates("diagonal", n)
-    assert len(full) == 21 and len(diagonal) == 63
-    for k in full:  # turned onto the axis: n is an eigenvector
-        along = n @ k @ n
-        np.testing.assert_allclose(k @ n, along * n, atol=1e-9)
-    for k in diagonal:
+    stiff = []
+    for k in sets["full"]:
+        w, v = np.linalg.eigh(k)
+        if w[2] > 2 * w[1]:  # stiff along one direction: its eigenvector is d
+            stiff.append(v[:, 2])
+    angles = {round(np.degrees(np.arccos(np.clip(abs(d @ perceived), 0, 1)))) for d in stiff}
+    assert angles == {0, 5, 10, 15}
+    for k in sets["diagonal-task"]:  # diagonal in the perceived frame
+        inner = r.T @ k @ r
+        np.testing.assert_allclose(inner, np.diag(np.diag(inner)), atol=1e-9)
+    for k in sets["diagonal-world"]:
         np.testing.assert_array_equal(k, np.diag(np.diag(k)))
+    for k in sets["full-true-axis"]:
+        np.testing.assert_allclose(k @ true, (true @ k @ true) * true, atol=1e-9)
+    # One real context: an easy one is solved by the first candidates; a failure is named.
+    env = gym.make(ONE_SHOT, action="full-world")
+    result = solve_context(env, "full", 0, tilted_context(15.0, 15.0), 3)
+    assert result["solved"] and result["episodes"] < 200
+    task = env.unwrapped.task
+    assert failure_kind([], task) == "never pressed"
+    env.close()
 
 
 def test_the_body_quaternion_and_the_path_rotation_agree():

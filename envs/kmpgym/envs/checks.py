@@ -72,9 +72,14 @@ def check_ranges(
     position_range: float, force_range: tuple[float, float]
 ) -> tuple[float, tuple[float, float]]:
     """Validated context ranges: ``position_range`` (m) > 0, 0 < low <= high force (N)."""
+    if isinstance(position_range, bool) or not isinstance(position_range, (int, float, np.number)):
+        raise ValueError(f"position_range must be a number (m), got {position_range!r}")
     if not (np.isfinite(position_range) and 0 < position_range <= 0.05):
         raise ValueError(f"position_range must be in (0, 0.05] m, got {position_range!r}")
-    lo, hi = (float(v) for v in force_range)
+    try:
+        lo, hi = (float(v) for v in force_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"force_range must be two numbers (N), got {force_range!r}") from None
     if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
         raise ValueError(f"force_range must be 0 < low <= high N, got {force_range!r}")
     return float(position_range), (lo, hi)
@@ -82,7 +87,12 @@ def check_ranges(
 
 def check_stiffness_range(stiffness_range: tuple[float, float]) -> tuple[float, float]:
     """``0 < low < high <= MAX_STIFFNESS`` (N/m)."""
-    lo, hi = (float(v) for v in stiffness_range)
+    try:
+        lo, hi = (float(v) for v in stiffness_range)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"stiffness_range must be two numbers (N/m), got {stiffness_range!r}"
+        ) from None
     if not (0 < lo < hi <= MAX_STIFFNESS):
         raise ValueError(
             f"stiffness_range must be 0 < low < high <= {MAX_STIFFNESS:g} N/m, "

@@ -8,34 +8,15 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from kmpgym import spd
-from kmpgym.envs.base import (
-    ButtonFamily,
-    ContextDistribution,
-    PushButtonEnvBase,
-    RewardWeights,
-    as_guide,
-)
-from kmpgym.envs.checks import (
-    action_array,
-    check_finite,
-    check_reset_options,
-    check_stiffness_range,
-)
+from kmpgym.envs.actions import StiffnessAction
+from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
+from kmpgym.envs.checks import action_array, check_reset_options
+from kmpgym.envs.families import ButtonFamily
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
-from kmpgym.pushbutton.task import (
-    FORCE_RANGE,
-    POSITION_RANGE,
-    SAFETY_FORCE_LIMIT,
-    STIFFNESS_RANGE,
-    Attempt,
-    Perception,
-    PushButtonTask,
-    diagonal_part,
-)
+from kmpgym.pushbutton.task import Attempt, Perception
 from kmpgym.sim.episode import Outcome
-from kmpgym.sim.scene import ConeGuide, TaskContext
+from kmpgym.sim.scene import TaskContext
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -44,7 +25,9 @@ PHASE_RANGE = (0.3, 1.0)
 """Via-points are placed between 30 % of the episode (the approach) and its end."""
 VIA_POINT_WIDTH = 7
 """Action entries per via-point with full SPD via-points (phase + 6 tangent coordinates);
-per-axis gains (``stiffness_structure="diagonal"``) take 4 (phase + 3)."""
+per-axis gains (``action="diagonal"``) take 4 (phase + 3)."""
+ONE_SHOT_ACTION = StiffnessAction(tangent_scale=2.5, max_log_ratio=2.0)
+"""The one-shot env's default action: full SPD in world axes, c = 2.5, ρ = 2.0."""
 
 
 class PushButtonViaSPDEnv(PushButtonEnvBase):
@@ -118,110 +101,87 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     peak tip force stayed within ``safety_force_limit``. An execution that becomes
     numerically unstable ends as a failure (``info["failure"]`` says why).
 
-    ## Uncertain, fragile buttons
+    ## Families and actions
 
-    ``force_margin`` (N): success also needs the peak force within the context's required
-    force plus the margin (``kmpgym/PushButtonFragileViaSPD-v0``: 8 N). ``position_noise``
-    (m): the observed button position is the true one plus N(0, σ²) per axis, drawn from
-    ``self.np_random`` at reset (the fragile id: 1 cm); the path is still planned to the true
-    button, so the error is in what the agent sees, not in the reach. ``observe_force=False``
-    drops the required force from the observation (then ``Box(-1, 1, (3,))``). The closed-loop
-    ``kmpgym/PushButtonReplanSPD-v0`` decides on this family while pressing. ``position_range`` (m,
-    default 0.03) and ``force_range`` (N, default (6, 30)) set the context distribution (and
-    the observation's normalisation).
+    The button world is a :class:`~kmpgym.envs.families.ButtonFamily` (``family``: a
+    registered name, a dict of fields over one, ``{"base": "tilted", "axis_noise": 10.0}``,
+    or the object); the action's parameterisation is a
+    :class:`~kmpgym.envs.actions.StiffnessAction` (``action``: ``"full-world"``,
+    ``"full-task"``, ``"diagonal-world"``, ``"diagonal-task"``, a dict of fields over this
+    env's default, or the object).
 
-    ## Tilted, perceived buttons
+    * ``fragile`` (``kmpgym/PushButtonFragileViaSPD-v0``): the peak force within required +
+      8 N, the seat perceived with 1 cm noise (the path still goes to the true button:
+      the error is in what the agent sees); with ``observe_force=False`` the observation is
+      ``Box(-1, 1, (3,))``.
+    * ``tilted`` (``kmpgym/PushButtonTiltedViaSPD-v0``): the axis tilted 10–25° about a random
+      horizontal direction; a conical guide (:class:`~kmpgym.sim.scene.ConeGuide`, a 45°
+      chamfer whose seat is narrower than the peg's tip); the seat perceived with σ = 5 mm
+      per axis and the axis with 3°; the **path planned to the perceived pose**; a success
+      also needs the **side load** (the force across the true axis, 50 ms mean, while the
+      cap is past the threshold) within 3 N. The observation is the perceived seat offset (3)
+      and axis (3), ``Box(-1, 1, (6,))``; ``reward_side_load = −side_load_weight · min(1,
+      max(0, side load − limit) / limit)`` joins the terms (0.2 on the tilted ids).
+    * ``tilted-task-prior`` (``kmpgym/PushButtonTiltedViaSPD-v1``): the same buttons with the
+      stiffness prior in the planned button frame: the skill is queried at Rᵀ(p − seat) +
+      the demonstrated seat and its K transported back, R K Rᵀ, so the nominal plan is the
+      demonstration moved and turned with the button.
 
-    ``kmpgym/PushButtonTiltedViaSPD-v0`` (``kmpgym.envs.TILTED_KWARGS``): the button's axis
-    is tilted by a uniform angle in ``tilt_range`` (10–25°) about a random horizontal
-    direction; the cap has a conical guide (``guide``, a
-    :class:`~kmpgym.sim.scene.ConeGuide`: a 45° chamfer of 24 capsules whose seat is narrower
-    than the peg's tip); the robot perceives the seat with N(0, ``position_noise``²) per axis
-    (5 mm) and the axis turned by N(0, ``axis_noise``²) about two directions (3°); the
-    **path is planned to the perceived pose** (``plan_to_perceived``: the demonstrated
-    approach and press run along the perceived axis), so the error moves the contact. A
-    success also needs the **side load** — the force across the true axis, averaged over
-    50 ms, while the cap is past the threshold — within ``lateral_force_limit`` (3 N):
-    a tip that lands off-centre is centred by the guide only if the arm is compliant
-    across the axis, and a jammed, side-loaded cap fails. The observation is then the
-    perceived seat offset (3) and the perceived axis (3) (``Box(-1, 1, (6,))``, the force
-    not observed); ``reward_side_load = −side_load_weight · min(1, max(0, side load −
-    limit) / limit)`` joins the terms (0.2 on the tilted ids: below the progress weight, so
-    that pressing side-loaded still beats not pressing, and the bonus is what rewards a
-    clean press). ``stiffness_structure="diagonal"`` restricts the action
-    to **per-axis gains in world axes** (robosuite's ``variable_kp``, Isaac Lab's
-    ``impedance_mode="variable"``): 4 entries per via-point (phase, 3 diagonal tangent
-    coordinates at the diagonal of the prior) and every executed K(t) is the diagonal of the
-    planned one.
+    Per-axis gains (``action="diagonal-world"``: robosuite's ``variable_kp``;
+    ``"diagonal-task"``: Isaac Lab's operational-space ``impedance_mode="variable"`` in the
+    perceived button frame) take 4 entries per via-point (phase, 3 diagonal tangent
+    coordinates at the prior's diagonal in that frame), and every executed K(t) is the
+    diagonal of the planned one in that frame. ``"full-task"`` writes the 6 coordinates in
+    the perceived button frame.
 
     ## Arguments
 
     | argument | default | meaning |
     |---|---|---|
     | ``n_via`` | 2 | via-points per action (1–16) |
-    | ``success_bonus`` … ``effort_weight`` | 1, 0.3, 1, 0.1 | weights (``RewardWeights``, >= 0) |
-    | ``safety_force_limit`` | 40.0 | N; a press above it is no success |
-    | ``stiffness_range`` | (10, 3000) | N/m; the executed eigenvalues are saturated to it |
-    | ``tangent_scale`` | 2.5 | c: tangent coordinates are c · action |
-    | ``max_log_ratio`` | 2.0 | ρ: eigenvalues of S clipped to ±ρ (K within e^±ρ of the prior) |
-    | ``via_covariance`` | 1e-6 | KMP covariance of each via-point |
-    | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
-    | ``force_margin`` | None | N; fragile buttons: peak within required + margin |
-    | ``position_noise`` | 0.0 | m; σ of the perceived button position per axis |
+    | ``family`` | ``"v0"`` | the button world (``ButtonFamily``, see above) |
+    | ``action`` | full, world, c = 2.5, ρ = 2 | ``StiffnessAction``: structure, frame, bounds |
     | ``observe_force`` | True | the required force is part of the observation |
-    | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
-    | ``tilt_range`` | (0, 0) | deg; axis tilt, uniform in it (0 <= low <= high <= 60) |
-    | ``axis_noise`` | 0.0 | deg; σ of the perceived axis (0–30) |
-    | ``guide`` | None | a ``ConeGuide`` or a dict of its fields (``{}``: the default) |
-    | ``lateral_force_limit`` | None | N; success needs the side load within it |
-    | ``plan_to_perceived`` | False | the path goes to the perceived seat and axis |
-    | ``stiffness_structure`` | ``"full"`` | ``"diagonal"``: per-axis gains only |
-    | ``side_load_weight`` | 1.0 | weight of ``reward_side_load`` (tilted ids: 0.2) |
-    | ``action_frame`` | ``"world"`` | ``"perceived"``: tangents in the perceived button frame |
+    | ``success_bonus`` … ``side_load_weight`` | 1, 0.3, 1, 0.1, 1 | ``RewardWeights`` (>= 0) |
+    | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
     | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
     | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
 
-    The closed-loop env shares most arguments; where the same name has another default there,
-    it is said in :class:`~kmpgym.envs.push_button_replan.PushButtonReplanSPDEnv` (one table).
-    N envs in one process: ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``.
+    ``StiffnessAction`` fields: ``structure`` (``full``/``diagonal``), ``frame``
+    (``world``/``task``), ``tangent_scale`` c, ``max_log_ratio`` ρ, ``stiffness_range`` (N/m,
+    default (10, 3000): the executed eigenvalues are saturated to it), ``via_covariance``
+    (1e-6). ``ButtonFamily`` fields: ``position_range``, ``force_range``, ``tilt_range``,
+    ``position_noise``, ``axis_noise``, ``guide``, ``safety_force_limit`` (40 N),
+    ``force_margin``, ``lateral_force_limit``, ``plan_to_perceived``, ``prior_frame``. The
+    closed-loop env takes the same ``family`` and ``action`` (its defaults: ``fragile``, c =
+    ρ = 1). N envs in one process: ``gymnasium.make_vec(...,
+    vectorization_mode="vector_entry_point")``.
 
     ## Version History
 
+    * v1 (tilted only): the stiffness prior and the via-points in the perceived button frame.
     * v0: initial release; executions native (Rust) since the native runner, same task and
       numbers to rounding; executed profiles saturated before the SPD check, so every in-Box
-      action executes.
+      action executes. The family and action arguments replaced the flat ones (same episodes,
+      bitwise).
     """
 
     def __init__(
         self,
         n_via: int = 2,
+        family: ButtonFamily | str | dict[str, Any] | None = None,
+        action: StiffnessAction | str | dict[str, Any] | None = None,
+        observe_force: bool = True,
         success_bonus: float = 1.0,
         progress_weight: float = 0.3,
         force_penalty_weight: float = 1.0,
         effort_weight: float = 0.1,
-        safety_force_limit: float = SAFETY_FORCE_LIMIT,
-        stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
-        tangent_scale: float = 2.5,
-        max_log_ratio: float = 2.0,
-        via_covariance: float = 1e-6,
+        side_load_weight: float = 1.0,
         mapping: str = "cholesky",
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
         runner: str = "native",
-        force_margin: float | None = None,
-        position_noise: float = 0.0,
-        observe_force: bool = True,
-        position_range: float = POSITION_RANGE,
-        force_range: tuple[float, float] = FORCE_RANGE,
-        tilt_range: tuple[float, float] = (0.0, 0.0),
-        axis_noise: float = 0.0,
-        guide: ConeGuide | dict[str, Any] | None = None,
-        lateral_force_limit: float | None = None,
-        plan_to_perceived: bool = False,
-        stiffness_structure: str = "full",
-        side_load_weight: float = 1.0,
-        action_frame: str = "world",
     ) -> None:
         if not (isinstance(n_via, (int, np.integer)) and 1 <= n_via <= 16):
             raise ValueError(f"n_via must be an integer in [1, 16], got {n_via!r}")
@@ -234,42 +194,22 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
                 effort_weight,
                 side_load_weight,
             ),
-            ContextDistribution(position_range, force_range, tilt_range),
-            ButtonFamily(
-                axis_noise,
-                as_guide(guide),
-                lateral_force_limit,
-                plan_to_perceived,
-                stiffness_structure,
-                action_frame,
-            ),
+            family,
+            "v0",
+            action,
+            ONE_SHOT_ACTION,
         )
-        stiffness_range = check_stiffness_range(stiffness_range)
-        check_finite(
-            {
-                "tangent_scale": tangent_scale,
-                "max_log_ratio": max_log_ratio,
-                "via_covariance": via_covariance,
-                "safety_force_limit": safety_force_limit,
-            },
-            {"position_noise": position_noise},
-        )
+        if self.action.anchor != "prior":
+            raise ValueError(
+                "action.anchor must be 'prior' in the one-shot env (nothing is executed before "
+                f"its one decision), got {self.action.anchor!r}"
+            )
+        if prior is not None and not isinstance(prior, PushButtonPrior):
+            raise ValueError(f"prior must be a PushButtonPrior or None, got {type(prior).__name__}")
         self.n_via = int(n_via)
-        self.safety_force_limit = safety_force_limit
-        self.tangent_scale = tangent_scale
-        self.max_log_ratio = max_log_ratio
-        self.via_covariance = via_covariance
-        self.position_noise = float(position_noise)
+        self.safety_force_limit = self.family.safety_force_limit
         self.observe_force = bool(observe_force)
-        self.task = PushButtonTask(
-            prior or PushButtonPrior(mapping=mapping),
-            runner=runner,
-            stiffness_range=stiffness_range,
-            safety_force_limit=safety_force_limit,
-            force_margin=force_margin,
-            **self.family_task_kwargs(),
-        )
-        self.stiffness_range = self.task.stiffness_range
+        self.task = self._make_task(prior or PushButtonPrior(mapping=mapping), runner)
         self.context = TaskContext()
         self._perception = Perception(np.asarray(self.context.button_pos), np.eye(3)[2])
         self.via_width = 1 + self.tangent_width
@@ -302,27 +242,18 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {self.action_space.shape} finite numbers")
         a = np.clip(a, -1.0, 1.0).reshape(self.n_via, self.via_width)
-        p_d = self.task.desired_path
         lo, hi = PHASE_RANGE
         phases = lo + 0.5 * (a[:, 0] + 1.0) * (hi - lo)
-        inputs = np.stack([self.task.prior.input_at(float(ph), p_d) for ph in phases])
-        bases = self.task.prior.stiffness.predict(inputs)
-        if self.family.diagonal:
-            bases = diagonal_part(bases)
+        r = self.action_rotation()
+        bases = self.action.project(self.task.prior_stiffness_at(phases), r)
         return [
             ViaPoint(
                 float(phase),
-                spd.bounded_exp_map(
-                    base, self.tangent(row[1:]), self.tangent_scale, self.max_log_ratio
-                ),
-                self.via_covariance,
+                self.action.decode(base, row[1:], r),
+                self.action.via_covariance,
             )
             for phase, base, row in zip(phases, bases, a, strict=True)
         ]
-
-    def is_success(self, outcome: Outcome) -> bool:
-        """Pressed (threshold held for the hold time) within the safety force limit."""
-        return self.task.is_success(outcome)
 
     def reward_terms(self, attempt: Attempt) -> dict[str, float]:
         """Each reward term of an attempt (see Rewards); the worst ones for an attempt whose
@@ -406,9 +337,10 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
             "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
             "stiffness_clipped": attempt.stiffness_saturated,
-            "side_load": attempt.side_load,
             **terms,
         }
+        if attempt.side_load is not None:  # absent (masked), not None, where not judged
+            info["side_load"] = attempt.side_load
         return self.observe(self.context), reward, True, False, info
 
     def _recent_frames(self) -> list[NDArray[np.uint8]]:

@@ -13,34 +13,16 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from kmpgym import spd
-from kmpgym.envs.base import (
-    ButtonFamily,
-    ContextDistribution,
-    PushButtonEnvBase,
-    RewardWeights,
-    as_guide,
-)
-from kmpgym.envs.checks import (
-    action_array,
-    check_finite,
-    check_reset_options,
-    check_stiffness_range,
-)
+from kmpgym.envs.actions import StiffnessAction
+from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
+from kmpgym.envs.checks import action_array, check_finite, check_reset_options
+from kmpgym.envs.families import ButtonFamily
 from kmpgym.errors import KmpgymError
 from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
 from kmpgym.pushbutton.prior import PushButtonPrior
-from kmpgym.pushbutton.task import (
-    FORCE_RANGE,
-    POSITION_RANGE,
-    SAFETY_FORCE_LIMIT,
-    STIFFNESS_RANGE,
-    Perception,
-    PushButtonTask,
-    diagonal_part,
-)
+from kmpgym.pushbutton.task import Perception
 from kmpgym.sim.episode import Execution, Outcome, desired_velocity
-from kmpgym.sim.scene import ConeGuide, TaskContext
+from kmpgym.sim.scene import TaskContext
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -58,6 +40,9 @@ MIN_DECISION_STEPS = 10
 knots and the memory of an episode."""
 NOMINAL_STIFFNESS = 200.0
 """N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
+CLOSED_LOOP_ACTION = StiffnessAction(tangent_scale=1.0, max_log_ratio=1.0, anchor="executed")
+"""The closed-loop env's default action: full SPD in world axes at the executed stiffness,
+c = 1, ρ = 1 (a bounded change per decision)."""
 
 
 class PushButtonReplanSPDEnv(PushButtonEnvBase):
@@ -88,7 +73,10 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     S = unmandel(``tangent_scale`` · a) with eigenvalues clipped to ±``max_log_ratio``
     (defaults 1.0, 1.0): SPD by construction, a zero tangent holds the current stiffness,
-    one decision scales the stiffness along an axis by at most e ≈ 2.7.
+    one decision scales the stiffness along an axis by at most e ≈ 2.7. With
+    ``action={"anchor": "prior"}`` the tangent is taken at the prior's K at the via-point's
+    input instead (a zero action returns to the prior; a constant action, a constant
+    stiffness).
 
     ## Observation Space
 
@@ -137,53 +125,47 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     ## Tilted, perceived buttons
 
-    ``kmpgym/PushButtonTiltedReplanSPD-v0`` poses this env on the tilted family of
-    :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv` (``kmpgym.envs.TILTED_KWARGS``: axis
-    tilted 10–25°, perceived with 5 mm and 3°, path planned to the perceived pose, conical
-    guide, side load within 3 N). ``reward_side_load`` is potential-based like the force term:
-    −side_load_weight · Δ[min(1, max(0, side load − limit) / limit)], the side load of
-    the execution so far, judged on the true axis. ``stiffness_structure="diagonal"`` is the
-    same env with per-axis gains: ``Box(-1, 1, (4,))`` (offset, 3 diagonal tangent
-    coordinates at the executed, diagonal stiffness) and every executed K(t) diagonal in
-    world axes.
+    ``kmpgym/PushButtonTiltedReplanSPD-v0`` poses this env on the ``tilted`` family of
+    :class:`~kmpgym.envs.push_button.PushButtonViaSPDEnv` (axis tilted 10–25°, perceived with
+    5 mm and 3°, path planned to the perceived pose, conical guide, side load within 3 N);
+    ``-v1`` on ``tilted-task-prior`` (the stiffness prior in the perceived button frame) with
+    the action in that frame and c = 0.5. ``reward_side_load`` is potential-based like the
+    force term: −side_load_weight · Δ[min(1, max(0, side load − limit) / limit)], the side
+    load of the execution so far, judged on the true axis. ``action="diagonal-world"`` or
+    ``"diagonal-task"`` is the same env with per-axis gains: ``Box(-1, 1, (4,))`` (offset, 3
+    diagonal tangent coordinates at the executed stiffness, diagonal in that frame) and
+    every executed K(t) diagonal in that frame; ``"full-task"`` writes the 6 coordinates,
+    and the observation reports K and the force vector, in the perceived button frame.
 
     ## Arguments
 
     | argument | default | meaning |
     |---|---|---|
+    | ``family`` | ``"fragile"`` | the button world (``ButtonFamily``, as in the one-shot env) |
+    | ``action`` | full SPD, world, c = 1, ρ = 1 | ``StiffnessAction`` (as in the one-shot env) |
     | ``decision_period`` | 0.25 | s between decisions (>= 10 control steps) |
     | ``first_decision`` | 1.4 | s; the prior runs alone until then |
     | ``offset_range`` | (0.25, 0.5) | s ahead of now where a decision's via-point goes |
     | ``min_spacing`` | 0.002 | m; no replan where the path moves less |
-    | ``tangent_scale`` | 1.0 | c: tangent coordinates are c · action |
-    | ``max_log_ratio`` | 1.0 | ρ: eigenvalues of S clipped to ±ρ |
-    | ``via_covariance``, ``pin_covariance`` | 1e-6, 1e-8 | KMP covariances: via-point, pin |
-    | ``force_margin`` | 8.0 | N; success needs the peak within required + margin |
-    | ``position_noise`` | 0.01 | m; σ of the perceived button position per axis |
+    | ``pin_covariance`` | 1e-8 | KMP covariance of the pin at the current stiffness |
     | ``force_noise`` | 0.5 | N; σ of the force sensor |
-    | ``success_bonus`` … ``effort_weight`` | 1, 0.3, 1, 0.1 | reward weights (``RewardWeights``) |
-    | ``safety_force_limit`` | 40.0 | N |
-    | ``stiffness_range`` | (10, 3000) | N/m |
+    | ``success_bonus`` … ``side_load_weight`` | 1, 0.3, 1, 0.1, 1 | ``RewardWeights`` |
     | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
     | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
-    | ``position_range``, ``force_range`` | 0.03, (6, 30) | contexts (``ContextDistribution``) |
     | ``render_mode``, ``prior``, ``runner`` | None, None, ``"native"`` | as in the one-shot env |
-    | ``tilt_range`` … ``action_frame`` | the v0 family | as in the one-shot env |
 
-    Same names, other defaults than the one-shot ``kmpgym/PushButtonViaSPD-v0``:
+    Other defaults than the one-shot ``kmpgym/PushButtonViaSPD-v0``:
 
     | argument | one-shot | closed loop | why |
     |---|---|---|---|
-    | ``tangent_scale`` | 2.5 | 1.0 | many decisions per episode: smaller steps |
-    | ``max_log_ratio`` | 2.0 | 1.0 | the same: a bounded change per decision |
-    | ``force_margin`` | None (fragile id: 8 N) | 8.0 | posed on the fragile family |
-    | ``position_noise`` | 0.0 (fragile id: 1 cm) | 0.01 | the same |
+    | ``action`` c, ρ | 2.5, 2.0 | 1.0, 1.0 | many decisions per episode: a bounded change each |
+    | ``family`` | ``v0`` (fragile id: ``fragile``) | ``fragile`` | posed on the fragile family |
 
     Every float is
     checked finite and in range at construction (a ``ValueError`` naming it):
     ``decision_period`` in [10 control steps = 0.02 s, 4 s], ``first_decision`` in
-    [dt, 4 s − 2 dt], ``0 < offset_range`` low <= high <= 4 s, reward weights >= 0,
-    ``0 < stiffness_range`` low < high <= 1e5 N/m.
+    [dt, 4 s − 2 dt], ``0 < offset_range`` low <= high <= 4 s, reward weights >= 0; the
+    family's and the action's fields by their own classes.
 
     ## Bad actions and calls
 
@@ -203,60 +185,46 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     ## Version History
 
+    * v1 (tilted only): the stiffness prior and the action in the perceived button frame.
     * v0: initial release; the plan is predicted one segment at a time and
-      ``info["stiffness_clipped"]`` counts executed steps (same dynamics).
+      ``info["stiffness_clipped"]`` counts executed steps (same dynamics). The family and
+      action arguments replaced the flat ones (same episodes, bitwise); ``info["via_point"]``
+      is absent (not ``None``) at decisions that place none, so vector envs out of phase
+      batch it.
     """
 
     RGB_ARRAY_FROM_FRAMES = False  # rgb_array: the current state
 
     def __init__(
         self,
+        family: ButtonFamily | str | dict[str, Any] | None = None,
+        action: StiffnessAction | str | dict[str, Any] | None = None,
         decision_period: float = 0.25,
         first_decision: float = PHASE_TIMES[0],
         offset_range: tuple[float, float] = (0.25, 0.5),
         min_spacing: float = 0.002,
-        tangent_scale: float = 1.0,
-        max_log_ratio: float = 1.0,
-        via_covariance: float = 1e-6,
         pin_covariance: float = 1e-8,
-        force_margin: float = 8.0,
-        position_noise: float = 0.01,
         force_noise: float = 0.5,
         success_bonus: float = 1.0,
         progress_weight: float = 0.3,
         force_penalty_weight: float = 1.0,
         effort_weight: float = 0.1,
-        safety_force_limit: float = SAFETY_FORCE_LIMIT,
-        stiffness_range: tuple[float, float] = STIFFNESS_RANGE,
+        side_load_weight: float = 1.0,
         mapping: str = "cholesky",
         stiffness_length_scale: float = 0.005,
-        position_range: float = POSITION_RANGE,
-        force_range: tuple[float, float] = FORCE_RANGE,
         render_mode: str | None = None,
         prior: PushButtonPrior | None = None,
         runner: str = "native",
-        tilt_range: tuple[float, float] = (0.0, 0.0),
-        axis_noise: float = 0.0,
-        guide: ConeGuide | dict[str, Any] | None = None,
-        lateral_force_limit: float | None = None,
-        plan_to_perceived: bool = False,
-        stiffness_structure: str = "full",
-        side_load_weight: float = 1.0,
-        action_frame: str = "world",
     ) -> None:
         check_finite(
             {
                 "decision_period": decision_period,
-                "tangent_scale": tangent_scale,
-                "max_log_ratio": max_log_ratio,
-                "via_covariance": via_covariance,
                 "pin_covariance": pin_covariance,
                 "min_spacing": min_spacing,
-                "safety_force_limit": safety_force_limit,
                 "stiffness_length_scale": stiffness_length_scale,
                 "first_decision": first_decision,
             },
-            {"position_noise": position_noise, "force_noise": force_noise},
+            {"force_noise": force_noise},
         )
         self._init_common(
             render_mode,
@@ -267,20 +235,21 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 effort_weight,
                 side_load_weight,
             ),
-            ContextDistribution(position_range, force_range, tilt_range),
-            ButtonFamily(
-                axis_noise,
-                as_guide(guide),
-                lateral_force_limit,
-                plan_to_perceived,
-                stiffness_structure,
-                action_frame,
-            ),
+            family,
+            "fragile",
+            action,
+            CLOSED_LOOP_ACTION,
         )
-        stiffness_range = check_stiffness_range(stiffness_range)
+        if prior is not None and not isinstance(prior, PushButtonPrior):
+            raise ValueError(f"prior must be a PushButtonPrior or None, got {type(prior).__name__}")
         if not decision_period <= DURATION:
             raise ValueError(f"decision_period must be <= {DURATION} s, got {decision_period}")
-        lo, hi = (float(v) for v in offset_range)
+        try:
+            lo, hi = (float(v) for v in offset_range)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"offset_range must be two numbers (s), low <= high, got {offset_range!r}"
+            ) from None
         if not (0.0 < lo <= hi <= DURATION):
             raise ValueError(
                 f"offset_range must be 0 < low <= high <= {DURATION} s, got {offset_range}"
@@ -288,23 +257,14 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self.decision_period = float(decision_period)
         self.first_decision = float(first_decision)
         self.offset_range = (float(lo), float(hi))
-        self.tangent_scale = float(tangent_scale)
-        self.max_log_ratio = float(max_log_ratio)
-        self.via_covariance = float(via_covariance)
         self.pin_covariance = float(pin_covariance)
         self.min_spacing = float(min_spacing)
-        self.position_noise = float(position_noise)
         self.force_noise = float(force_noise)
-        self.task = PushButtonTask(
+        self.task = self._make_task(
             prior
             or PushButtonPrior(mapping=mapping, stiffness_length_scale=stiffness_length_scale),
-            runner=runner,
-            stiffness_range=stiffness_range,
-            safety_force_limit=safety_force_limit,
-            force_margin=force_margin,
-            **self.family_task_kwargs(),
+            runner,
         )
-        self.stiffness_range = self.task.stiffness_range
         # The episode's own copy of the stiffness skill: decisions adapt it in place (block by
         # block) and reset clears them; the shared prior is never changed.
         self.skill = self.task.prior.stiffness.copy()
@@ -334,6 +294,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     def _reset_episode_state(self) -> None:
         self._execution: Execution | None = None
         self._perception = Perception(np.asarray(self.context.button_pos), np.eye(3)[2])
+        self._frame = np.eye(3)
         self._step_index = 0
         self._plan = np.zeros((0, 3, 3))
         self._v_d = np.zeros((0, 3))
@@ -362,6 +323,17 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     def needs_reset(self) -> bool:
         """True before the first ``reset`` and after an episode ended."""
         return self._execution is None or self._step_index >= self.steps
+
+    @property
+    def executed_stiffness(self) -> F64:
+        """K (N/m, world axes) executed at the last control step (a copy)."""
+        return np.array(self._k_now)
+
+    @property
+    def contact_onset(self) -> F64 | None:
+        """The tcp position where the measured force first exceeded
+        ``CONTACT_FORCE_THRESHOLD`` (``None`` before the sensed contact)."""
+        return None if self._onset is None else np.array(self._onset)
 
     @property
     def force_budget(self) -> float:
@@ -395,10 +367,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         if begin >= stop:
             return
         more, saturated = self.skill.predict_saturated(
-            self.task.desired_path[begin:stop], *self.stiffness_range
+            self.task.stiffness_queries[begin:stop], *self.stiffness_range
         )
-        if self.task.diagonal:
-            more = diagonal_part(more)
+        more = self.task.from_prior_frame(more)
+        if self.action.diagonal:
+            more = self.action.project(more, self._frame)
         self._plan = np.concatenate([self._plan, more]) if len(self._plan) else more
         self._saturated += saturated
 
@@ -442,8 +415,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         axis = self._perception.axis
         depth = 0.0 if self._onset is None else float((self._onset - p) @ axis)
         # The executed stiffness (and below the force vector) in the action's frame.
-        r = self.action_rotation()
-        k = r.T @ self._k_now @ r
+        r = self._frame
+        k = self.action.observed(self._k_now, r)
         diag = np.clip(np.diag(k), 1e-9, None)
         corr = np.array([k[0, 1], k[0, 2], k[1, 2]]) / np.sqrt(
             np.array([diag[0] * diag[1], diag[0] * diag[2], diag[1] * diag[2]])
@@ -477,12 +450,15 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         lo, hi = self.offset_range
         offset = lo + 0.5 * (a[0] + 1.0) * (hi - lo)
         ahead = min(max(1, round(offset / self.dt)), self.steps - self._step_index - 1)
-        # At the executed stiffness, not at the plan there (which relaxes towards the prior
-        # beyond the last via-point): a zero tangent holds the current stiffness.
-        stiffness = spd.bounded_exp_map(
-            self._k_now, self.tangent(a[1:]), self.tangent_scale, self.max_log_ratio
-        )
-        return self._step_index + ahead, stiffness
+        via = self._step_index + ahead
+        if self.action.anchor == "executed":
+            # At the executed stiffness, not at the plan there (which relaxes towards the
+            # prior beyond the last via-point): a zero tangent holds the current stiffness.
+            base = self._k_now
+        else:  # the prior's K at the via-point's input (the episode's skill before replans)
+            prior = self.task.prior.stiffness.predict(self.task.stiffness_queries[[via]])
+            base = self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
+        return via, self.action.decode(base, a[1:], self._frame)
 
     def replan(self, via_step: int, via_stiffness: F64) -> bool:
         """Adds the pin (current stiffness at the current input) and the via-point to the
@@ -496,9 +472,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             # two tight points that disagree at almost one input would make the KMP ring.
             return False
         self.skill.adapt(
-            p_d[[now, via_step]],
-            np.stack([self._k_now, via_stiffness]),
-            np.stack([np.eye(6) * self.pin_covariance, np.eye(6) * self.via_covariance]),
+            self.task.stiffness_queries[[now, via_step]],
+            self.task.to_prior_frame(np.stack([self._k_now, via_stiffness])),
+            np.stack([np.eye(6) * self.pin_covariance, np.eye(6) * self.action.via_covariance]),
         )
         self._plan = np.zeros((0, 3, 3))
         return True
@@ -517,6 +493,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self.context, perception = self.draw_episode(options)
         self._reset_episode_state()
         self._perception = perception
+        self._frame = self.action_rotation()
         self.skill.clear_adaptation()
         p_d = self.task.desired_path
         self._v_d = desired_velocity(p_d, self.dt)
@@ -587,13 +564,14 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             **terms,
             "time": self.time,
             "decision": self._decisions,
-            "via_point": via,
             "stiffness": self._k_now.tolist(),
             "measured_force": self._sensor_mean,
             **self.outcome_info(outcome),
             "force_budget": self.force_budget,
             "knots": self.skill.n_added,
         }
+        if via is not None:  # absent, not None, where no via-point was placed (one schema)
+            info["via_point"] = via
         if self.task.lateral_force_limit is not None:
             info["side_load"] = self._side_load
         if terminated:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from kmpgym._spdkmp import ControllerGains
 from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
 from kmpgym.sim.episode import Outcome, PushButtonSim, run_batch
-from kmpgym.sim.scene import MAX_TILT_DEG, ConeGuide, TaskContext
+from kmpgym.sim.scene import MAX_TILT_DEG, ConeGuide, TaskContext, rotation_from_z
 
 F64 = NDArray[np.float64]
 
@@ -31,9 +31,10 @@ FORCE_RANGE = (6.0, 30.0)
 SIDE_LOAD_WINDOW = 0.05
 """s: the side load is the force across the axis averaged over this window (contact
 transients of a few ms do not jam a cap; a sustained side load does)."""
-STIFFNESS_STRUCTURES = ("full", "diagonal")
-"""``full``: every K(t) is a full SPD matrix; ``diagonal``: per-axis gains in world axes
-(each executed K(t) is the diagonal of the planned one, via-points diagonal too)."""
+PRIOR_FRAMES = ("world", "task")
+"""Where the stiffness skill is queried: ``world``, at the path's world positions, its K in
+world axes; ``task``, in the frame of the button the path is planned to (input
+Rᵀ(p − seat) + the demonstrated seat, output transported back, K ↦ R K Rᵀ)."""
 
 
 @dataclass(frozen=True)
@@ -209,9 +210,14 @@ class PushButtonTask:
     lateral_force_limit
         When given, a success also needs the :func:`side_load_of` (N) across the true axis to
         stay within it (a jammed, side-loaded cap fails); executions are then recorded.
-    stiffness_structure
-        ``"full"`` or ``"diagonal"`` (``STIFFNESS_STRUCTURES``): per-axis gains execute the
-        diagonal of every planned K(t).
+    prior_frame
+        ``"world"`` or ``"task"`` (``PRIOR_FRAMES``): where the stiffness skill is queried.
+        In the task frame the skill sees the path as the demonstration saw it, and every K
+        it returns is transported into world axes by the congruence R K Rᵀ (R: the shortest
+        rotation of +z onto the planned axis), an isometry of the affine-invariant metric.
+
+    ``project`` (a callable on [S, 3, 3] profiles, the identity by default) is applied to
+    every executed profile: an env sets it to its action's structure (per-axis gains).
     """
 
     def __init__(
@@ -225,7 +231,7 @@ class PushButtonTask:
         gains: ControllerGains | None = None,
         guide: ConeGuide | None = None,
         lateral_force_limit: float | None = None,
-        stiffness_structure: str = "full",
+        prior_frame: str = "world",
     ) -> None:
         if lateral_force_limit is not None and not (
             np.isfinite(lateral_force_limit) and lateral_force_limit > 0
@@ -233,13 +239,11 @@ class PushButtonTask:
             raise ValueError(
                 f"lateral_force_limit must be positive and finite, got {lateral_force_limit}"
             )
-        if stiffness_structure not in STIFFNESS_STRUCTURES:
-            raise ValueError(
-                f"stiffness_structure must be one of {STIFFNESS_STRUCTURES}, got "
-                f"{stiffness_structure!r}"
-            )
+        if prior_frame not in PRIOR_FRAMES:
+            raise ValueError(f"prior_frame must be one of {PRIOR_FRAMES}, got {prior_frame!r}")
         self.lateral_force_limit = lateral_force_limit
-        self.stiffness_structure = stiffness_structure
+        self.prior_frame = prior_frame
+        self.project: Callable[[F64], F64] | None = None
         if force_margin is not None and not (np.isfinite(force_margin) and force_margin > 0):
             raise ValueError(f"force_margin must be positive and finite, got {force_margin}")
         self.force_margin = force_margin
@@ -252,12 +256,8 @@ class PushButtonTask:
         self.prior = prior or PushButtonPrior()
         self.context = context or TaskContext()
         self.sim = PushButtonSim(self.context, runner=runner, gains=gains, guide=guide)
-        self._path = self.prior.desired_path(self.context)
-
-    @property
-    def diagonal(self) -> bool:
-        """Per-axis gains only (``stiffness_structure="diagonal"``)."""
-        return self.stiffness_structure == "diagonal"
+        c = self.context
+        self._plan_to(self.prior.desired_path(c), c.button_pos, c.axis)
 
     def set_context(self, context: TaskContext, perceived: Perception | None = None) -> None:
         """Moves the scene to ``context``; the path is planned to the ``perceived`` seat and
@@ -265,25 +265,73 @@ class PushButtonTask:
         self.context = context
         self.sim.set_context(context)
         if perceived is None:
-            self._path = self.prior.desired_path(context)
+            self._plan_to(self.prior.desired_path(context), context.button_pos, context.axis)
         else:
-            self._path = self.prior.desired_path_to(perceived.position, perceived.axis)
+            path = self.prior.desired_path_to(perceived.position, perceived.axis)
+            self._plan_to(path, perceived.position, perceived.axis)
+
+    def _plan_to(self, path: F64, seat: Any, axis: Any) -> None:
+        """Keeps the path and the stiffness skill's inputs along it (``prior_frame``)."""
+        self._path = path
+        if self.prior_frame == "world":
+            self._prior_rotation: F64 | None = None
+            self._queries = path
+            return
+        r = rotation_from_z(np.asarray(axis, float) / np.linalg.norm(axis))
+        self._prior_rotation = r
+        # Rᵀ(p − seat) + nominal seat, row-wise.
+        self._queries = (path - np.asarray(seat, float)) @ r + self.prior.nominal_button
 
     @property
     def desired_path(self) -> np.ndarray:
         return self._path
 
+    @property
+    def stiffness_queries(self) -> F64:
+        """The stiffness skill's input at every control step, [S, 3]: the path itself
+        (``prior_frame="world"``) or the path in the planned button frame."""
+        return self._queries
+
+    def from_prior_frame(self, stiffness: F64) -> F64:
+        """K ([..., 3, 3]) of the skill in world axes: R K Rᵀ (itself in the world frame)."""
+        r = self._prior_rotation
+        if r is None:
+            return stiffness
+        return np.asarray(np.einsum("ij,...jk,lk->...il", r, stiffness, r))
+
+    def to_prior_frame(self, stiffness: F64) -> F64:
+        """World-axis K ([..., 3, 3]) in the skill's frame: Rᵀ K R (itself in the world)."""
+        r = self._prior_rotation
+        if r is None:
+            return stiffness
+        return np.asarray(np.einsum("ji,...jk,kl->...il", r, stiffness, r))
+
+    def prior_stiffness_at(self, phases: Sequence[float] | F64) -> F64:
+        """The prior's K (world axes) at ``phases`` of the path, [N, 3, 3]."""
+        inputs = np.stack([self.prior.input_at(float(ph), self._queries) for ph in phases])
+        return self.from_prior_frame(self.prior.stiffness.predict(inputs))
+
+    def _prior_points(self, via_points: Sequence[ViaPoint]) -> tuple[ViaPoint, ...]:
+        if self._prior_rotation is None:
+            return tuple(via_points)
+        return tuple(
+            ViaPoint(v.phase, self.to_prior_frame(np.asarray(v.stiffness, float)), v.covariance)
+            for v in via_points
+        )
+
     def stiffness_profile(self, via_points: Sequence[ViaPoint] = ()) -> F64:
         """The adapted profile as KMP predicts it (each K(t) checked SPD), [S, 3, 3]."""
-        return self.prior.stiffness_profile(self._path, tuple(via_points))
+        profile = self.prior.stiffness_profile(self._queries, self._prior_points(via_points))
+        return self.from_prior_frame(profile)
 
     def executed_profile(self, via_points: Sequence[ViaPoint] = ()) -> tuple[F64, float]:
-        """The profile that is executed, saturated to ``stiffness_range``, and the fraction
-        of steps that needed it."""
+        """The profile that is executed, saturated to ``stiffness_range`` (and
+        :attr:`project`-ed), and the fraction of steps that needed saturating."""
         profile, saturated = self.prior.saturated_stiffness_profile(
-            self._path, tuple(via_points), *self.stiffness_range
+            self._queries, self._prior_points(via_points), *self.stiffness_range
         )
-        return (diagonal_part(profile) if self.diagonal else profile), saturated
+        profile = self.from_prior_frame(profile)
+        return (profile if self.project is None else self.project(profile)), saturated
 
     @property
     def force_limit(self) -> float:

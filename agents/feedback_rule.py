@@ -1,0 +1,173 @@
+"""A hand-written feedback rule: the non-RL peer of the closed-loop agents.
+
+    python -m agents.feedback_rule [--env kmpgym/PushButtonTiltedReplanSPD-v1]
+                                   [--family JSON] [--train-contexts 60] [--contexts 400]
+                                   [--out runs/feedback_rule]
+
+Each decision the rule sets a target stiffness K* = R_d diag(across, across, along) R_dᵀ,
+stiff along a direction d and compliant across it, and takes the env's action that moves
+the executed stiffness K₀ towards it (the decode inverted: S = logm(K₀^-½ K* K₀^-½) in the
+action's frame, over ``tangent_scale``, clipped to the action box; the via-point at the
+nearest offset). What it reads is what the robot senses: the contact onset and the depth
+since it, the measured force vector, the perceived axis, the executed stiffness.
+
+* before the sensed contact: ``along = approach``; after it: ``along = press`` until the
+  sensed depth passes ``depth_target``, then ``along = hold``;
+* d is the perceived axis; with ``follow_force`` it turns, once the sensed force exceeds
+  ``FOLLOW_FORCE`` N, onto the direction of the sensed force (the cap pushes back along its
+  true axis): the adaptive-compliance idea, which cancels a side load the perception caused.
+
+Its parameters are chosen by a grid on training contexts (seed ``EVAL_SEED``, never the
+held-out seed) and then evaluated once on the held-out contexts. Writes
+``feedback_rule.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.common import EVAL_SEED, HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
+from agents.evaluate import run_method
+from kmpgym import spd
+from kmpgym.sim.scene import rotation_from_z
+
+FOLLOW_FORCE = 4.0
+"""N: from this sensed force on, ``follow_force`` aligns the stiff direction with it."""
+
+
+@dataclass(frozen=True)
+class FeedbackRule:
+    """The rule's parameters (N/m, m)."""
+
+    approach: float = 600.0
+    press: float = 1300.0
+    hold: float = 900.0
+    across: float = 150.0
+    depth_target: float = 0.010
+    follow_force: bool = False
+
+    def target(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        """K* for the current decision (world axes)."""
+        axis = np.asarray(env.perception.axis, float)
+        depth = float(obs[12]) * 0.015
+        in_contact = env.contact_onset is not None
+        d = axis
+        if self.follow_force and env.observes_axis:
+            r = env.action_rotation()
+            force = r @ (np.asarray(obs[22:25], float) * 40.0)  # the action frame → world
+            if np.linalg.norm(force) > FOLLOW_FORCE:
+                d = force / np.linalg.norm(force)
+                d = d if d @ axis > 0 else -d
+        if not in_contact:
+            along = self.approach
+        elif depth < self.depth_target:
+            along = self.press
+        else:
+            along = self.hold
+        r_d = rotation_from_z(d)
+        return np.asarray(r_d @ np.diag([self.across, self.across, along]) @ r_d.T)
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        """The action whose via-point is K* as closely as the action's bounds allow."""
+        e = env.unwrapped
+        k0 = e.executed_stiffness
+        root = spd.sqrtm(k0)
+        inv = np.linalg.inv(root)
+        s_world = spd.logm(inv @ self.target(e, obs) @ inv)
+        r = e.action_rotation()
+        s = r.T @ s_world @ r
+        coords = np.asarray(spd.mandel(0.5 * (s + s.T)))
+        if e.action.diagonal:
+            coords = coords[:3]
+        a = np.concatenate([[-1.0], coords / e.action.tangent_scale])
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def evaluate_rule(
+    rule: FeedbackRule, env_id: str, contexts: list[Any], seed: int, env_kwargs: dict[str, Any]
+) -> dict[str, Any]:
+    env = gym.make(env_id, **env_kwargs)
+    result = run_method(env, contexts, lambda e, obs: e.step(rule.act(e, obs)), seed)
+    env.close()
+    return result
+
+
+GRID = {
+    "press": (900.0, 1300.0, 1800.0, 2500.0),
+    "across": (80.0, 150.0, 300.0),
+    "depth_target": (0.008, 0.011),
+    "follow_force": (False, True),
+}
+"""The parameters tuned on training contexts (the rest keep their defaults)."""
+
+
+def tune(
+    env_id: str, n: int, env_kwargs: dict[str, Any]
+) -> tuple[FeedbackRule, list[dict[str, Any]]]:
+    """The best rule of :data:`GRID` on ``n`` training contexts (ties: the first)."""
+    env: Any = gym.make(env_id, **env_kwargs)
+    contexts = evaluation_contexts(n, EVAL_SEED, env.unwrapped.contexts)
+    env.close()
+    tried = []
+    best: tuple[float, FeedbackRule] | None = None
+    for values in itertools.product(*GRID.values()):
+        rule = FeedbackRule(**dict(zip(GRID, values, strict=True)))  # type: ignore[arg-type]
+        rate = evaluate_rule(rule, env_id, contexts, EVAL_SEED, env_kwargs)["success_rate"]
+        tried.append({**asdict(rule), "train_success": rate})
+        if best is None or rate > best[0]:
+            best = (rate, rule)
+    assert best is not None
+    return best[1], tried
+
+
+def main(argv: list[str] | None = None) -> None:
+    from agents.common import require_kmpgym_env
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="kmpgym/PushButtonTiltedReplanSPD-v1")
+    parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
+    parser.add_argument("--train-contexts", type=int, default=60)
+    parser.add_argument("--contexts", type=int, default=400)
+    parser.add_argument("--out", type=Path, default=Path("runs/feedback_rule"))
+    args = parser.parse_args(argv)
+    require_kmpgym_env(args.env)
+    if "Replan" not in args.env:
+        raise SystemExit(f"{args.env} is a one-shot id: the feedback rule needs a closed loop")
+    if min(args.train_contexts, args.contexts) < 1:
+        raise SystemExit("--train-contexts and --contexts must be >= 1")
+    t0 = time.perf_counter()
+    rule, tried = tune(args.env, args.train_contexts, args.env_kwargs)
+    env: Any = gym.make(args.env, **args.env_kwargs)
+    contexts = evaluation_contexts(args.contexts, HELD_OUT_SEED, env.unwrapped.contexts)
+    env.close()
+    held_out = evaluate_rule(rule, args.env, contexts, HELD_OUT_SEED, args.env_kwargs)
+    k = sum(e["is_success"] for e in held_out["episodes"])
+    lo, hi = held_out["success_ci95"]
+    print(
+        f"feedback rule {asdict(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
+        f"{100 * hi:.1f}] of {args.contexts} held-out contexts "
+        f"({time.perf_counter() - t0:.0f} s with the tuning)"
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = {
+        "env_id": args.env,
+        "env_kwargs": args.env_kwargs,
+        "rule": asdict(rule),
+        "tuning": tried,
+        "held_out": {k: v for k, v in held_out.items() if k != "episodes"},
+        "solved": [bool(e["is_success"]) for e in held_out["episodes"]],
+    }
+    (args.out / "feedback_rule.json").write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
