@@ -40,6 +40,8 @@ DEFAULT_ALGOS = {
     "kmpgym/PushButtonTiltedReplanSPD-v0": "crossq",
     "kmpgym/PushButtonTiltedViaSPD-v1": "crossq",
     "kmpgym/PushButtonTiltedReplanSPD-v1": "crossq",
+    "kmpgym/PushButtonNoisyAxisViaSPD-v1": "crossq",
+    "kmpgym/PushButtonNoisyAxisReplanSPD-v1": "crossq",
 }
 """Each registered id's learner when ``--algo`` is not given: the one its README section
 measured (CrossQ for the closed loop and the tilted family, SAC for the paper's one-shot

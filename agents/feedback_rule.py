@@ -11,8 +11,11 @@ action's frame, over ``tangent_scale``, clipped to the action box; the via-point
 nearest offset). What it reads is what the robot senses: the contact onset and the depth
 since it, the measured force vector, the perceived axis, the executed stiffness.
 
-* before the sensed contact: ``along = approach``; after it: ``along = press`` until the
-  sensed depth passes ``depth_target``, then ``along = hold``;
+* before the sensed contact: ``along = approach``; after it ``along = press`` until the
+  spring is sensed: k̂ = ΔF / Δs between two decisions that both sense more than 3 N (s: the
+  tcp's progress along the axis); from then on ``along`` aims at the force that holds the
+  cap at ``depth_target`` (k̂ (depth_target + preload) + ``force_margin``) over the
+  commanded penetration still ahead (force regulation: no bottoming out);
 * d is the perceived axis; with ``follow_force`` it turns, once the sensed force exceeds
   ``FOLLOW_FORCE`` N, onto the direction of the sensed force (the cap pushes back along its
   true axis): the adaptive-compliance idea, which cancels a side load the perception caused.
@@ -38,47 +41,71 @@ import numpy as np
 from agents.common import EVAL_SEED, HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
 from agents.evaluate import run_method
 from kmpgym import spd
-from kmpgym.sim.scene import rotation_from_z
+from kmpgym.sim.scene import TaskContext, rotation_from_z
 
 FOLLOW_FORCE = 4.0
 """N: from this sensed force on, ``follow_force`` aligns the stiff direction with it."""
+ESTIMATE_FORCE = 3.0
+"""N: the spring is estimated from two decisions that both sense at least this force."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class FeedbackRule:
-    """The rule's parameters (N/m, m)."""
+    """The rule's parameters (N/m, m, N); it keeps the last sensed (force, position) of the
+    episode it acts in."""
 
     approach: float = 600.0
     press: float = 1300.0
-    hold: float = 900.0
     across: float = 150.0
     depth_target: float = 0.010
+    force_margin: float = 2.0
     follow_force: bool = False
 
-    def target(self, env: Any, obs: np.ndarray) -> np.ndarray:
-        """K* for the current decision (world axes)."""
+    def __post_init__(self) -> None:
+        self._last: tuple[float, float] | None = None
+        self._spring: float | None = None
+
+    def sense(self, env: Any, obs: np.ndarray) -> None:
+        """Updates the spring estimate from this decision's sensed force and tcp position."""
         axis = np.asarray(env.perception.axis, float)
-        depth = float(obs[12]) * 0.015
-        in_contact = env.contact_onset is not None
+        if env.time <= env.first_decision + 1e-9:  # a new episode
+            self._last, self._spring = None, None
+        force = float(obs[10]) * 40.0
+        position = float(-env.tcp_position @ axis)  # progress along the (perceived) axis
+        if force > ESTIMATE_FORCE and self._last is not None and self._last[0] > ESTIMATE_FORCE:
+            moved = position - self._last[1]
+            if moved > 5e-4:  # k̂ = ΔF / Δs over the last decision, while pressing
+                self._spring = max((force - self._last[0]) / moved, 50.0)
+        self._last = (force, position)
+
+    def target(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        """K* for the current decision (world axes), from what :meth:`sense` estimated."""
+        axis = np.asarray(env.perception.axis, float)
         d = axis
         if self.follow_force and env.observes_axis:
             r = env.action_rotation()
-            force = r @ (np.asarray(obs[22:25], float) * 40.0)  # the action frame → world
-            if np.linalg.norm(force) > FOLLOW_FORCE:
-                d = force / np.linalg.norm(force)
+            force_vector = r @ (np.asarray(obs[22:25], float) * 40.0)  # action frame → world
+            if np.linalg.norm(force_vector) > FOLLOW_FORCE:
+                d = force_vector / np.linalg.norm(force_vector)
                 d = d if d @ axis > 0 else -d
-        if not in_contact:
+        if env.contact_onset is None:
             along = self.approach
-        elif depth < self.depth_target:
+        elif self._spring is None:
             along = self.press
         else:
-            along = self.hold
+            # Aim at the force that holds the cap at depth_target, plus a margin, over the
+            # commanded penetration still ahead along the axis (no bottoming out).
+            wanted = self._spring * (self.depth_target + TaskContext().preload)
+            wanted += self.force_margin
+            ahead = max(float(-(np.asarray(obs[4:7], float) * 0.03) @ axis), 0.003)
+            along = float(np.clip(wanted / ahead, self.across, self.press))
         r_d = rotation_from_z(d)
         return np.asarray(r_d @ np.diag([self.across, self.across, along]) @ r_d.T)
 
     def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
         """The action whose via-point is K* as closely as the action's bounds allow."""
         e = env.unwrapped
+        self.sense(e, obs)
         k0 = e.executed_stiffness
         root = spd.sqrtm(k0)
         inv = np.linalg.inv(root)
@@ -102,9 +129,10 @@ def evaluate_rule(
 
 
 GRID = {
-    "press": (900.0, 1300.0, 1800.0, 2500.0),
+    "press": (900.0, 1500.0, 2500.0),
     "across": (80.0, 150.0, 300.0),
-    "depth_target": (0.008, 0.011),
+    "depth_target": (0.009, 0.011),
+    "force_margin": (2.0,),
     "follow_force": (False, True),
 }
 """The parameters tuned on training contexts (the rest keep their defaults)."""

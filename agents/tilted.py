@@ -5,7 +5,10 @@
                             [--optimize-full runs/optimize_full/optimize.json]
                             [--optimize-diagonal runs/optimize_diagonal/optimize.json]
                             [--figure-runs runs/closed-full runs/closed-diagonal]
-                            [--contexts 400] [--out runs/tilted/report]
+                            [--family tilted|tilted-v0|noisy-axis] [--contexts 400]
+                            [--grid-report runs/grid_v1/grid_oracle.json]
+                            [--rule-report runs/feedback_rule/feedback_rule.json]
+                            [--out runs/tilted/report]
 
 Assembles one table on the same held-out contexts (``HELD_OUT_SEED``; context ``i`` reset
 with the seed ``HELD_OUT_SEED + i``, so every row sees the same perception of it): the
@@ -37,8 +40,17 @@ from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.pushbutton.task import SIDE_LOAD_WINDOW
 from kmpgym.sim.scene import rotation_from_z
 
-ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
-CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"
+ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v1"
+CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v1"
+FAMILY_IDS = {
+    "tilted": ("kmpgym/PushButtonTiltedViaSPD-v1", "kmpgym/PushButtonTiltedReplanSPD-v1"),
+    "tilted-v0": ("kmpgym/PushButtonTiltedViaSPD-v0", "kmpgym/PushButtonTiltedReplanSPD-v0"),
+    "noisy-axis": (
+        "kmpgym/PushButtonNoisyAxisViaSPD-v1",
+        "kmpgym/PushButtonNoisyAxisReplanSPD-v1",
+    ),
+}
+"""``--family`` → (one-shot id, closed-loop id) of the table."""
 ALONG, ACROSS = (1500.0, 900.0), 200.0
 """N/m of the hand-set via-points turned to the perceived axis: the paper's stiffening along
 the task direction (1500 before contact, 900 at the end) and its 200 N/m across it."""
@@ -60,10 +72,10 @@ def row(successes: list[bool], **extra: Any) -> dict[str, Any]:
     return {"success_rate": k / n, "success_ci95": [lo, hi], "n_contexts": n, **extra}
 
 
-def hand_set_rows(n: int) -> dict[str, dict[str, Any]]:
+def hand_set_rows(n: int, one_shot: str = ONE_SHOT) -> dict[str, dict[str, Any]]:
     """The prior, the paper's via-points and the axis-turned via-points on ``n`` held-out
     contexts of the one-shot env (full SPD execution)."""
-    env: Any = gym.make(ONE_SHOT)
+    env: Any = gym.make(one_shot)
     contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
     methods = {
         "prior (no via-points)": lambda e, _o: e.unwrapped.step_via_points([]),
@@ -95,6 +107,30 @@ def grid_oracle_rows(n: int, one_shot: str) -> dict[str, dict[str, Any]]:
         }
         for name, r in rows.items()
     }
+
+
+def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]:
+    """Rows of an ``agents.grid_oracle`` (``kind="grid"``) or ``agents.feedback_rule``
+    (``kind="rule"``) report, refused (one line) when it was made on another env."""
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SystemExit(f"{path}: not a readable report ({e})") from None
+    if not isinstance(report, dict) or "env_id" not in report:
+        raise SystemExit(f"{path}: not an agents.grid_oracle or agents.feedback_rule report")
+    made_on = report["env_id"].replace("ReplanSPD", "ViaSPD")
+    if made_on != env_id.replace("ReplanSPD", "ViaSPD"):
+        raise SystemExit(f"{path} was made on {report['env_id']}, not on this table's {env_id}")
+    if kind == "grid":
+        return {
+            f"grid oracle (true episode), {name}": {
+                **{k: v for k, v in r.items() if k != "solved"},
+                "method": "oracle",
+            }
+            for name, r in report["rows"].items()
+        }
+    solved = report["solved"]
+    return {f"feedback rule {report['rule']}": row(solved, method="hand-written")}
 
 
 def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
@@ -170,10 +206,10 @@ def markdown(rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def first_steep_context(n: int, min_tilt: float = 15.0) -> int:
+def first_steep_context(n: int, min_tilt: float = 15.0, closed_loop: str = CLOSED_LOOP) -> int:
     """The index of the first held-out context tilted at least ``min_tilt`` deg (the figure's
     rule, fixed before looking at any outcome)."""
-    env: Any = gym.make(CLOSED_LOOP)
+    env: Any = gym.make(closed_loop)
     contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
     env.close()
     return next(i for i, c in enumerate(contexts) if c.tilt_deg >= min_tilt)
@@ -295,6 +331,9 @@ def main(argv: list[str] | None = None) -> None:
         metavar=("FULL", "DIAGONAL"),
         help="two closed-loop agents.train folders: full SPD, per-axis",
     )
+    parser.add_argument("--family", choices=tuple(FAMILY_IDS), default="tilted")
+    parser.add_argument("--grid-report", type=Path, default=None, help="agents.grid_oracle JSON")
+    parser.add_argument("--rule-report", type=Path, default=None, help="agents.feedback_rule JSON")
     parser.add_argument("--contexts", type=int, default=400)
     parser.add_argument(
         "--grid-oracle", type=int, default=0, help="held-out contexts for the grid oracles"
@@ -310,13 +349,18 @@ def main(argv: list[str] | None = None) -> None:
         path = getattr(args, f"optimize_{structure}")
         if path.exists():
             rows.update(optimizer_rows(path, structure))
-    rows.update(hand_set_rows(args.contexts))
+    one_shot, closed_loop = FAMILY_IDS[args.family]
+    rows.update(hand_set_rows(args.contexts, one_shot))
     if args.grid_oracle:
-        rows.update(grid_oracle_rows(args.grid_oracle, ONE_SHOT))
+        rows.update(grid_oracle_rows(args.grid_oracle, one_shot))
+    if args.grid_report:
+        rows.update(report_rows(args.grid_report, one_shot, "grid"))
+    if args.rule_report:
+        rows.update(report_rows(args.rule_report, one_shot, "rule"))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
     if args.figure_runs:
-        index = first_steep_context(args.contexts)
+        index = first_steep_context(args.contexts, closed_loop=closed_loop)
         full, diagonal = args.figure_runs
         runs = {
             "full": run_closed_loop(full, index, args.contexts),

@@ -169,3 +169,47 @@ def test_registered_ids_are_unchanged(env_id):
         assert new["return"] == pytest.approx(ref["return"], rel=1e-4, abs=1e-5)
         assert new["peak_force"] == pytest.approx(ref["peak_force"], rel=1e-4, abs=1e-4)
         assert new["is_success"] == ref["is_success"]
+
+
+def test_the_prior_anchor_makes_a_zero_action_return_to_the_prior():
+    env = gym.make(
+        "kmpgym/PushButtonTiltedReplanSPD-v1", action={"frame": "task", "anchor": "prior"}
+    ).unwrapped
+    env.reset(seed=4)
+    env.step(np.ones(7, np.float32))  # move away from the prior first
+    step, k = env.via_point(np.zeros(7))
+    task = env.task
+    prior = task.from_prior_frame(task.prior.stiffness.predict(task.stiffness_queries[[step]]))
+    np.testing.assert_allclose(k, prior[0], rtol=1e-9)
+    assert not np.allclose(env.executed_stiffness, prior[0], rtol=0.05)
+    with pytest.raises(ValueError, match="anchor"):
+        gym.make("kmpgym/PushButtonViaSPD-v0", action={"anchor": "executed"})
+    with pytest.raises(ValueError, match="anchor"):
+        StiffnessAction(anchor="start")
+
+
+def test_the_feedback_rule_targets_its_stiffness_and_acts_within_the_box():
+    from agents.feedback_rule import FeedbackRule
+
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1")
+    e = env.unwrapped
+    rule = FeedbackRule(approach=600.0, press=1500.0, across=150.0)
+    obs, _ = env.reset(seed=0)
+    n = e.perception.axis
+    k = rule.target(e, obs)  # before contact: stiff along the perceived axis, soft across
+    np.testing.assert_allclose(k @ n, 600.0 * n, rtol=1e-9)
+    assert sorted(np.linalg.eigvalsh(k).round(6)) == [150.0, 150.0, 600.0]
+    along, done = [], False
+    while not done:
+        action = rule.act(env, obs)
+        assert env.action_space.contains(action)
+        along.append(float(n @ rule.target(e, obs) @ n))
+        obs, _, done, _, _ = env.step(action)
+    assert e.contact_onset is not None and max(along) == pytest.approx(1500.0)  # pressed
+    assert rule._spring is not None and rule._spring > 50.0  # the spring was sensed
+    # The action moves the executed stiffness towards the target (the decode inverted).
+    env.reset(seed=1)
+    k0 = e.executed_stiffness
+    _, k1 = e.via_point(rule.act(env, obs))
+    target = rule.target(e, obs)
+    assert spd.distance(k1, target) < spd.distance(k0, target)

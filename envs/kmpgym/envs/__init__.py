@@ -12,6 +12,8 @@ ENV_IDS = (
     "kmpgym/PushButtonTiltedReplanSPD-v0",
     "kmpgym/PushButtonTiltedViaSPD-v1",
     "kmpgym/PushButtonTiltedReplanSPD-v1",
+    "kmpgym/PushButtonNoisyAxisViaSPD-v1",
+    "kmpgym/PushButtonNoisyAxisReplanSPD-v1",
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -45,6 +47,14 @@ _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
     "kmpgym/PushButtonTiltedReplanSPD-v0": (_CLOSED_LOOP, TILTED_KWARGS),
     "kmpgym/PushButtonTiltedViaSPD-v1": (_ONE_SHOT, {**TILTED_V1_KWARGS, "observe_force": False}),
     "kmpgym/PushButtonTiltedReplanSPD-v1": (_CLOSED_LOOP, TILTED_REPLAN_V1_KWARGS),
+    "kmpgym/PushButtonNoisyAxisViaSPD-v1": (
+        _ONE_SHOT,
+        {**TILTED_V1_KWARGS, "family": "tilted-noisy-axis", "observe_force": False},
+    ),
+    "kmpgym/PushButtonNoisyAxisReplanSPD-v1": (
+        _CLOSED_LOOP,
+        {**TILTED_REPLAN_V1_KWARGS, "family": "tilted-noisy-axis"},
+    ),
 }
 """id → ((entry point, vector entry point in ``push_button_vector``), default kwargs)."""
 

@@ -187,11 +187,17 @@ TILTED_TASK_PRIOR = TILTED.replace(prior_frame="task")
 """:data:`TILTED` with the stiffness prior in the planned button frame (the demonstration
 moved and turned with the button)."""
 
+TILTED_NOISY_AXIS = TILTED_TASK_PRIOR.replace(axis_noise=10.0)
+""":data:`TILTED_TASK_PRIOR` with the axis perceived at σ = 10° instead of 3°: a frame built on
+the perceived axis is off by ~12° on average, so the compliant directions must come from
+elsewhere — a stiffness turned off the perceived axis, or the sensed side force."""
+
 FAMILIES: dict[str, ButtonFamily] = {
     "v0": V0,
     "fragile": FRAGILE,
     "tilted": TILTED,
     "tilted-task-prior": TILTED_TASK_PRIOR,
+    "tilted-noisy-axis": TILTED_NOISY_AXIS,
 }
 """The registered families by name (an env's ``family`` argument accepts these names)."""
 

@@ -330,6 +330,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         return np.array(self._k_now)
 
     @property
+    def tcp_position(self) -> F64:
+        """The tcp's position now (m, world; a copy): what the robot's kinematics give."""
+        return np.array(self.task.sim.data.site_xpos[self._tcp])
+
+    @property
     def contact_onset(self) -> F64 | None:
         """The tcp position where the measured force first exceeded
         ``CONTACT_FORCE_THRESHOLD`` (``None`` before the sensed contact)."""
