@@ -120,6 +120,18 @@ def require_kmpgym_env(env_id: str) -> None:
         raise SystemExit(f"unknown env id {env_id!r}; use one of {', '.join(ENV_IDS)}")
 
 
+def require_env_kwargs(env_id: str, kwargs: dict[str, Any] | None) -> None:
+    """The env must build with ``kwargs`` (``--env-kwargs``): a one-line refusal naming what
+    was wrong otherwise, before any log is written."""
+    if not kwargs:
+        return
+    try:
+        gym.make(env_id, **kwargs).close()
+    except (ValueError, TypeError) as e:
+        message = str(e).split(" was raised from the environment creator")[0]
+        raise SystemExit(f"--env-kwargs {kwargs}: {message}") from None
+
+
 def require_unique(name: str, values: list[Any]) -> None:
     """Repeated values would make two trials share one folder and count one run twice."""
     seen: list[Any] = []

@@ -158,7 +158,7 @@ def tune(
 
 
 def main(argv: list[str] | None = None) -> None:
-    from agents.common import require_kmpgym_env
+    from agents.common import require_env_kwargs, require_kmpgym_env
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="kmpgym/PushButtonTiltedReplanSPD-v1")
@@ -172,6 +172,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"{args.env} is a one-shot id: the feedback rule needs a closed loop")
     if min(args.train_contexts, args.contexts) < 1:
         raise SystemExit("--train-contexts and --contexts must be >= 1")
+    require_env_kwargs(args.env, args.env_kwargs)
     t0 = time.perf_counter()
     rule, tried = tune(args.env, args.train_contexts, args.env_kwargs)
     env: Any = gym.make(args.env, **args.env_kwargs)

@@ -177,7 +177,7 @@ def grid_oracle(
 
 
 def main(argv: list[str] | None = None) -> None:
-    from agents.common import require_kmpgym_env
+    from agents.common import require_env_kwargs, require_kmpgym_env
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="kmpgym/PushButtonTiltedViaSPD-v0")
@@ -193,6 +193,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"{args.env} is a closed-loop id: the grid oracle runs one-shot ids")
     if args.contexts < 1 or args.threads < 1:
         raise SystemExit("--contexts and --threads must be >= 1")
+    if args.family is not None:
+        require_env_kwargs(args.env, {"family": args.family})
     rows = grid_oracle(args.env, args.contexts, args.sets, args.family, args.seed, args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     report = {"env_id": args.env, "family": args.family, "seed": args.seed, "rows": rows}

@@ -721,7 +721,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.eval_episodes < 1 or args.n_envs < 1 or args.cpus_per_trial <= 0:
+    # `not x > 0` also refuses NaN (which passes `x <= 0` and then hangs Ray's scheduler).
+    if args.seeds < 1 or args.eval_episodes < 1 or args.n_envs < 1 or not args.cpus_per_trial > 0:
         raise SystemExit("--seeds, --eval-episodes, --n-envs and --cpus-per-trial must be > 0")
     trials = expand_grid(
         args.algos, args.env_ids, args.env_kwargs, args.n_timesteps, list(range(args.seeds))

@@ -34,6 +34,7 @@ from agents.common import (
     env_kwargs_json,
     evaluation_contexts,
     load_hyperparams,
+    require_env_kwargs,
     require_kmpgym_env,
     require_positive,
 )
@@ -510,6 +511,8 @@ def main(argv: list[str] | None = None) -> None:
         help='JSON env arguments, e.g. \'{"action": "diagonal-task"}\'',
     )
     args = parser.parse_args(argv)
+    require_kmpgym_env(args.env)
+    require_env_kwargs(args.env, args.env_kwargs)
     summary = train(
         args.algo or default_algo(args.env),
         args.n_timesteps,

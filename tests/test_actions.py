@@ -213,3 +213,14 @@ def test_the_feedback_rule_targets_its_stiffness_and_acts_within_the_box():
     _, k1 = e.via_point(rule.act(env, obs))
     target = rule.target(e, obs)
     assert spd.distance(k1, target) < spd.distance(k0, target)
+
+
+def test_the_off_diagonal_scale_scales_the_turning_coordinates_only():
+    r = rotation_from_z(tilted_axis(15.0, 1.0))
+    a = np.array([0.3, -0.2, 0.5, 0.8, -0.6, 0.4])
+    scaled = StiffnessAction(frame="task", off_diagonal_scale=0.25)
+    plain = StiffnessAction(frame="task")
+    expected = plain.decode(BASE, np.concatenate([a[:3], 0.25 * a[3:]]), r)
+    np.testing.assert_allclose(scaled.decode(BASE, a, r), expected, rtol=1e-12)
+    with pytest.raises(ValueError, match="off_diagonal_scale"):
+        StiffnessAction(off_diagonal_scale=0.0)

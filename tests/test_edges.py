@@ -441,6 +441,11 @@ def one_line_refusal(out: subprocess.CompletedProcess[str], text: str) -> None:
         (["agents.sweep", "--n-timesteps", "100", "100"], "lists 100 twice"),
         (["agents.sweep", "--n-timesteps", "-5"], "--n-timesteps must be >= 1"),
         (["agents.sweep", "--cpus-per-trial", "64"], "exceeds the"),
+        (["agents.sweep", "--cpus-per-trial", "nan"], "--cpus-per-trial must be > 0"),
+        (["agents.train", "--env-kwargs", '{"action": "upper"}'], "action must be one of"),
+        (["agents.train", "--env-kwargs", '{"family": {"tilt": 3}}'], "unknown field"),
+        (["agents.grid_oracle", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1"], "closed-loop"),
+        (["agents.feedback_rule", "--env", "kmpgym/PushButtonTiltedViaSPD-v1"], "one-shot"),
     ],
 )
 def test_bad_command_arguments_are_one_line_refusals(args: list[str], text: str) -> None:

@@ -73,6 +73,9 @@ class StiffnessAction:
     stiffness_range: tuple[float, float] = STIFFNESS_RANGE
     via_covariance: float = 1e-6
     anchor: str = "prior"
+    off_diagonal_scale: float = 1.0
+    """Full SPD: the 3 off-diagonal coordinates (in the frame) are scaled by it as well, so
+    that exploration mostly scales the frame's axes and turns them less (1: as the rest)."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ANCHORS:
@@ -81,7 +84,7 @@ class StiffnessAction:
             raise ValueError(f"structure must be one of {STRUCTURES}, got {self.structure!r}")
         if self.frame not in FRAMES:
             raise ValueError(f"frame must be one of {FRAMES}, got {self.frame!r}")
-        for name in ("tangent_scale", "max_log_ratio", "via_covariance"):
+        for name in ("tangent_scale", "max_log_ratio", "via_covariance", "off_diagonal_scale"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
@@ -119,6 +122,8 @@ class StiffnessAction:
         c = np.asarray(coordinates, float)
         if self.diagonal:
             c = np.concatenate([c, np.zeros(3)])
+        elif self.off_diagonal_scale != 1.0:
+            c = np.concatenate([c[:3], self.off_diagonal_scale * c[3:]])
         if self.frame == "world":
             return c
         return np.asarray(spd.mandel(rotation @ spd.unmandel(c) @ rotation.T))
