@@ -243,6 +243,40 @@ def test_a_vector_env_stepped_from_three_threads_survives() -> None:
     expect_line(out, "survived True")
 
 
+def test_one_sim_used_from_three_threads_refuses_the_extra_callers() -> None:
+    """PushButtonSim and Execution are public: begin() (reset, IK, mj_forward) racing
+    another thread's run segfaulted in 5 of 8 runs; now the extra callers are refused."""
+    out = run_isolated(
+        """
+        import threading
+        import numpy as np
+        from kmpgym.sim.episode import PushButtonSim
+        from kmpgym.sim.scene import TaskContext
+        sim = PushButtonSim(TaskContext())
+        start = np.array([0.5, 0.0, 0.3])
+        p = np.tile(start, (400, 1))
+        k = np.tile(np.eye(3) * 300.0, (400, 1, 1))
+        refused, others = [], []
+        def work():
+            for _ in range(8):
+                try:
+                    sim.run(p, k)
+                    execution = sim.begin(start)
+                    execution.run(p[:50], np.zeros((50, 3)), k[:50])
+                    sim.set_context(TaskContext())
+                except kmpgym.ConcurrentUseError:
+                    refused.append(1)
+                except Exception as e:
+                    others.append(type(e).__name__)
+        threads = [threading.Thread(target=work) for _ in range(3)]
+        [t.start() for t in threads]; [t.join() for t in threads]
+        print("survived", len(refused) > 0, sorted(set(others)))
+        """,
+        timeout=300,
+    )
+    expect_line(out, "survived True []")
+
+
 def test_two_native_calls_on_one_data_are_refused() -> None:
     """The runner's own guard, below the envs' locks: one MjData, one native stepper."""
     sim = PushButtonSim(TaskContext())

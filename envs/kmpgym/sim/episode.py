@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -17,7 +20,7 @@ from kmpgym._spdkmp import (
     run_native_batch,
     solve_ik_native,
 )
-from kmpgym.errors import InvalidParameterError
+from kmpgym.errors import ConcurrentUseError, InvalidParameterError
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
 
 if TYPE_CHECKING:
@@ -116,6 +119,30 @@ def check_stiffness_profile(stiffness: F64) -> None:
     spd.check_spd(stiffness)
 
 
+class OneThreadAtATime:
+    """Refuses a second thread inside one simulation's calls: two threads resetting or
+    stepping one MuJoCo data corrupt it (a crash, not an exception). Re-entrant for the
+    thread that holds it (``run`` calls ``begin`` calls ``reset``)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+
+    @contextmanager
+    def __call__(self, what: str) -> Iterator[None]:
+        if not self._lock.acquire(blocking=False):
+            raise ConcurrentUseError(
+                f"{what} was called while another thread is using this simulation; a "
+                "PushButtonSim (and its Execution) is not thread-safe: give each thread its own"
+            )
+        try:
+            yield
+        finally:
+            self._lock.release()
+
+    def __reduce__(self) -> tuple[type[OneThreadAtATime], tuple[()]]:
+        return (OneThreadAtATime, ())
+
+
 class Execution:
     """One execution in progress, run segment by segment from the current state.
 
@@ -162,7 +189,8 @@ class Execution:
         """Executes ``len(p_d)`` control steps (fewer if the simulation becomes unstable).
         Inputs are checked first (:meth:`prepare`); ``spd_checked`` skips the SPD check of a
         profile that is SPD by construction (saturated by the core)."""
-        return self._impl.run(*self.prepare(p_d, v_d, stiffness, spd_checked))
+        with self.sim.one_thread("Execution.run"):
+            return self._impl.run(*self.prepare(p_d, v_d, stiffness, spd_checked))
 
     def recorded_since(self, step: int) -> dict[str, F64]:
         """The recorded rows (``p``, ``contact_force``, ...) from control step ``step`` on: what
@@ -274,6 +302,7 @@ class PushButtonSim:
         self.cap = self.model.geom("cap").id
         self.cap_body = int(self.model.geom_bodyid[self.cap])
         self.dt = self.model.opt.timestep
+        self.one_thread = OneThreadAtATime()
 
     def press_rule(self) -> PressRule:
         """What counts as a press in the current context (both runners read it)."""
@@ -290,6 +319,10 @@ class PushButtonSim:
 
     def set_context(self, context: TaskContext) -> None:
         """Moves and re-springs the button in place (no recompilation)."""
+        with self.one_thread("PushButtonSim.set_context"):
+            self._set_context(context)
+
+    def _set_context(self, context: TaskContext) -> None:
         m = self.model
         pos, quat, top = button_placement(context, self.guide)
         button = m.body("button")
@@ -306,6 +339,10 @@ class PushButtonSim:
     def reset(self, start: F64) -> None:
         """The robot at rest with the tcp at ``start`` (IK from the home posture: native for
         the native runner, the NumPy reference for the Python one)."""
+        with self.one_thread("PushButtonSim.reset"):
+            self._reset(start)
+
+    def _reset(self, start: F64) -> None:
         mujoco.mj_resetData(self.model, self.data)
         q: tuple[float, ...]
         if self.runner == "native":
@@ -326,8 +363,9 @@ class PushButtonSim:
     def begin(self, start: F64, record: bool = False) -> Execution:
         """Resets the robot at rest at ``start`` and returns an :class:`Execution` to run in
         segments from there."""
-        self.reset(start)
-        return Execution(self, record)
+        with self.one_thread("PushButtonSim.begin"):
+            self.reset(start)
+            return Execution(self, record)
 
     def run(
         self, p_d: F64, stiffness: F64, record: bool = False, spd_checked: bool = False
@@ -338,9 +376,10 @@ class PushButtonSim:
         p_d, stiffness, failed = self.check_inputs(p_d, stiffness, spd_checked)
         if failed is not None:
             return failed
-        execution = self.begin(p_d[0], record)
-        execution.run(p_d, desired_velocity(p_d, self.dt), stiffness, spd_checked=True)
-        return execution.outcome()
+        with self.one_thread("PushButtonSim.run"):
+            execution = self.begin(p_d[0], record)
+            execution.run(p_d, desired_velocity(p_d, self.dt), stiffness, spd_checked=True)
+            return execution.outcome()
 
     @staticmethod
     def check_inputs(
