@@ -103,6 +103,36 @@ def progress_callback(total: int, evaluations: Any = None, every: float = 0.1) -
     return ProgressLines()
 
 
+RUN_FILE = "run.json"
+"""What a run is (algorithm, env id and kwargs, seed, evaluation episodes), written when it
+starts: a ``--resume`` must match it."""
+
+
+def check_resume_identity(log_folder: Path, identity: dict[str, Any]) -> None:
+    """The one resume contract: a run continues only as the run it is. Refuses (one line, the
+    logs untouched) when ``log_folder``'s recorded run differs in algorithm (CrossQ and SBX
+    SAC checkpoints load into each other and then crash), env id or kwargs (the policy would
+    act on another env), seed, or evaluation episodes (``evaluations.npz`` holds one row
+    length). A run recorded before this file existed is resumed as before."""
+    path = log_folder / RUN_FILE
+    if not path.exists():
+        return
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SystemExit(f"--resume: {path} is unreadable ({e}); nothing was changed") from None
+    differs = [
+        f"{key} {recorded.get(key)!r} → {value!r}"
+        for key, value in identity.items()
+        if json.loads(json.dumps(value)) != recorded.get(key)
+    ]
+    if differs:
+        raise SystemExit(
+            f"--resume: {log_folder} is another run ({'; '.join(differs)}); nothing was "
+            "changed. Resume with the run's own arguments, or train into a new --log-folder"
+        )
+
+
 def checkpoints(folder: Path) -> list[tuple[Path, int]]:
     """``model_<steps>_steps.zip`` in ``folder``, newest first."""
     found = []
@@ -384,6 +414,15 @@ def train(
         if folder.exists() and not folder.is_dir():
             raise SystemExit(f"{folder} is a file, not a folder: move it away or pick --log-folder")
 
+    identity = {
+        "algo": algo,
+        "env_id": env_id,
+        "env_kwargs": env_kwargs or {},
+        "seed": seed,
+        "eval_episodes": eval_episodes,
+    }
+    if resume:
+        check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
     off_policy = algo != "ppo"
     done = 0
@@ -395,6 +434,7 @@ def train(
             "nothing was changed. Pass --restart to start afresh and overwrite this run's logs"
         )
     log_folder.mkdir(parents=True, exist_ok=True)
+    (log_folder / RUN_FILE).write_text(json.dumps(identity, indent=2))
     env = make_train_env(
         vec_env,
         envs,

@@ -165,6 +165,10 @@ def test_closed_loop_resume_keeps_the_replay_buffer_for_every_off_policy_algorit
     found = latest_checkpoint(log / "checkpoints")
     assert found is not None and found[1] > 300
     assert (log / "checkpoints" / f"model_replay_buffer_{found[1]}_steps.pkl").exists()
+    with pytest.raises(SystemExit, match="another run"):  # SBX SAC loads CrossQ's zip
+        quiet_train(
+            "sbx_sac", 600, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200, resume=True
+        )
     s = quiet_train(
         "crossq", 600, log, env_id=REPLAN_ID, eval_episodes=1, eval_freq=200, resume=True
     )
@@ -200,10 +204,19 @@ def test_resume_falls_back_past_a_corrupt_buffer_and_refuses_another_algorithm(t
     assert [c[1] for c in checkpoints(ckpt)] == [256, 128]
     monitor = {p.name: p.read_text() for p in (log / "monitor").glob("*.csv")}
     evaluations = (log / "eval" / "evaluations.npz").read_bytes()
-    with pytest.warns(RuntimeWarning, match="unusable"), pytest.raises(SystemExit):
-        quiet_train("ppo", 512, log, seed=1, resume=True, eval_episodes=1, eval_freq=128)
-    assert {p.name: p.read_text() for p in (log / "monitor").glob("*.csv")} == monitor
-    assert (log / "eval" / "evaluations.npz").read_bytes() == evaluations
+    # One resume contract (run.json): another algorithm, env, seed or evaluation size is
+    # refused before anything loads, the logs untouched (#26 items 2, 4).
+    for changed in (
+        {"algo": "ppo"},
+        {"eval_episodes": 3},
+        {"seed": 2},
+        {"env_kwargs": {"n_via": 3}},
+    ):
+        options = {"algo": "sac", "seed": 1, "eval_episodes": 1, **changed}
+        with pytest.raises(SystemExit, match="another run"):
+            quiet_train(options.pop("algo"), 512, log, resume=True, eval_freq=128, **options)
+        assert {p.name: p.read_text() for p in (log / "monitor").glob("*.csv")} == monitor
+        assert (log / "eval" / "evaluations.npz").read_bytes() == evaluations
     (ckpt / "model_replay_buffer_256_steps.pkl").write_bytes(b"\x80\x04truncated")
     with pytest.warns(RuntimeWarning, match="model_256_steps.zip is unusable"):
         s = quiet_train("sac", 384, log, seed=1, resume=True, eval_episodes=1, eval_freq=128)
