@@ -218,6 +218,43 @@ def restore_env_rng(env: Any, generators: list[Any] | None) -> bool:
     return True
 
 
+def monitor_rows_path(folder: Path, steps: int) -> Path:
+    return folder / f"monitor_rows_{steps}_steps.json"
+
+
+def count_monitor_rows(monitor_dir: Path) -> dict[str, int]:
+    """Episodes (data rows) in each monitor CSV now: two header lines, then one per episode."""
+    counts = {}
+    for csv in sorted(monitor_dir.glob("*monitor.csv")):
+        with csv.open() as f:
+            counts[csv.name] = max(0, sum(1 for _ in f) - 2)
+    return counts
+
+
+def trim_monitor_to_checkpoint(monitor_dir: Path, ckpt_dir: Path, steps: int) -> int:
+    """Makes the monitor CSVs describe the run the checkpoint saw: the episodes logged after
+    it (a kill, or a fallback to an older checkpoint) move to a marked side file,
+    ``<name>.after_<steps>_steps.csv``; returns how many moved. Nothing is trimmed for a
+    checkpoint saved before the row counts were recorded."""
+    record = monitor_rows_path(ckpt_dir, steps)
+    if not record.exists():
+        return 0
+    moved = 0
+    for name, keep in json.loads(record.read_text()).items():
+        csv = monitor_dir / name
+        if not csv.exists():
+            continue
+        lines = csv.read_text().splitlines(keepends=True)
+        head, rows = lines[:2], lines[2:]
+        if len(rows) <= keep:
+            continue
+        side = monitor_dir / f"{name.removesuffix('.csv')}.after_{steps}_steps.csv"
+        side.write_text("".join(head + rows[keep:]))
+        csv.write_text("".join(head + rows[:keep]))
+        moved += len(rows) - keep
+    return moved
+
+
 def default_vec_env(env_id: str) -> str:
     """``native`` for the envs with kmpgym's vector entry point, ``dummy`` otherwise."""
     import gymnasium as gym
@@ -335,6 +372,8 @@ def train(
         def _on_step(self) -> bool:
             if self.n_calls % self.save_freq == 0:
                 save_env_rng(self.training_env, rng_state_path(ckpt_dir, self.num_timesteps))
+                rows = count_monitor_rows(log_folder / "monitor")
+                monitor_rows_path(ckpt_dir, self.num_timesteps).write_text(json.dumps(rows))
             return super()._on_step()
 
     class ContinuingEvalCallback(EvalCallback):
@@ -435,6 +474,10 @@ def train(
         )
     log_folder.mkdir(parents=True, exist_ok=True)
     (log_folder / RUN_FILE).write_text(json.dumps(identity, indent=2))
+    if found is not None:
+        moved = trim_monitor_to_checkpoint(log_folder / "monitor", ckpt_dir, found[2])
+        if moved and verbose:
+            print(f"{moved} episode(s) logged after that checkpoint moved to monitor/*.after_*")
     env = make_train_env(
         vec_env,
         envs,

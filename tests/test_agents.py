@@ -352,3 +352,21 @@ def test_optimizer_rows_join_only_on_the_same_contexts(tmp_path):
     report = {"methods": read_optimizer_rows(path, 4, 5)}
     assert set(report["methods"]) == {"CMA-ES oracle", "CMA-ES blind"}
     assert "| CMA-ES blind | 100% | [90, 100]% | - | - | - |" in markdown(report["methods"])
+
+
+def test_a_resume_logs_only_the_episodes_its_checkpoint_saw(tmp_path):
+    """After a kill past a checkpoint (here: the newest checkpoint removed), the episodes
+    logged after the checkpoint resumed from move to a marked side file, so the monitor holds
+    exactly the episodes the model trained on (one-shot: one step each) (#26 item 3)."""
+    log = tmp_path / "sac"
+    quiet_train("sac", 256, log, seed=1, eval_episodes=1, eval_freq=128)
+    ckpt = log / "checkpoints"
+    for name in ("model_256_steps.zip", "model_replay_buffer_256_steps.pkl"):
+        (ckpt / name).unlink()
+    monitor = log / "monitor" / "monitor.monitor.csv"
+    assert len(monitor.read_text().splitlines()) - 2 == 256
+    s = quiet_train("sac", 384, log, seed=1, eval_episodes=1, eval_freq=128, resume=True)
+    assert s["resumed_from"] == 128
+    assert len(monitor.read_text().splitlines()) - 2 == 384  # 128 + the 256 trained since
+    side = log / "monitor" / "monitor.monitor.after_128_steps.csv"
+    assert len(side.read_text().splitlines()) - 2 == 128  # kept, marked, not lost
