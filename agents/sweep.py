@@ -341,8 +341,14 @@ def resolve_storage(storage: str | None, study: Path, address: str | None) -> st
     a plain path is refused, because on another node it names another disk."""
     if storage is None and not address:
         return str((study / "ray").resolve())
+    if storage is not None and not storage.strip():
+        raise SystemExit("--storage is empty: give a folder or a URI such as file:///mnt/nfs/x")
     if storage is not None and storage.startswith(URI_SCHEMES):
+        if not storage.split("://", 1)[1].strip("/"):
+            raise SystemExit(f"--storage {storage!r} names no folder or bucket")
         return storage
+    if storage is not None and storage.rstrip(":/") == "file":
+        raise SystemExit(f"--storage {storage!r} names no folder: use file:///path/to/folder")
     if storage is not None and "://" in storage:
         raise SystemExit(f"--storage {storage!r}: unsupported scheme; use one of {URI_SCHEMES}")
     if address:
@@ -376,7 +382,7 @@ def start_ray(address: str | None) -> None:
 
 
 EXPERIMENT = "tune"
-"""The Tune experiment's folder inside the storage."""
+"""The prefix of a Tune experiment's folder inside the storage (``tune-<study id>``)."""
 
 
 def _trainable(cpus_per_trial: float) -> Any:
@@ -385,23 +391,80 @@ def _trainable(cpus_per_trial: float) -> Any:
     return tune.with_resources(_ray_trainable, {"cpu": cpus_per_trial})
 
 
-def experiment_path(storage: str) -> str:
-    return storage.rstrip("/") + "/" + EXPERIMENT
+def study_identity(trials: list[dict[str, Any]], eval_episodes: int, n_envs: int) -> str:
+    """A study is its grid and the arguments every trial runs with: 12 hex digits of their
+    hash. Two studies share a Tune experiment only if they are the same study."""
+    import hashlib
+
+    blob = json.dumps(
+        {"trials": trials, "eval_episodes": eval_episodes, "n_envs": n_envs}, sort_keys=True
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def check_same_grid(study: Path, trials: list[dict[str, Any]]) -> None:
-    """A study folder holds one grid: a restarted study must ask for the same trials."""
+def experiment_name(identity: str) -> str:
+    return f"{EXPERIMENT}-{identity}"
+
+
+def experiment_path(storage: str, identity: str) -> str:
+    """The study's own Tune experiment inside ``storage`` (studies sharing a storage root,
+    as on a cluster's NFS, never restore each other's)."""
+    return storage.rstrip("/") + "/" + experiment_name(identity)
+
+
+def check_same_grid(
+    study: Path, trials: list[dict[str, Any]], eval_episodes: int | None = None, n_envs: int = 2
+) -> None:
+    """A study folder holds one study: a restarted one must ask for the same trials and the
+    same evaluation and env settings (else a rerun would silently keep the old results)."""
     grid = study / "grid.json"
+    settings = {"eval_episodes": eval_episodes, "n_envs": n_envs}
     if grid.exists():
         old = json.loads(grid.read_text())
-        if old != trials:
+        old_trials = old["trials"] if isinstance(old, dict) else old
+        old_settings = old.get("settings", settings) if isinstance(old, dict) else settings
+        if old_trials != trials or old_settings != settings:
+            what = "another grid" if old_trials != trials else f"other settings ({old_settings})"
             raise SystemExit(
-                f"{study} holds a study of another grid ({len(old)} trials); rerun it with "
-                "the same arguments, or give this grid its own --name"
+                f"{study} holds a study of {what}; rerun it with the same arguments, or give "
+                "this one its own --name"
             )
     else:
         study.mkdir(parents=True, exist_ok=True)
-        grid.write_text(json.dumps(trials, indent=2))
+        grid.write_text(json.dumps({"trials": trials, "settings": settings}, indent=2))
+
+
+def check_storage(storage: str, timeout: float = 20.0) -> None:
+    """A storage URI must be usable before Ray starts: a probe folder is created and removed
+    there by a child process within ``timeout`` s (an unreachable bucket, missing
+    credentials or no network otherwise hang Tune with no output)."""
+    import subprocess
+
+    if not storage.startswith(URI_SCHEMES) or storage.startswith("file://"):
+        return
+    probe = (
+        "import sys, pyarrow.fs as f\n"
+        "fs, path = f.FileSystem.from_uri(sys.argv[1])\n"
+        "p = path.rstrip('/') + '/.kmpgym-probe'\n"
+        "fs.create_dir(p, recursive=True); fs.delete_dir(p)\n"
+    )
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", probe, storage],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        raise SystemExit(
+            f"--storage {storage}: no answer within {timeout:g} s (no network, or the bucket "
+            "is unreachable from here); use storage every node and this machine reach, e.g. "
+            "file:///mnt/nfs/kmpgym, or check the credentials"
+        ) from None
+    if out.returncode != 0:
+        last = (out.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise SystemExit(f"--storage {storage}: not usable from here ({last})")
 
 
 def run_study(
@@ -427,7 +490,8 @@ def run_study(
     from ray.tune.logger import JsonLoggerCallback
 
     storage = resolve_storage(storage, out, address)
-    check_same_grid(out, trials)
+    check_same_grid(out, trials, eval_episodes, n_envs)
+    identity = study_identity(trials, eval_episodes, n_envs)
     os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "2")  # restartable soon after a kill
     # Keeping one checkpoint per trial forces a state snapshot per checkpoint: expected here.
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
@@ -449,7 +513,7 @@ def run_study(
 
             on_trial_error = on_trial_complete
 
-        path = experiment_path(storage)
+        path = experiment_path(storage, identity)
         trainable = _trainable(cpus_per_trial)
         if tune.Tuner.can_restore(path):
             tuner = tune.Tuner.restore(
@@ -466,7 +530,7 @@ def run_study(
                 param_space=space,
                 run_config=tune.RunConfig(
                     storage_path=storage,
-                    name=EXPERIMENT,
+                    name=experiment_name(identity),
                     verbose=0,
                     callbacks=[Progress(), JsonLoggerCallback()],
                     failure_config=tune.FailureConfig(max_failures=0),
@@ -728,7 +792,8 @@ def main(argv: list[str] | None = None) -> None:
         args.algos, args.env_ids, args.env_kwargs, args.n_timesteps, list(range(args.seeds))
     )
     study = args.out / args.name
-    resolve_storage(args.storage, study, args.address)  # refused before anything starts
+    storage = resolve_storage(args.storage, study, args.address)  # refused before anything
+    check_storage(storage)
     check_resources(args.cpus_per_trial, args.address)
     t0 = time.perf_counter()
     results = run_study(

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -52,7 +53,44 @@ def test_bad_grids_and_addresses_are_refused_before_any_trial(tmp_path) -> None:
         main(["--address", "127.0.0.1:9", "--storage", str(tmp_path), "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="unsupported scheme"):
         main(["--storage", "ftp://host/x", "--out", str(tmp_path)])
+    for bad, message in (("", "is empty"), ("file:", "names no folder"), ("s3://", "names no")):
+        with pytest.raises(SystemExit, match=message):
+            main(["--storage", bad, "--out", str(tmp_path)])
     assert not (tmp_path / "study").exists()
+
+
+def test_an_unreachable_storage_is_refused_within_seconds(tmp_path) -> None:
+    """gs:// without network or credentials hung Tune with no output (#26 item 7)."""
+    from agents.sweep import check_storage
+
+    t0 = time.perf_counter()
+    with pytest.raises(SystemExit, match="--storage gs://kmpgym-no-such-bucket/x"):
+        check_storage("gs://kmpgym-no-such-bucket/x", timeout=15.0)
+    assert time.perf_counter() - t0 < 60.0
+
+
+def test_studies_sharing_a_storage_get_their_own_experiments(tmp_path) -> None:
+    """Two studies on one --storage root restored each other's Tune experiment (#26 item 5):
+    the experiment is named by the study's identity (grid, evaluation and env settings)."""
+    from agents.sweep import check_same_grid, experiment_path, study_identity
+
+    a = expand_grid(["sac"], ["kmpgym/PushButtonViaSPD-v0"], {}, [64], [0])
+    b = expand_grid(["sac"], ["kmpgym/PushButtonViaSPD-v0"], {"n_via": [1]}, [64], [0])
+    root = "file:///mnt/nfs/kmpgym"
+    paths = {
+        experiment_path(root, study_identity(a, 100, 2)),
+        experiment_path(root, study_identity(b, 100, 2)),
+        experiment_path(root, study_identity(a, 50, 2)),
+        experiment_path(root, study_identity(a, 100, 1)),
+    }
+    assert len(paths) == 4 and all(p.startswith(root + "/tune-") for p in paths)
+    assert study_identity(a, 100, 2) == study_identity(a, 100, 2)
+    check_same_grid(tmp_path / "s", a, 100, 2)
+    check_same_grid(tmp_path / "s", a, 100, 2)  # the same study: continues
+    with pytest.raises(SystemExit, match="other settings"):  # was silently ignored
+        check_same_grid(tmp_path / "s", a, 50, 2)
+    with pytest.raises(SystemExit, match="another grid"):
+        check_same_grid(tmp_path / "s", b, 100, 2)
 
 
 def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) -> None:
@@ -85,7 +123,7 @@ def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) 
     assert ok_again["success_rate"] == ok["success_rate"]
 
     def errors() -> int:
-        return len(list((study / "ray" / "tune").glob("*n_via_0*/error.txt")))
+        return len(list((study / "ray").glob("tune-*/*n_via_0*/error.txt")))
 
     assert errors() == 1  # the failed trial was not rerun either ...
     main([*args, "--retry-failed"])  # ... until asked: it runs afresh (and fails) again
