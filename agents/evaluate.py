@@ -265,6 +265,29 @@ def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
     return plot_push_button(outcomes, path, title, chosen, context.required_force, env.force_budget)
 
 
+def recorded_env_kwargs(model: Path, env_id: str) -> dict[str, Any] | None:
+    """The env kwargs a model was trained with, from its run's ``run.json`` (or
+    ``train_summary.json``) beside it or one folder up (``best/best_model.zip``): a model of
+    the perceived frame or of per-axis gains is evaluated on the env it acts in. A model
+    recorded for another env id is refused in one line."""
+    for folder in (model.parent, model.parent.parent):
+        for name in ("run.json", "train_summary.json"):
+            path = folder / name
+            if not path.exists():
+                continue
+            try:
+                record = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            recorded = record.get("env_id")
+            if recorded and recorded != env_id:
+                raise SystemExit(
+                    f"{model} was trained on {recorded} ({path}); evaluate it with --env {recorded}"
+                )
+            return record.get("env_kwargs") or None
+    return None
+
+
 def evaluate(
     model: Path | None,
     want: set[str],
@@ -382,6 +405,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
     require_positive(episodes=args.episodes)
+    env_kwargs = None
+    if args.model is not None:
+        env_kwargs = recorded_env_kwargs(args.model, args.env)
     optimizer_rows = (
         read_optimizer_rows(args.optimize, args.episodes, args.seed) if args.optimize else {}
     )
@@ -406,6 +432,7 @@ def main(argv: list[str] | None = None) -> None:
         args.seed,
         args.out,
         evaluations,
+        env_kwargs=env_kwargs,
         env_id=args.env,
         replan_model=args.replan_model,
     )

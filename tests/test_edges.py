@@ -555,3 +555,23 @@ def test_sweep_refuses_a_tcp_port_that_is_not_ray() -> None:
         server.close()
         for conn in accepted:
             conn.close()
+
+
+def test_evaluate_reads_the_runs_env_and_refuses_another(tmp_path: Path) -> None:
+    """A model is evaluated with the env kwargs its run recorded (a per-axis or task-frame
+    model on the env it acts in); a model of another env id is a one-line refusal."""
+    from agents.evaluate import recorded_env_kwargs
+
+    run = tmp_path / "run"
+    (run / "best").mkdir(parents=True)
+    record = {
+        "env_id": "kmpgym/PushButtonTiltedReplanSPD-v1",
+        "env_kwargs": {"action": "diagonal-task"},
+    }
+    (run / "run.json").write_text(json.dumps(record))
+    (run / "model.zip").write_bytes(b"")
+    kwargs = recorded_env_kwargs(run / "best" / "best_model.zip", record["env_id"])
+    assert kwargs == {"action": "diagonal-task"}
+    out = run_command("agents.evaluate", "--env", "kmpgym/PushButtonViaSPD-v0", "--model",
+                      str(run / "model.zip"))  # fmt: skip
+    one_line_refusal(out, "was trained on kmpgym/PushButtonTiltedReplanSPD-v1")
