@@ -90,6 +90,19 @@ def expand_grid(
     for budget in budgets:
         if budget is not None and budget < 1:
             raise SystemExit(f"--n-timesteps must be >= 1, got {budget}")
+    # A pair without hyperparameters would kill its Ray worker: refuse the grid up front.
+    import yaml
+
+    from agents.common import HYPERPARAMS
+
+    for algo in algos:
+        table = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text()) or {}
+        missing = [e for e in env_ids if e not in table]
+        if missing:
+            raise SystemExit(
+                f"agents/hyperparams/{algo}.yml has no entry for {', '.join(missing)}: "
+                f"that trial could never run; drop {algo!r} or the id (it has: {', '.join(table)})"
+            )
     keys = sorted(env_kwargs)
     kwarg_sets = [
         dict(zip(keys, combo, strict=True))
@@ -791,6 +804,10 @@ def main(argv: list[str] | None = None) -> None:
     trials = expand_grid(
         args.algos, args.env_ids, args.env_kwargs, args.n_timesteps, list(range(args.seeds))
     )
+    if not args.name or args.name in (".", "..") or "/" in args.name or "\\" in args.name:
+        raise SystemExit(
+            f"--name {args.name!r}: give a plain folder name (it goes under --out {args.out})"
+        )
     study = args.out / args.name
     storage = resolve_storage(args.storage, study, args.address)  # refused before anything
     check_storage(storage)

@@ -21,6 +21,8 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
+import kmpgym  # noqa: F401  (registers the envs: NativeVecEnv works without a prior import)
+
 
 def unbatch_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
     """Env ``i``'s entries of a Gymnasium vector ``info`` dict (``key`` with mask ``_key``)."""

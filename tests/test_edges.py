@@ -476,6 +476,11 @@ def one_line_refusal(out: subprocess.CompletedProcess[str], text: str) -> None:
         (["agents.sweep", "--n-timesteps", "-5"], "--n-timesteps must be >= 1"),
         (["agents.sweep", "--cpus-per-trial", "64"], "exceeds the"),
         (["agents.sweep", "--cpus-per-trial", "nan"], "--cpus-per-trial must be > 0"),
+        (
+            ["agents.sweep", "--algos", "ppo", "--env-ids", "kmpgym/PushButtonTiltedReplanSPD-v1"],
+            "has no entry for kmpgym/PushButtonTiltedReplanSPD-v1",
+        ),
+        (["agents.sweep", "--name", "../elsewhere"], "give a plain folder name"),
         (["agents.train", "--env-kwargs", '{"action": "upper"}'], "action must be one of"),
         (["agents.train", "--env-kwargs", '{"family": {"tilt": 3}}'], "unknown field"),
         (["agents.grid_oracle", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1"], "closed-loop"),
@@ -575,3 +580,49 @@ def test_evaluate_reads_the_runs_env_and_refuses_another(tmp_path: Path) -> None
     out = run_command("agents.evaluate", "--env", "kmpgym/PushButtonViaSPD-v0", "--model",
                       str(run / "model.zip"))  # fmt: skip
     one_line_refusal(out, "was trained on kmpgym/PushButtonTiltedReplanSPD-v1")
+
+
+def test_low_severity_edges_are_named() -> None:
+    """Huge reward weights, axes perceived below the horizon, NativeVecEnv without a prior
+    import of kmpgym, closing a vector env that another thread steps (#26, low)."""
+    with pytest.raises(ValueError, match="success_bonus must be in"):
+        gym.make("kmpgym/PushButtonViaSPD-v0", success_bonus=1e300)
+    with pytest.raises(ValueError, match="horizon"):
+        gym.make(
+            "kmpgym/PushButtonTiltedViaSPD-v1",
+            family={"base": "tilted", "tilt_range": (50.0, 60.0), "axis_noise": 30.0},
+        )
+    out = run_isolated(
+        """
+        import threading, time
+        import gymnasium as gym
+        venv = gym.make_vec("kmpgym/PushButtonReplanSPD-v0", num_envs=2,
+                            vectorization_mode="vector_entry_point")
+        venv.reset(seed=0)
+        seen = []
+        def work():
+            for _ in range(40):
+                try:
+                    venv.step(venv.action_space.sample())
+                except (kmpgym.ConcurrentUseError, gym.error.ClosedEnvironmentError) as e:
+                    seen.append(type(e).__name__)
+                except Exception as e:
+                    seen.append("raw " + type(e).__name__)
+        t = threading.Thread(target=work); t.start()
+        for _ in range(200):
+            try:
+                venv.close(); break
+            except kmpgym.ConcurrentUseError:
+                seen.append("close refused"); time.sleep(0.005)
+        t.join()
+        print("clean", not any(s.startswith("raw") for s in seen))
+        """,
+        timeout=300,
+    )
+    expect_line(out, "clean True")
+    bare = run_python(  # no `import kmpgym` before the adapter
+        "-c",
+        "from agents.vec_env import NativeVecEnv\n"
+        "env = NativeVecEnv('kmpgym/PushButtonViaSPD-v0', 1); env.close(); print('made')",
+    )
+    expect_line(bare, "made")

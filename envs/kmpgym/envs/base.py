@@ -32,6 +32,10 @@ __all__ = [
 F32 = NDArray[np.float32]
 
 
+MAX_REWARD_WEIGHT = 1e6
+"""The largest reward weight an env accepts (every term is bounded by its weight)."""
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """The weights of the reward terms (each term is reported in ``info``); finite and >= 0."""
@@ -52,8 +56,11 @@ class RewardWeights:
             "side_load_weight",
         ):
             value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
+            # Bounded: the terms are summed, and 1e308-sized weights overflow to -inf rewards.
+            if not (math.isfinite(value) and 0 <= value <= MAX_REWARD_WEIGHT):
+                raise ValueError(
+                    f"{name} must be in [0, {MAX_REWARD_WEIGHT:g}], got {getattr(self, name)!r}"
+                )
             object.__setattr__(self, name, value)
 
 

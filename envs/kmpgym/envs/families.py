@@ -119,6 +119,11 @@ class ButtonFamily:
         if not (math.isfinite(axis_noise) and 0.0 <= axis_noise <= 30.0):
             raise ValueError(f"axis_noise must be in [0, 30] deg, got {self.axis_noise!r}")
         object.__setattr__(self, "axis_noise", axis_noise)
+        if self.tilt_range[1] + 3.0 * axis_noise >= 90.0:
+            raise ValueError(
+                f"tilt_range up to {self.tilt_range[1]:g} deg with axis_noise {axis_noise:g} "
+                "deg perceives axes at or below the horizon (tilt + 3σ >= 90 deg): lower either"
+            )
         object.__setattr__(self, "guide", as_guide(self.guide))
         limit = _number("safety_force_limit", self.safety_force_limit)
         if not (math.isfinite(limit) and limit > 0):

@@ -243,6 +243,10 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:
+        with self._single_caller("close"):  # not while another thread steps the envs
+            self._close()
+
+    def _close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
         for env in self.envs:
