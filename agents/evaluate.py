@@ -340,7 +340,9 @@ def evaluate(
     return report
 
 
-def read_optimizer_rows(path: Path, episodes: int, seed: int) -> dict[str, Any]:
+def read_optimizer_rows(
+    path: Path, episodes: int, seed: int, env_id: str | None = None
+) -> dict[str, Any]:
     """The CMA-ES oracle and blind rows of an ``agents.optimize`` report, checked (before any
     evaluation runs): a readable report scored on the same contexts (seed and count) as this
     evaluation, with a success rate and interval per row."""
@@ -350,6 +352,11 @@ def read_optimizer_rows(path: Path, episodes: int, seed: int) -> dict[str, Any]:
         raise SystemExit(f"--optimize {path}: not a readable agents.optimize report ({e})") from e
     if not isinstance(opt, dict):
         raise SystemExit(f"--optimize {path}: not an agents.optimize report (not an object)")
+    if env_id is not None and opt.get("env_id") not in (None, env_id):
+        raise SystemExit(
+            f"--optimize {path} was made on {opt.get('env_id')}, not on {env_id}: its rows "
+            "would compare other buttons"
+        )
     if (opt.get("contexts_seed"), opt.get("contexts")) != (seed, episodes):
         raise SystemExit(
             f"{path} was scored on {opt.get('contexts')} contexts of seed "
@@ -409,7 +416,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.model is not None:
         env_kwargs = recorded_env_kwargs(args.model, args.env)
     optimizer_rows = (
-        read_optimizer_rows(args.optimize, args.episodes, args.seed) if args.optimize else {}
+        read_optimizer_rows(args.optimize, args.episodes, args.seed, args.env)
+        if args.optimize
+        else {}
     )
     for model in (args.model, args.replan_model):
         if model is not None:

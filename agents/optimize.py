@@ -37,6 +37,7 @@ from agents.common import (
     HELD_OUT_SEED,
     env_kwargs_json,
     evaluation_contexts,
+    require_env_kwargs,
     require_kmpgym_env,
     wilson_interval,
 )
@@ -252,8 +253,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
+    if "Replan" in args.env:
+        raise SystemExit(
+            f"{args.env} is a closed-loop id: agents.optimize searches one-shot actions; use "
+            "its one-shot sibling (e.g. kmpgym/PushButtonFragileViaSPD-v0)"
+        )
     if min(args.contexts, args.budget, args.blind_train, args.blind_generations) < 1:
         raise SystemExit("--contexts, --budget, --blind-train and --blind-generations must be >= 1")
+    require_env_kwargs(args.env, args.env_kwargs)
     r = optimize(
         args.contexts,
         args.budget,

@@ -135,7 +135,9 @@ def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]
 
 def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
     """One row per trial of an ``agents.sweep`` study on the tilted ids."""
-    report = json.loads(sweep.read_text())
+    report = read_json(sweep, "agents.sweep report")
+    if not isinstance(report, dict) or not isinstance(report.get("results"), list):
+        raise SystemExit(f"{sweep}: not an agents.sweep report (no results)")
     out = {}
     for trial in report["results"]:
         if trial.get("failed"):
@@ -158,9 +160,9 @@ def action_label(action: Any) -> str:
 def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
     """The final model of each ``agents.train`` run on ``n`` held-out contexts of the env it
     was trained on (its ``train_summary.json`` says which, with which env kwargs)."""
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for run in runs:
-        summary = json.loads((run / "train_summary.json").read_text())
+        summary = read_json(run / "train_summary.json", "agents.train summary")
         kwargs = summary.get("env_kwargs") or {}
         env: Any = gym.make(summary["env_id"], **kwargs)
         contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
@@ -174,7 +176,7 @@ def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
         env.close()
         loop = "closed-loop" if "Replan" in summary["env_id"] else "one-shot"
         settings = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "defaults"
-        name = f"{loop} agent ({summary['algo']}, {settings}), seed {summary['seed']}"
+        name = unique(out, f"{loop} agent ({summary['algo']}, {settings}), seed {summary['seed']}")
         out[name] = row(
             [r["is_success"] for r in result["episodes"]],
             method="learned",
@@ -184,8 +186,27 @@ def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
     return out
 
 
-def optimizer_rows(path: Path, structure: str) -> dict[str, dict[str, Any]]:
-    report = json.loads(path.read_text())
+def read_json(path: Path, what: str) -> Any:
+    """A report or summary file, or a one-line refusal naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SystemExit(f"{path}: not a readable {what} ({e})") from None
+
+
+def unique(rows: dict[str, Any], name: str) -> str:
+    """``name``, or ``name (2)``, ``(3)``… where a row of that name exists (two runs with the
+    same settings are two rows)."""
+    out, k = name, 2
+    while out in rows:
+        out, k = f"{name} ({k})", k + 1
+    return out
+
+
+def optimizer_rows(path: Path, structure: str, one_shot: str | None = None) -> dict[str, Any]:
+    report = read_json(path, "agents.optimize report")
+    if one_shot is not None and report.get("env_id") not in (None, one_shot):
+        raise SystemExit(f"{path} was made on {report.get('env_id')}, not on {one_shot}")
     out = {}
     for key, label in (("oracle", "CMA-ES oracle (true context)"), ("blind", "CMA-ES blind")):
         r = report[key]
@@ -342,14 +363,17 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.contexts < 1:
         raise SystemExit(f"--contexts must be >= 1, got {args.contexts}")
+    one_shot, closed_loop = FAMILY_IDS[args.family]
+    for run in args.runs:  # every input is checked before anything is evaluated
+        if not (run / "train_summary.json").exists() or not (run / "model.zip").exists():
+            raise SystemExit(f"--runs {run}: not a finished agents.train run (no summary or model)")
     rows: dict[str, dict[str, Any]] = trained_rows(args.runs, args.contexts)
     if args.sweep.exists():
         rows.update(learned_rows(args.sweep))
     for structure in ("full", "diagonal"):
         path = getattr(args, f"optimize_{structure}")
         if path.exists():
-            rows.update(optimizer_rows(path, structure))
-    one_shot, closed_loop = FAMILY_IDS[args.family]
+            rows.update(optimizer_rows(path, structure, one_shot))
     rows.update(hand_set_rows(args.contexts, one_shot))
     if args.grid_oracle:
         rows.update(grid_oracle_rows(args.grid_oracle, one_shot))

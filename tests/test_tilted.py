@@ -349,3 +349,25 @@ def test_the_body_quaternion_and_the_path_rotation_agree():
         m = np.zeros(9)
         mujoco.mju_quat2Mat(m, axis_quat(n))
         np.testing.assert_allclose(m.reshape(3, 3), rotation_from_z(n), atol=1e-12)
+
+
+def test_report_readers_refuse_another_envs_reports_and_keep_every_run(tmp_path):
+    import json
+
+    from agents.evaluate import read_optimizer_rows
+    from agents.tilted import optimizer_rows, report_rows, unique
+
+    opt = {"env_id": "kmpgym/PushButtonFragileViaSPD-v0", "contexts_seed": 1, "contexts": 4}
+    (tmp_path / "optimize.json").write_text(json.dumps(opt))
+    with pytest.raises(SystemExit, match="was made on kmpgym/PushButtonFragileViaSPD-v0"):
+        read_optimizer_rows(tmp_path / "optimize.json", 4, 1, "kmpgym/PushButtonViaSPD-v0")
+    with pytest.raises(SystemExit, match="was made on"):
+        optimizer_rows(tmp_path / "optimize.json", "full", ONE_SHOT)
+    (tmp_path / "grid.json").write_text(json.dumps({"env_id": CLOSED_LOOP, "rows": {}}))
+    assert report_rows(tmp_path / "grid.json", ONE_SHOT, "grid") == {}  # its sibling: fine
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(SystemExit, match="not a readable"):
+        report_rows(tmp_path / "bad.json", ONE_SHOT, "grid")
+    rows = {"agent, seed 0": {}}
+    assert unique(rows, "agent, seed 0") == "agent, seed 0 (2)"
+    assert unique(rows, "other") == "other"
