@@ -133,6 +133,31 @@ def check_resume_identity(log_folder: Path, identity: dict[str, Any]) -> None:
         )
 
 
+def check_resumable_logs(log_folder: Path) -> None:
+    """The logs a resume appends to must be there and readable: a deleted ``monitor/`` or a
+    corrupt ``eval/evaluations.npz`` is refused (one line, nothing changed), since the
+    resumed run's logs would otherwise start mid-run or be overwritten."""
+    import numpy as np
+
+    monitor = log_folder / "monitor"
+    if not any(monitor.glob("*monitor.csv")):
+        raise SystemExit(
+            f"--resume: {monitor} holds no monitor CSV (deleted?); the resumed logs would "
+            "start mid-run. Restore it, or pass --restart to start afresh"
+        )
+    npz = log_folder / "eval" / "evaluations.npz"
+    if npz.exists():
+        try:
+            with np.load(npz) as f:
+                if not {"timesteps", "results", "ep_lengths"} <= set(f.files):
+                    raise ValueError(f"it holds only {sorted(f.files)}")
+        except Exception as e:
+            raise SystemExit(
+                f"--resume: {npz} is unreadable ({e}); nothing was changed. Move it away to "
+                "resume without the earlier evaluations, or pass --restart"
+            ) from None
+
+
 def checkpoints(folder: Path) -> list[tuple[Path, int]]:
     """``model_<steps>_steps.zip`` in ``folder``, newest first."""
     found = []
@@ -168,6 +193,12 @@ def load_latest_valid(
                 if not buffer.exists():
                     raise FileNotFoundError(f"its replay buffer {buffer.name} is missing")
                 model.load_replay_buffer(buffer)
+                held = getattr(model.replay_buffer, "obs_shape", None)
+                if held is not None and tuple(held) != tuple(model.observation_space.shape):
+                    raise ValueError(
+                        f"its replay buffer holds observations of shape {tuple(held)}, the "
+                        f"model's are {tuple(model.observation_space.shape)} (another run's)"
+                    )
             streams = read_env_rng(rng_state_path(folder, steps), n_envs)
             return model, path, steps, streams
         except Exception as e:
@@ -472,6 +503,13 @@ def train(
             f"--resume: no usable {algo} checkpoint in {ckpt_dir} (see the warnings above); "
             "nothing was changed. Pass --restart to start afresh and overwrite this run's logs"
         )
+    if found is not None:
+        try:
+            check_resumable_logs(log_folder)
+        except SystemExit:
+            if not restart:
+                raise
+            found = None  # --restart: start afresh on purpose
     log_folder.mkdir(parents=True, exist_ok=True)
     (log_folder / RUN_FILE).write_text(json.dumps(identity, indent=2))
     if found is not None:

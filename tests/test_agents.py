@@ -370,3 +370,26 @@ def test_a_resume_logs_only_the_episodes_its_checkpoint_saw(tmp_path):
     assert len(monitor.read_text().splitlines()) - 2 == 384  # 128 + the 256 trained since
     side = log / "monitor" / "monitor.monitor.after_128_steps.csv"
     assert len(side.read_text().splitlines()) - 2 == 128  # kept, marked, not lost
+
+
+def test_resume_refuses_missing_or_corrupt_logs(tmp_path):
+    """A deleted monitor/ or a corrupt evaluations.npz is refused on resume, nothing changed
+    (#26, medium); --restart starts afresh on purpose."""
+    import shutil
+
+    log = tmp_path / "sac"
+    quiet_train("sac", 128, log, seed=1, eval_episodes=1, eval_freq=64)
+    npz = log / "eval" / "evaluations.npz"
+    kept = npz.read_bytes()
+    npz.write_bytes(b"not a zip")
+    with pytest.raises(SystemExit, match=r"evaluations\.npz is unreadable"):
+        quiet_train("sac", 256, log, seed=1, eval_episodes=1, eval_freq=64, resume=True)
+    assert npz.read_bytes() == b"not a zip"
+    npz.write_bytes(kept)
+    shutil.rmtree(log / "monitor")
+    with pytest.raises(SystemExit, match="holds no monitor CSV"):
+        quiet_train("sac", 256, log, seed=1, eval_episodes=1, eval_freq=64, resume=True)
+    s = quiet_train(
+        "sac", 128, log, seed=1, eval_episodes=1, eval_freq=64, resume=True, restart=True
+    )
+    assert s["resumed_from"] == 0

@@ -371,3 +371,14 @@ def test_report_readers_refuse_another_envs_reports_and_keep_every_run(tmp_path)
     rows = {"agent, seed 0": {}}
     assert unique(rows, "agent, seed 0") == "agent, seed 0 (2)"
     assert unique(rows, "other") == "other"
+
+
+def test_a_cap_that_would_sink_into_the_floor_is_refused():
+    with pytest.raises(ValueError, match="cap_radius must be at most"):
+        ConeGuide(cap_radius=0.5, top_radius=0.4)
+    from kmpgym.errors import InvalidContextError
+    from kmpgym.sim.scene import button_placement
+
+    low = TaskContext(button_pos=(0.5, 0.0, 0.06), axis=tuple(tilted_axis(55.0, 0.0)))
+    with pytest.raises(InvalidContextError, match="pedestal"):
+        button_placement(low, ConeGuide(cap_radius=0.08, top_radius=0.07))

@@ -54,6 +54,8 @@ class ConeGuide:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r} m")
+        if not self.cap_radius <= 0.08:
+            raise ValueError(f"cap_radius must be at most 0.08 m, got {self.cap_radius!r} m")
         if not self.top_radius + self.rod_radius <= self.cap_radius:
             raise ValueError(
                 f"top_radius + rod_radius = {self.top_radius + self.rod_radius:g} m: the guide "
@@ -119,6 +121,10 @@ def axis_quat(axis: tuple[float, float, float] | NDArray[np.float64]) -> NDArray
     return np.asarray(q / np.linalg.norm(q))
 
 
+MIN_PEDESTAL = 0.01
+"""m: the shortest pedestal under a button (a cap that would sink into the floor is refused)."""
+
+
 def button_placement(
     context: TaskContext, guide: ConeGuide | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
@@ -130,7 +136,15 @@ def button_placement(
     radius = CAP_RADIUS if guide is None else guide.cap_radius
     sin_tilt = float(np.sqrt(max(0.0, 1.0 - axis[2] ** 2)))
     bottom = pos[2] - (CAP_HALF_HEIGHT + BUTTON_TRAVEL + PEDESTAL_GAP) * axis[2]
-    return pos, axis_quat(axis), float(bottom - radius * sin_tilt)
+    top = float(bottom - radius * sin_tilt)
+    if top < MIN_PEDESTAL:
+        raise InvalidContextError(
+            f"the pressed cap reaches {top * 1000:.0f} mm above the floor (a cap of radius "
+            f"{radius * 1000:.0f} mm tilted {np.degrees(np.arcsin(sin_tilt)):.0f} deg at "
+            f"z = {context.button_pos[2]:g} m): it needs a pedestal of at least "
+            f"{MIN_PEDESTAL * 1000:.0f} mm; raise the button, shrink the cap or tilt it less"
+        )
+    return pos, axis_quat(axis), top
 
 
 @dataclass(frozen=True)
