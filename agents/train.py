@@ -158,6 +158,29 @@ def check_resumable_logs(log_folder: Path) -> None:
             ) from None
 
 
+POSITIVE_HYPERPARAMS = ("learning_rate", "batch_size", "buffer_size", "n_steps", "n_epochs")
+
+
+def check_hyperparams(cls: Any, algo: str, env_id: str, hp: dict[str, Any]) -> None:
+    """The YAML entry must name arguments of the algorithm and hold values in range (a typo
+    or a negative batch size is a one-line refusal, not a silent default or a crash later)."""
+    import inspect
+
+    where = f"agents/hyperparams/{algo}.yml, {env_id}"
+    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "env", "policy"}
+    unknown = sorted(set(hp) - accepted)
+    if unknown:
+        raise SystemExit(f"{where}: {unknown} are not arguments of {cls.__name__}")
+    for key in POSITIVE_HYPERPARAMS:
+        value = hp.get(key)
+        if value is not None and not callable(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise SystemExit(f"{where}: {key} must be a number > 0, got {value!r}")
+    gamma = hp.get("gamma")
+    if gamma is not None and not (isinstance(gamma, (int, float)) and 0.0 <= gamma <= 1.0):
+        raise SystemExit(f"{where}: gamma must be in [0, 1], got {gamma!r}")
+
+
 def checkpoints(folder: Path) -> list[tuple[Path, int]]:
     """``model_<steps>_steps.zip`` in ``folder``, newest first."""
     found = []
@@ -494,6 +517,7 @@ def train(
     if resume:
         check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
+    check_hyperparams(cls, algo, env_id, hp)
     off_policy = algo != "ppo"
     done = 0
     # Load before touching any log: a failed resume must not truncate the monitor files.

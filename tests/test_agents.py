@@ -393,3 +393,18 @@ def test_resume_refuses_missing_or_corrupt_logs(tmp_path):
         "sac", 128, log, seed=1, eval_episodes=1, eval_freq=64, resume=True, restart=True
     )
     assert s["resumed_from"] == 0
+
+
+def test_bad_yaml_hyperparameters_are_refused():
+    from agents.train import algo_class, check_hyperparams
+
+    sac = algo_class("sac")
+    check_hyperparams(sac, "sac", "id", {"batch_size": 64, "gamma": 0.9})
+    for bad, message in (
+        ({"batchsize": 64}, "not arguments of SAC"),
+        ({"batch_size": -1}, "batch_size must be a number > 0"),
+        ({"learning_rate": "fast"}, "learning_rate must be a number > 0"),
+        ({"gamma": 1.5}, "gamma must be in"),
+    ):
+        with pytest.raises(SystemExit, match=message):
+            check_hyperparams(sac, "sac", "id", bad)
