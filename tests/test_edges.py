@@ -629,3 +629,14 @@ def test_low_severity_edges_are_named() -> None:
         "env = NativeVecEnv('kmpgym/PushButtonViaSPD-v0', 1); env.close(); print('made')",
     )
     expect_line(bare, "made")
+
+
+def test_envs_refuse_pickling_and_deep_copies_with_what_to_do() -> None:
+    import copy
+    import pickle
+
+    env = gym.make("kmpgym/PushButtonReplanSPD-v0").unwrapped
+    with pytest.raises(TypeError, match="cannot be pickled or deep-copied"):
+        pickle.dumps(env)
+    with pytest.raises(TypeError, match=r"gym\.make\(env\.spec\.id"):
+        copy.deepcopy(env)

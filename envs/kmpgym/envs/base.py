@@ -118,6 +118,16 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
             **self.family.task_kwargs(),
         )
 
+    def __reduce__(self) -> Any:
+        raise TypeError(
+            f"{type(self).__name__} holds native MuJoCo simulations and cannot be pickled or "
+            "deep-copied; make another one instead (gym.make(env.spec.id, **env.spec.kwargs)); "
+            "subprocess vector envs take env factories, not envs"
+        )
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Any:
+        return self.__reduce__()
+
     # -- the button family and the action --------------------------------------------------
 
     @property
