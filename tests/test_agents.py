@@ -137,8 +137,12 @@ def test_short_training_logs_success_rate_and_resume_is_a_continuation(tmp_path)
     assert second["resumed_from"] == 128
     assert second["num_timesteps"] == 512  # the requested total, not 128 + 512
     rows_after = monitor_rows(log / "monitor")
-    assert rows_after[: len(rows_before)] == rows_before  # appended, not overwritten
-    resumed = [r["required_force"] for r in rows_after[len(rows_before) :]]
+    # The monitor describes the run the model saw: what the 128 checkpoint saw, then the
+    # resumed episodes; the 128 episodes logged after it moved to a marked side file.
+    assert rows_after[:128] == rows_before[:128] and len(rows_after) == 512
+    side = log / "monitor" / "monitor.monitor.after_128_steps.csv"
+    assert side.exists() and len(side.read_text().splitlines()) - 2 == 128
+    resumed = [r["required_force"] for r in rows_after[128:]]
     # The env streams continue: the resumed run does not replay the first run's contexts.
     first_run = [r["required_force"] for r in rows_before]
     assert resumed[:8] != first_run[:8]
