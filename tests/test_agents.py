@@ -412,3 +412,18 @@ def test_bad_yaml_hyperparameters_are_refused():
     ):
         with pytest.raises(SystemExit, match=message):
             check_hyperparams(sac, "sac", "id", bad)
+
+
+def test_a_replay_buffer_of_other_observations_makes_its_checkpoint_unusable(tmp_path):
+    """A foreign replay buffer (another env's observations) loads into SB3 and would crash
+    at the first update: the checkpoint counts as unusable and the resume falls back."""
+    v0, fragile = tmp_path / "v0", tmp_path / "fragile"
+    quiet_train("sac", 128, v0, seed=1, eval_episodes=1, eval_freq=64)
+    quiet_train(
+        "sac", 128, fragile, seed=1, eval_episodes=1, eval_freq=64, env_id=FRAGILE_ID
+    )  # 3 observations instead of 4
+    name = "model_replay_buffer_128_steps.pkl"
+    (v0 / "checkpoints" / name).write_bytes((fragile / "checkpoints" / name).read_bytes())
+    with pytest.warns(RuntimeWarning, match="another run's"):
+        s = quiet_train("sac", 192, v0, seed=1, eval_episodes=1, eval_freq=64, resume=True)
+    assert s["resumed_from"] == 64

@@ -105,13 +105,13 @@ def test_a_study_on_two_nodes_reports_every_trial_like_a_local_run(
 
 
 def experiment_state(storage: Path) -> str:
-    return "".join(p.read_text() for p in storage.glob("tune/experiment_state-*.json"))
+    return "".join(p.read_text() for p in storage.glob("tune-*/experiment_state-*.json"))
 
 
 def finished_trials(storage: Path) -> dict[str, float]:
     """``started_at`` of each trial whose final report Tune has persisted."""
     out = {}
-    for result in storage.glob("tune/*/result.json"):
+    for result in storage.glob("tune-*/*/result.json"):
         for line in result.read_text().splitlines():
             row = json.loads(line)
             if row.get("final"):
@@ -142,7 +142,7 @@ def test_a_killed_study_continues_with_the_same_command(tmp_path: Path) -> None:
     before = finished_trials(storage)
     assert len(before) >= 1
     # A trial with a checkpoint in the storage at the kill must resume from it, not restart.
-    checkpointed = any(storage.glob("tune/*n_timesteps_512*/checkpoint_*"))
+    checkpointed = any(storage.glob("tune-*/*n_timesteps_512*/checkpoint_*"))
     assert not (tmp_path / "study" / "sweep.json").exists()  # killed before its report
     done = subprocess.run(
         args, capture_output=True, text=True, timeout=240, env=environment(), cwd=ROOT
