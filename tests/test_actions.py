@@ -80,6 +80,7 @@ def test_projection_and_observation_in_the_task_frame():
     observed = action.observed(r @ np.diag([80.0, 90.0, 900.0]) @ r.T, r)
     np.testing.assert_allclose(observed, np.diag([80.0, 90.0, 900.0]), atol=1e-9)
     world = StiffnessAction(structure="diagonal")
+    # Exact on any CPU: world-axis projection multiplies by 1.0 and 0.0 (no rounding).
     np.testing.assert_array_equal(world.project(BASE, np.eye(3)), np.diag(np.diag(BASE)))
 
 

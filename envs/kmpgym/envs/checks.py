@@ -7,16 +7,15 @@ a NaN action is a learner's output (a failed attempt, reported in ``info``).
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from kmpgym.errors import ConcurrentUseError, InvalidParameterError, ShapeError
+from kmpgym.errors import InvalidParameterError, ShapeError
+from kmpgym.sim.episode import OneThreadAtATime
 
 MAX_STIFFNESS = 1e5
 """N/m: the largest stiffness eigenvalue an env accepts in ``stiffness_range`` (the Panda's
@@ -101,26 +100,16 @@ def check_stiffness_range(stiffness_range: tuple[float, float]) -> tuple[float, 
     return lo, hi
 
 
-class SingleCaller:
+class SingleCaller(OneThreadAtATime):
     """Refuses a second concurrent call into an env: two threads stepping one MuJoCo data
     corrupt it (a crash, not an exception). Gymnasium envs are not thread-safe; a second
     caller gets a :class:`ConcurrentUseError` instead of a crash."""
 
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-
-    @contextmanager
-    def __call__(self, what: str) -> Iterator[None]:
-        if not self._lock.acquire(blocking=False):
-            raise ConcurrentUseError(
-                f"{what}() was called while another thread is inside this env; environments "
-                "are not thread-safe: give each thread its own (or a vector env)"
-            )
-        try:
-            yield
-        finally:
-            self._lock.release()
-
-    def __reduce__(self) -> tuple[type[SingleCaller], tuple[()]]:
-        # A copied or pickled env gets its own, unlocked guard.
-        return (SingleCaller, ())
+    def __init__(
+        self,
+        refusal: str = (
+            "() was called while another thread is inside this env; environments are not "
+            "thread-safe: give each thread its own (or a vector env)"
+        ),
+    ) -> None:
+        super().__init__(refusal)

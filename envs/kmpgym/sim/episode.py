@@ -120,27 +120,35 @@ def check_stiffness_profile(stiffness: F64) -> None:
 
 
 class OneThreadAtATime:
-    """Refuses a second thread inside one simulation's calls: two threads resetting or
-    stepping one MuJoCo data corrupt it (a crash, not an exception). Re-entrant for the
-    thread that holds it (``run`` calls ``begin`` calls ``reset``)."""
+    """Refuses a second thread inside an object's calls (``with guard("step"): ...``): two
+    threads resetting or stepping one MuJoCo data corrupt it (a crash, not an exception).
+    Re-entrant for the thread that holds it (``run`` calls ``begin`` calls ``reset``). The
+    envs' guard (:class:`kmpgym.envs.checks.SingleCaller`) is this one with its own words.
 
-    def __init__(self) -> None:
+    ``refusal`` is the :class:`ConcurrentUseError` message after the call's name."""
+
+    def __init__(
+        self,
+        refusal: str = (
+            " was called while another thread is using this simulation; a PushButtonSim (and "
+            "its Execution) is not thread-safe: give each thread its own"
+        ),
+    ) -> None:
         self._lock = threading.RLock()
+        self._refusal = refusal
 
     @contextmanager
     def __call__(self, what: str) -> Iterator[None]:
         if not self._lock.acquire(blocking=False):
-            raise ConcurrentUseError(
-                f"{what} was called while another thread is using this simulation; a "
-                "PushButtonSim (and its Execution) is not thread-safe: give each thread its own"
-            )
+            raise ConcurrentUseError(f"{what}{self._refusal}")
         try:
             yield
         finally:
             self._lock.release()
 
-    def __reduce__(self) -> tuple[type[OneThreadAtATime], tuple[()]]:
-        return (OneThreadAtATime, ())
+    def __reduce__(self) -> tuple[type[OneThreadAtATime], tuple[str]]:
+        # A copied or pickled owner gets its own, unlocked guard.
+        return (type(self), (self._refusal,))
 
 
 class Execution:
