@@ -53,7 +53,9 @@ def algo_class(name: str) -> Any:
         _quiet_jax()
         import sbx
 
-        return {"crossq": sbx.CrossQ, "sbx_sac": sbx.SAC}[name]
+        from agents.overlap import OverlappedCrossQ
+
+        return {"crossq": OverlappedCrossQ, "sbx_sac": sbx.SAC}[name]
     from stable_baselines3 import PPO, SAC
 
     return {"ppo": PPO, "sac": SAC}[name]
@@ -167,7 +169,16 @@ def check_hyperparams(cls: Any, algo: str, env_id: str, hp: dict[str, Any]) -> N
     import inspect
 
     where = f"agents/hyperparams/{algo}.yml, {env_id}"
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "env", "policy"}
+    accepted: set[str] = set()
+    for klass in cls.__mro__:  # a subclass taking **kwargs passes them on to its base
+        if "__init__" not in vars(klass):
+            continue
+        params = inspect.signature(klass.__init__).parameters
+        variadic = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+        accepted |= {k for k, v in params.items() if v.kind not in variadic}
+        if not any(v.kind == v.VAR_KEYWORD for v in params.values()):
+            break
+    accepted -= {"self", "env", "policy"}
     unknown = sorted(set(hp) - accepted)
     if unknown:
         raise SystemExit(f"{where}: {unknown} are not arguments of {cls.__name__}")
@@ -396,6 +407,7 @@ def train(
     n_evals: int = 10,
     restart: bool = False,
     on_checkpoint: Callable[[int], None] | None = None,
+    sequential_updates: bool = False,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
 
@@ -410,6 +422,10 @@ def train(
     untouched) unless ``restart`` is set, which starts afresh and overwrites them.
     ``on_checkpoint(steps)`` is called after each checkpoint and its evaluation are written
     (``agents.sweep`` hands them to Ray Tune from there).
+
+    CrossQ runs its updates beside the env steps (:class:`agents.overlap.OverlappedCrossQ`);
+    ``sequential_updates`` gives SBX's CrossQ loop unchanged (both are reproducible for a
+    seed on one machine).
     """
     import numpy as np
     import torch
@@ -514,6 +530,11 @@ def train(
         "seed": seed,
         "eval_episodes": eval_episodes,
     }
+    if sequential_updates:
+        if algo != "crossq":
+            raise SystemExit(f"--sequential-updates is CrossQ's; {algo} updates sequentially")
+        hp["overlap_updates"] = False
+        identity["sequential_updates"] = True  # recorded only when set: older runs resume
     if resume:
         check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
@@ -650,6 +671,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--n-envs", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument(
+        "--sequential-updates",
+        action="store_true",
+        help="CrossQ: SBX's loop, each update after the env steps (default: beside them)",
+    )
+    parser.add_argument(
         "--env-kwargs",
         type=env_kwargs_json,
         default={},
@@ -672,6 +698,7 @@ def main(argv: list[str] | None = None) -> None:
         env_id=args.env,
         restart=args.restart,
         env_kwargs=args.env_kwargs or None,
+        sequential_updates=args.sequential_updates,
     )
     print(json.dumps(summary, indent=2))
 

@@ -5,12 +5,15 @@
 Rows (one thread; medians):
 
 * inserting one decision's two points (pin + via) into the stiffness KMP after k decisions,
-  by block extension of the stored factor (``SpdSkill.adapt``), against predicting with all
-  2(k+1) points re-extended from the prior's factor (what each decision cost before);
+  by block extension of the stored factor (``SpdSkill.adapt``) of a fresh skill (forward
+  substitution) and of a warm one (the stored L⁻¹, see ``rust/spdkmp/src/kmp.rs``), against
+  predicting with all 2(k+1) points re-extended from the prior's factor;
 * one whole closed-loop episode (11 decisions: KMP, prediction of the next segment, segment
   execution, sensing) against one one-shot v0 episode;
 * one decision against the bare physics of its segment (the native runner executing the same
-  number of control steps at a fixed stiffness: controller and MuJoCo only);
+  number of control steps at a fixed stiffness: controller and MuJoCo only), and the
+  decision's parts (decode, KMP adaptation, prediction of the next segment, native execution,
+  sensing, observation, the rest: reward, ``info``, Python glue);
 * decisions/s of the closed-loop vector entry point with 1 and 2 envs (one worker thread per
   env) and of SB3's ``DummyVecEnv`` with 2, next to the machine's 2-worker parallel limit
   measured in the same run (``benchmarks/parallel.py``).
@@ -35,6 +38,19 @@ from kmpgym.pushbutton.prior import PushButtonPrior
 from kmpgym.sim.scene import TaskContext
 
 
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what ``platform`` says."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def median_time(fn, repeats: int = 7) -> float:
     fn()
     runs = []
@@ -49,35 +65,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
+    print(f"CPU: {cpu_name()}")
+    print()
     prior = PushButtonPrior(stiffness_length_scale=0.005)
     p_d = prior.desired_path(TaskContext())
     base = prior.stiffness.predict(p_d[:1])[0]
     covs = np.stack([np.eye(6) * 1e-8, np.eye(6) * 1e-6])
-    print("| decision k | block extension (adapt) | all points from the prior |")
-    print("|---|---|---|")
+    # A skill past the sparse-extension threshold (it has inserted a third of its prior's rows
+    # in columns: a closed loop after ~3 episodes); its copies share the stored L⁻¹.
+    warm = SpdSkill.from_json(prior.stiffness.to_json())
+    for _ in range(40):
+        warm.adapt(p_d[[700, 725]], np.stack([base, base * 1.05]), covs)
+        warm.clear_adaptation()
+    print("| decision k | block extension, fresh skill | warm skill (L⁻¹) | all from the prior |")
+    print("|---|---|---|---|")
     for k in (1, 5, 10, 20):  # 11 decisions per episode; 20 = a finer decision period
         steps = [700 + 25 * i for i in range(2 * k + 2)]
         stiff = np.stack([base * (1 + 0.05 * i) for i in range(len(steps))])
 
-        def incremental(steps: list[int] = steps, stiff: np.ndarray = stiff) -> None:
-            skill = SpdSkill.from_json(prior.stiffness.to_json())
+        def incremental(source, steps: list[int] = steps, stiff: np.ndarray = stiff) -> float:
+            skill = source.copy()
             for i in range(0, len(steps) - 2, 2):
                 skill.adapt(p_d[steps[i : i + 2]], stiff[i : i + 2], covs)
             t0 = time.perf_counter()
             skill.adapt(p_d[steps[-2:]], stiff[-2:], covs)
-            incremental.last = time.perf_counter() - t0  # type: ignore[attr-defined]
+            return time.perf_counter() - t0
 
-        times = []
-        for _ in range(5):
-            incremental()
-            times.append(incremental.last)  # type: ignore[attr-defined]
+        fresh_source = SpdSkill.from_json(prior.stiffness.to_json())
+        fresh = statistics.median(incremental(fresh_source) for _ in range(5))
+        warmed = statistics.median(incremental(warm) for _ in range(5))
         all_covs = np.concatenate([covs] * (k + 1))
         t_all = median_time(
             lambda steps=steps, stiff=stiff, all_covs=all_covs: prior.stiffness.predict_adapted(
                 p_d[steps], stiff, p_d[:1], covariances=all_covs
             )
         )
-        print(f"| {k} | {1e3 * statistics.median(times):.2f} ms | {1e3 * t_all:.2f} ms |")
+        print(f"| {k} | {1e3 * fresh:.2f} ms | {1e3 * warmed:.2f} ms | {1e3 * t_all:.2f} ms |")
 
     replan = gym.make(REPLAN_ID).unwrapped
     one_shot = gym.make(ENV_ID).unwrapped
@@ -109,15 +132,37 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
     """One decision's wall time against its segment's bare physics (same steps, fixed K)."""
     from kmpgym.sim.episode import desired_velocity
 
+    parts = ("via_point", "replan", "_extend_plan", "_run_until", "_sense", "observe")
+    spent = dict.fromkeys(parts, 0.0)
+
+    def timed(name: str, fn):
+        def wrapper(*a, **kw):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                spent[name] += time.perf_counter() - t0
+
+        return wrapper
+
+    for name in parts:  # instance attributes shadow the methods for this run only
+        setattr(env, name, timed(name, getattr(env, name)))
     decisions: list[float] = []
     for _ in range(episodes):
         env.reset(seed=int(rng.integers(1 << 30)))
+        for name in parts:
+            spent[name] = 0.0
         done = False
+        last: list[float] = []
         while not done:
             a = rng.uniform(-1, 1, 7).astype(np.float32)
             t0 = time.perf_counter()
             _, _, done, _, _ = env.step(a)
-            decisions.append(time.perf_counter() - t0)
+            last.append(time.perf_counter() - t0)
+        decisions += last
+        share = dict(spent)
+    for name in parts:
+        delattr(env, name)
     p_d = env.task.desired_path
     v_d = desired_velocity(p_d, env.dt)
     k = np.repeat(np.eye(3)[None] * 500.0, env.period_steps, axis=0)
@@ -136,8 +181,26 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
     print("|---|---|---|---|")
     print(
         f"| {1e3 * t_dec:.2f} ms | {1e3 * t_seg:.2f} ms ({env.period_steps} steps) | "
-        f"{t_dec / t_seg:.2f}× | ≤ 1.2× |"
+        f"{t_dec / t_seg:.2f}× | ≤ 1.3× |"
     )
+    # The last episode's decisions by part (the first decision's reset-time segment excluded).
+    n = len(last)
+    execution = share["_run_until"] - share["_extend_plan"] - share["_sense"]
+    rows = {
+        "decode (via_point)": share["via_point"],
+        "KMP adaptation (replan)": share["replan"],
+        "prediction of the next segment": share["_extend_plan"],
+        "native execution": execution,
+        "sensing": share["_sense"],
+        "observation": share["observe"],
+    }
+    total = sum(last)
+    rows["the rest (reward, info, glue)"] = total - sum(rows.values())
+    print()
+    print(f"| part of a decision (mean of the last episode's {n}) | time | share |")
+    print("|---|---|---|")
+    for name, t in rows.items():
+        print(f"| {name} | {1e3 * t / n:.3f} ms | {100 * t / total:.0f} % |")
 
 
 def vector_rates(rng: np.random.Generator, episodes: int) -> None:

@@ -322,6 +322,9 @@ def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
     seed 3: 11, 0.45; seed 4: 16, 0.69. Random: 1, 0.043; hold: 0, -0.020. Thresholds: at
     least 4 pressed and 3 more than random and hold, and a mean reward of at least random +
     0.15 (0.19): the weakest seed clears both by 6 contexts and 0.23. CI runs seed 0.
+    With the updates beside the env steps (agents.overlap, the default since #25), on the
+    2-core AMD EPYC VM: seed 0: 18, 0.79; 1: 23, 0.96; 2: 14, 0.61; 3: 9, 0.37; 4: 20, 0.88
+    (the weakest clears both by 5 contexts and 0.17).
     """
     log = tmp_path / "replan"
     quiet_train("crossq", GATE_DECISIONS, log, eval_freq=1_000_000, env_id=REPLAN_ID)

@@ -14,10 +14,18 @@
 //! $\begin{bmatrix}L&0\\X^\top&L_{22}\end{bmatrix}$ of the extended system. Clearing the
 //! inserted points drops $X, L_{22}$.
 //!
+//! $X$ is formed as $L^{-1}B$ with $L^{-1}$ stored once per prior: the kernel's short reach
+//! leaves most entries of $B$ below $e^{-46}\sigma_f^2$, so only the columns of $L^{-1}$ that
+//! $B$ reaches are read, instead of a substitution through the whole factor per column
+//! (1.5–1.8× faster per closed-loop decision). Where $L^{-1}$ is not accurate enough for the
+//! points inserted (an ill-conditioned prior, or points that leave little conditional
+//! variance), the substitution is used instead (`SPARSE_PRODUCT_TOLERANCE`).
+//!
 //! The dense factorisation and triangular solves use faer (blocked, multithreaded):
 //! nalgebra's unblocked Cholesky is ~20× slower than OpenBLAS at $nN = 6000$.
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_inverse::invert_lower_triangular;
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
@@ -250,14 +258,212 @@ impl RefPoints {
     }
 }
 
+/// The prior's factor $L$ ($LL^\top = K + \lambda\Sigma$ over the prior points) and,
+/// formed on the first extension, $L^{-1}$ with the estimate of its error (both lower
+/// triangular, `[nN, nN]`). Shared (`Arc`) by every adapted copy of a KMP, so that a copy
+/// costs only its extension.
+#[derive(Debug)]
+struct PriorSystem {
+    factor: Mat<f64>,
+    lower_inverse: OnceLock<LowerInverse>,
+}
+
+/// $\hat L^{-1}$ and $\epsilon \ge \|\hat L^{-1}L - I\|$ estimated on fixed probe vectors: a
+/// product $\hat L^{-1}B$ is $X + EX$ with $\|E\| \approx \epsilon$.
+#[derive(Debug)]
+struct LowerInverse {
+    matrix: Mat<f64>,
+    error: f64,
+}
+
+/// Probe vectors of the inverse's error estimate, and the margin it is multiplied by (a few
+/// probes see a fraction of $\|E\|_2$).
+const INVERSE_PROBES: usize = 4;
+const INVERSE_ERROR_MARGIN: f64 = 10.0;
+
+/// The sparse product stands in for the substitution only where its estimated effect on the
+/// Schur complement, $\epsilon \max_j B_{jj}/S_{jj}$, stays below this: the inserted points'
+/// solve then agrees with the substitution to about this relative error (tested at
+/// $10^{-12}$), and an ill-conditioned prior or a via-point that leaves little variance
+/// falls back to the substitution.
+const SPARSE_PRODUCT_TOLERANCE: f64 = 1e-10;
+
+/// Priors with more rows than this never store $L^{-1}$ (32 MiB at this size).
+const SPARSE_MAX_ROWS: usize = 2048;
+
+impl PriorSystem {
+    fn new(factor: Mat<f64>) -> Self {
+        Self {
+            factor,
+            lower_inverse: OnceLock::new(),
+        }
+    }
+
+    fn lower_inverse(&self) -> &LowerInverse {
+        self.lower_inverse.get_or_init(|| {
+            let n = self.factor.nrows();
+            let mut inv = Mat::<f64>::zeros(n, n);
+            invert_lower_triangular(inv.as_mut(), self.factor.as_ref(), par_for(n));
+            for j in 0..n {
+                for i in 0..j {
+                    inv[(i, j)] = 0.0;
+                }
+            }
+            // Deterministic probes u_k (no RNG state): E u = L̂⁻¹(L u) − u.
+            let u = Mat::<f64>::from_fn(n, INVERSE_PROBES, |i, k| {
+                (1.0 + (i * (2 * k + 3)) as f64 * 0.618_033_988_749_895).sin()
+            });
+            let mut lu = Mat::<f64>::zeros(n, INVERSE_PROBES);
+            matmul(
+                lu.as_mut(),
+                Accum::Replace,
+                self.factor.as_ref(),
+                u.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+            let mut e = Mat::<f64>::zeros(n, INVERSE_PROBES);
+            matmul(
+                e.as_mut(),
+                Accum::Replace,
+                inv.as_ref(),
+                lu.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+            e -= &u;
+            let error = (0..INVERSE_PROBES)
+                .map(|k| e.col(k).norm_l2() / u.col(k).norm_l2())
+                .fold(0.0, f64::max);
+            LowerInverse {
+                matrix: inv,
+                error: INVERSE_ERROR_MARGIN * error,
+            }
+        })
+    }
+}
+
+/// $X = L^{-1}B$ by blocks of columns, one per insertion.
+type XBlocks = Vec<Arc<Mat<f64>>>;
+
 /// A lower factor of $K + \lambda\Sigma$ over prior and inserted points. The prior's factor
 /// is shared (`Arc`): an adapted copy costs only its extension.
 #[derive(Debug, Clone)]
 struct Factor {
     lambda: f64,
-    prior: Arc<Mat<f64>>,
-    /// `(X, L22)` for the inserted points.
-    ext: Option<(Mat<f64>, Mat<f64>)>,
+    prior: Arc<PriorSystem>,
+    /// `X` (by blocks of columns, one per insertion: an append shares the earlier blocks
+    /// instead of copying them) and `L22` for the inserted points.
+    ext: Option<(XBlocks, Mat<f64>)>,
+}
+
+/// Kernel exponents below this leave their entry out of the cross block $B$ when it is
+/// multiplied by $L^{-1}$ ($e^{-46} \approx 10^{-20}$ of $\sigma_f^2$: far below the rounding
+/// of the solves, tested against the dense substitution at $10^{-12}$ relative). With the
+/// kernel's short reach most prior points then drop out of a via-point's column.
+const CROSS_KERNEL_EXPONENT_CUTOFF: f64 = -46.0;
+
+/// The cross block $B = k(\xi_{\text{prior}}, \tilde\xi) \otimes I_n$ kept sparse: for each
+/// inserted point the kernel values ($\sigma_f^2$ included) of the prior points within reach.
+#[derive(Debug, Clone)]
+struct SparseCross {
+    /// `[k][N]`: every kernel value, for the substitution.
+    full: Vec<Vec<f64>>,
+    /// `[k][N]`: 0 where below the cutoff, for the sparse product.
+    weights: Vec<Vec<f64>>,
+    /// The prior points with any weight above the cutoff, ascending.
+    active: Vec<usize>,
+}
+
+impl SparseCross {
+    fn new(sigma_f2: f64, r: f64, prior: &DMatrix<f64>, points: &DMatrix<f64>) -> Self {
+        let rows: Vec<Vec<f64>> = (0..prior.nrows()).map(|i| row(prior, i)).collect();
+        let mut active = vec![false; prior.nrows()];
+        let mut full = Vec::with_capacity(points.nrows());
+        let mut weights = Vec::with_capacity(points.nrows());
+        for v in 0..points.nrows() {
+            let pv = row(points, v);
+            let (mut f, mut w) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
+            for (i, pi) in rows.iter().enumerate() {
+                // The same kernel (and rounding) as `kernel_matrix`.
+                f[i] = kernel(sigma_f2, r, pi, &pv);
+                let d2: f64 = pi.iter().zip(&pv).map(|(a, b)| (a - b) * (a - b)).sum();
+                if -r * d2 >= CROSS_KERNEL_EXPONENT_CUTOFF {
+                    w[i] = f[i];
+                    active[i] = true;
+                }
+            }
+            full.push(f);
+            weights.push(w);
+        }
+        let active = (0..prior.nrows()).filter(|&i| active[i]).collect();
+        Self {
+            full,
+            weights,
+            active,
+        }
+    }
+
+    fn points(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// The dense block $B$, `[nN, nk]`.
+    fn dense(&self, n: usize) -> Mat<f64> {
+        let np = self.full.first().map_or(0, Vec::len);
+        Mat::<f64>::from_fn(np * n, self.points() * n, |r, col| {
+            if r % n == col % n {
+                self.full[col / n][r / n]
+            } else {
+                0.0
+            }
+        })
+    }
+}
+
+/// $X = L^{-1}B$ from the columns of $L^{-1}$ at the active prior points: one pass over them
+/// (each from its diagonal down), each column added into every inserted point's column that
+/// reaches it. Compiled for AVX2/FMA through `pulp` where the CPU has them (no operation
+/// fused or reordered).
+struct LowerInverseTimesCross<'a> {
+    lower_inverse: &'a Mat<f64>,
+    cross: &'a SparseCross,
+    n: usize,
+    x: &'a mut Mat<f64>,
+}
+
+impl pulp::WithSimd for LowerInverseTimesCross<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let rows = self.lower_inverse.nrows();
+        for &i in &self.cross.active {
+            for c in 0..self.n {
+                let j = i * self.n + c;
+                let src = &self
+                    .lower_inverse
+                    .col(j)
+                    .try_as_col_major()
+                    .expect("faer columns are contiguous")
+                    .as_slice()[j..rows];
+                for (v, w) in self.cross.weights.iter().enumerate() {
+                    let wv = w[i];
+                    if wv == 0.0 {
+                        continue;
+                    }
+                    let dst = self
+                        .x
+                        .col_mut(v * self.n + c)
+                        .try_as_col_major_mut()
+                        .expect("faer columns are contiguous");
+                    for (d, &s) in dst.as_slice_mut()[j..rows].iter_mut().zip(src) {
+                        *d += wv * s;
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// A fitted KMP.
@@ -272,6 +478,13 @@ pub struct Kmp {
     /// The factor of $K + \lambda_c\Sigma$ when $\lambda_c \ne \lambda$: built on the first
     /// covariance prediction, so that mean-only users never pay for it.
     cov_factor: OnceLock<Factor>,
+    /// Its prior part, kept while points are inserted and cleared.
+    cov_prior: OnceLock<Factor>,
+    /// $L^{-1}\mu$ over the prior points (see [`prior_forward`]).
+    prior_z: Mat<f64>,
+    /// Columns inserted by `add_points` since the fit, copied with the KMP: past
+    /// [`Kmp::sparse_extension`]'s threshold the extensions read a stored $L^{-1}$.
+    extended_columns: usize,
     /// $(K+\lambda\Sigma)^{-1}\mu$ stacked per point, `[N_total, n]`.
     alpha: DMatrix<f64>,
     /// α of the prior alone: clearing the inserted points needs no solve.
@@ -420,19 +633,33 @@ fn cholesky(mut a: Mat<f64>, what: &str) -> Result<Mat<f64>> {
     Ok(a)
 }
 
-/// $\alpha = (K + \lambda\Sigma)^{-1}\mu$ over `prior` then `added`, `[N_total, n]`.
-fn solve_alpha(factor: &Factor, prior: &RefPoints, added: &RefPoints) -> DMatrix<f64> {
+/// $z_1 = L^{-1}\mu_1$ over the prior points, `[nN, 1]`: the forward half of every $\alpha$
+/// solve, the same for every set of inserted points.
+fn prior_forward(factor: &Factor, prior: &RefPoints) -> Mat<f64> {
     let n = prior.means.ncols();
-    let total = prior.len() + added.len();
+    let mut z = Mat::<f64>::from_fn(prior.len() * n, 1, |r, _| prior.means[(r / n, r % n)]);
+    let par = par_for(z.nrows());
+    solve_lower_triangular_in_place(factor.prior.factor.as_ref(), z.as_mut(), par);
+    z
+}
+
+/// $\alpha = (K + \lambda\Sigma)^{-1}\mu$ over `prior` then `added`, `[N_total, n]`, from the
+/// prior's forward half `prior_z` ([`prior_forward`]).
+fn solve_alpha(factor: &Factor, prior_z: &Mat<f64>, added: &RefPoints, n: usize) -> DMatrix<f64> {
+    let np = prior_z.nrows();
+    let total = np / n + added.len();
     let mut rhs = Mat::<f64>::zeros(total * n, 1);
-    for (set, offset) in [(prior, 0), (added, prior.len())] {
-        for i in 0..set.len() {
-            for c in 0..n {
-                rhs[((offset + i) * n + c, 0)] = set.means[(i, c)];
-            }
+    for r in 0..np {
+        rhs[(r, 0)] = prior_z[(r, 0)];
+    }
+    for i in 0..added.len() {
+        for c in 0..n {
+            rhs[(np + i * n + c, 0)] = added.means[(i, c)];
         }
     }
-    factor.forward(&mut rhs);
+    let par = par_for(rhs.nrows());
+    let (top, bottom) = rhs.as_mut().split_at_row_mut(np);
+    factor.forward_inserted(top.rb(), bottom, par);
     factor.backward(&mut rhs);
     DMatrix::from_fn(total, n, |i, c| rhs[(i * n + c, 0)])
 }
@@ -565,25 +792,106 @@ impl Factor {
         let a = system_block(kmat, &prior.covariances, n, lambda);
         Ok(Self {
             lambda,
-            prior: Arc::new(cholesky(a, "K + lambda*Sigma")?),
+            prior: Arc::new(PriorSystem::new(cholesky(a, "K + lambda*Sigma")?)),
             ext: None,
         })
     }
 
+    /// The same prior without inserted points.
+    fn prior_only(&self) -> Self {
+        Self {
+            lambda: self.lambda,
+            prior: Arc::clone(&self.prior),
+            ext: None,
+        }
+    }
+
+    /// $X = L^{-1}B$ for the cross block `cross`, `[nN, nk]`: the same as a triangular
+    /// solve, but only the columns of $L^{-1}$ that $B$ reaches are read (about half of
+    /// them for a via-point on the push-button path, ~4× faster than the substitution).
+    /// Returns $X$ and the estimated relative error of $L^{-1}$ it was formed with.
+    fn lower_inverse_times(&self, cross: &SparseCross, n: usize) -> (Mat<f64>, f64) {
+        let lower_inverse = self.prior.lower_inverse();
+        let mut x = Mat::<f64>::zeros(lower_inverse.matrix.nrows(), cross.points() * n);
+        pulp::Arch::new().dispatch(LowerInverseTimesCross {
+            lower_inverse: &lower_inverse.matrix,
+            cross,
+            n,
+            x: &mut x,
+        });
+        (x, lower_inverse.error)
+    }
+
+    /// $X = L^{-1}B$ by forward substitution through the whole prior factor (the reference).
+    fn substitution(&self, cross: &SparseCross, n: usize) -> Mat<f64> {
+        let mut x = cross.dense(n);
+        let par = par_for(x.nrows());
+        solve_lower_triangular_in_place(self.prior.factor.as_ref(), x.as_mut(), par);
+        x
+    }
+
+    /// $X$ and the factor $L_S$ of the Schur complement `schur(X)`: the sparse product where
+    /// its estimated effect on the factor, $\epsilon \max_j B_{jj}/(L_S)_{jj}^2$ (the
+    /// conditional variances, which see two inserted points that nearly repeat each other),
+    /// stays below [`SPARSE_PRODUCT_TOLERANCE`], else the substitution. `schur` returns the
+    /// complement and the diagonal it was subtracted from.
+    fn solve_cross<T>(
+        &self,
+        cross: &SparseCross,
+        n: usize,
+        sparse: bool,
+        schur: impl Fn(&Mat<f64>) -> Result<(Mat<f64>, Vec<f64>, T)>,
+    ) -> Result<(Mat<f64>, Mat<f64>, T)> {
+        const WHAT: &str = "the Schur complement of the inserted points";
+        let reference = || -> Result<(Mat<f64>, Mat<f64>, T)> {
+            let x = self.substitution(cross, n);
+            let (s, _, extra) = schur(&x)?;
+            Ok((x, cholesky(s, WHAT)?, extra))
+        };
+        #[cfg(test)]
+        let sparse = sparse && !tests::FORCE_SUBSTITUTION.with(|f| f.get());
+        if !sparse {
+            return reference();
+        }
+        let (x, error) = self.lower_inverse_times(cross, n);
+        let (s, before, extra) = schur(&x)?;
+        let Ok(l) = cholesky(s, WHAT) else {
+            return reference();
+        };
+        let amplification = (0..l.nrows())
+            .map(|j| before[j] / (l[(j, j)] * l[(j, j)]))
+            .fold(0.0, f64::max);
+        if error * amplification <= SPARSE_PRODUCT_TOLERANCE {
+            #[cfg(test)]
+            tests::SPARSE_PRODUCTS.with(|c| c.set(c.get() + 1));
+            return Ok((x, l, extra));
+        }
+        reference()
+    }
+
+    /// Replaces the inserted points by `added`; `sparse`: see [`Factor::solve_cross`].
     fn extend(
         &mut self,
-        cross: &Mat<f64>,
+        cross: &SparseCross,
         added_kmat: &DMatrix<f64>,
         added: &RefPoints,
         n: usize,
+        sparse: bool,
     ) -> Result<()> {
-        let mut x = cross.clone();
-        let par = par_for(x.nrows());
-        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x.as_mut(), par);
-        let mut s = system_block(added_kmat, &added.covariances, n, self.lambda);
-        matmul(s.as_mut(), Accum::Add, x.transpose(), x.as_ref(), -1.0, par);
-        let l22 = cholesky(s, "the Schur complement of the inserted points")?;
-        self.ext = Some((x, l22));
+        let (x, l22, ()) = self.solve_cross(cross, n, sparse, |x| {
+            let mut s = system_block(added_kmat, &added.covariances, n, self.lambda);
+            let before = (0..s.nrows()).map(|j| s[(j, j)]).collect();
+            matmul(
+                s.as_mut(),
+                Accum::Add,
+                x.transpose(),
+                x.as_ref(),
+                -1.0,
+                par_for(x.nrows()),
+            );
+            Ok((s, before, ()))
+        })?;
+        self.ext = Some((vec![Arc::new(x)], l22));
         Ok(())
     }
 
@@ -596,59 +904,58 @@ impl Factor {
     ///
     /// so that $X \leftarrow [X \; X_n]$ and $L_{22} \leftarrow \begin{bmatrix} L_{22} & 0
     /// \\ Y^\top & L_{33} \end{bmatrix}$. Neither the prior nor the earlier points are
-    /// factorised again: a decision of a closed-loop caller costs $O(N^2 k)$ for its $k$
-    /// new points, not $O(N^2 K)$ for all $K$ inserted so far.
+    /// factorised again: a decision of a closed-loop caller costs $O(N m k)$ for its $k$
+    /// new points reaching $m$ prior points, not $O(N^2 K)$ for all $K$ inserted so far.
     fn append(
         &mut self,
-        cross_prior: &Mat<f64>,
+        cross_prior: &SparseCross,
         cross_added: &DMatrix<f64>,
         new_kmat: &DMatrix<f64>,
         new: &RefPoints,
         n: usize,
+        sparse: bool,
     ) -> Result<()> {
         let Some((x_old, l22)) = &self.ext else {
-            return self.extend(cross_prior, new_kmat, new, n);
+            return self.extend(cross_prior, new_kmat, new, n, sparse);
         };
-        let mut x_new = cross_prior.clone();
-        let par = par_for(x_new.nrows());
-        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), x_new.as_mut(), par);
-        let mut y = cross_block(cross_added, n);
-        matmul(
-            y.as_mut(),
-            Accum::Add,
-            x_old.transpose(),
-            x_new.as_ref(),
-            -1.0,
-            Par::Seq,
-        );
-        solve_lower_triangular_in_place(l22.as_ref(), y.as_mut(), Par::Seq);
-        let mut s = system_block(new_kmat, &new.covariances, n, self.lambda);
-        matmul(
-            s.as_mut(),
-            Accum::Add,
-            x_new.transpose(),
-            x_new.as_ref(),
-            -1.0,
-            Par::Seq,
-        );
-        matmul(
-            s.as_mut(),
-            Accum::Add,
-            y.transpose(),
-            y.as_ref(),
-            -1.0,
-            Par::Seq,
-        );
-        let l33 = cholesky(s, "the Schur complement of the inserted points")?;
-        let (na, nb) = (l22.nrows(), l33.nrows());
-        let np = x_old.nrows();
-        let x = Mat::<f64>::from_fn(np, na + nb, |i, j| {
-            if j < na {
-                x_old[(i, j)]
-            } else {
-                x_new[(i, j - na)]
+        let (x_new, l33, y) = self.solve_cross(cross_prior, n, sparse, |x_new| {
+            let mut y = cross_block(cross_added, n);
+            let mut offset = 0;
+            for x in x_old {
+                matmul(
+                    y.as_mut().subrows_mut(offset, x.ncols()),
+                    Accum::Add,
+                    x.transpose(),
+                    x_new.as_ref(),
+                    -1.0,
+                    Par::Seq,
+                );
+                offset += x.ncols();
             }
-        });
+            solve_lower_triangular_in_place(l22.as_ref(), y.as_mut(), Par::Seq);
+            let mut s = system_block(new_kmat, &new.covariances, n, self.lambda);
+            let before = (0..s.nrows()).map(|j| s[(j, j)]).collect();
+            matmul(
+                s.as_mut(),
+                Accum::Add,
+                x_new.transpose(),
+                x_new.as_ref(),
+                -1.0,
+                Par::Seq,
+            );
+            matmul(
+                s.as_mut(),
+                Accum::Add,
+                y.transpose(),
+                y.as_ref(),
+                -1.0,
+                Par::Seq,
+            );
+            Ok((s, before, y))
+        })?;
+        let (na, nb) = (l22.nrows(), l33.nrows());
+        let mut x = x_old.clone();
+        x.push(Arc::new(x_new));
         let l = Mat::<f64>::from_fn(na + nb, na + nb, |i, j| match (i < na, j < na) {
             (true, true) => l22[(i, j)],
             (true, false) => 0.0,
@@ -661,33 +968,59 @@ impl Factor {
 
     /// Forward solve with the full lower factor, in place on `rhs` (`[n·N_total, cols]`).
     fn forward(&self, rhs: &mut Mat<f64>) {
-        let np = Mat::nrows(&self.prior);
+        let np = self.prior.factor.nrows();
         let par = par_for(rhs.nrows());
-        let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
-        solve_lower_triangular_in_place(Mat::as_ref(&self.prior), top.rb_mut(), par);
-        if let Some((x, l22)) = &self.ext {
-            matmul(
-                bottom.rb_mut(),
-                Accum::Add,
-                x.transpose(),
-                top.rb(),
-                -1.0,
-                par,
-            );
+        let (mut top, bottom) = rhs.as_mut().split_at_row_mut(np);
+        solve_lower_triangular_in_place(self.prior.factor.as_ref(), top.rb_mut(), par);
+        self.forward_inserted(top.rb(), bottom, par);
+    }
+
+    /// The inserted rows of [`Factor::forward`], given the prior's rows `top` already solved:
+    /// $z_2 = L_{22}^{-1}(b_2 - X^\top z_1)$.
+    fn forward_inserted(
+        &self,
+        top: faer::MatRef<'_, f64>,
+        mut bottom: faer::MatMut<'_, f64>,
+        par: Par,
+    ) {
+        if let Some((blocks, l22)) = &self.ext {
+            let mut offset = 0;
+            for x in blocks {
+                matmul(
+                    bottom.rb_mut().subrows_mut(offset, x.ncols()),
+                    Accum::Add,
+                    x.transpose(),
+                    top,
+                    -1.0,
+                    par,
+                );
+                offset += x.ncols();
+            }
             solve_lower_triangular_in_place(l22.as_ref(), bottom.rb_mut(), par);
         }
     }
 
     /// Backward solve with the transposed full factor, in place.
     fn backward(&self, rhs: &mut Mat<f64>) {
-        let np = Mat::nrows(&self.prior);
+        let np = self.prior.factor.nrows();
         let par = par_for(rhs.nrows());
         let (mut top, mut bottom) = rhs.as_mut().split_at_row_mut(np);
-        if let Some((x, l22)) = &self.ext {
+        if let Some((blocks, l22)) = &self.ext {
             solve_upper_triangular_in_place(l22.transpose(), bottom.rb_mut(), par);
-            matmul(top.rb_mut(), Accum::Add, x.as_ref(), bottom.rb(), -1.0, par);
+            let mut offset = 0;
+            for x in blocks {
+                matmul(
+                    top.rb_mut(),
+                    Accum::Add,
+                    x.as_ref(),
+                    bottom.rb().subrows(offset, x.ncols()),
+                    -1.0,
+                    par,
+                );
+                offset += x.ncols();
+            }
         }
-        solve_upper_triangular_in_place(Mat::as_ref(&self.prior).transpose(), top.rb_mut(), par);
+        solve_upper_triangular_in_place(self.prior.factor.transpose(), top.rb_mut(), par);
     }
 }
 
@@ -748,10 +1081,13 @@ impl Kmp {
                 added: RefPoints::empty(b, n),
                 mean_factor: Factor {
                     lambda: params.lambda,
-                    prior: Arc::new(Mat::zeros(0, 0)),
+                    prior: Arc::new(PriorSystem::new(Mat::zeros(0, 0))),
                     ext: None,
                 },
                 cov_factor: OnceLock::new(),
+                cov_prior: OnceLock::new(),
+                prior_z: Mat::zeros(0, 0),
+                extended_columns: 0,
                 alpha: DMatrix::zeros(0, 0),
                 prior_alpha: DMatrix::zeros(0, 0),
                 prior: reference,
@@ -762,6 +1098,7 @@ impl Kmp {
     }
 
     fn refactor_prior(&mut self) -> Result<()> {
+        self.extended_columns = 0; // a new prior: its L⁻¹ is not formed yet
         let n = self.output_dim();
         let kmat = kernel_matrix(
             self.sigma_f2,
@@ -769,11 +1106,35 @@ impl Kmp {
             &self.prior.inputs,
             &self.prior.inputs,
         );
-        self.mean_factor = Factor::new(&kmat, &self.prior, n, self.params.lambda)?;
+        let mut factor = Factor::new(&kmat, &self.prior, n, self.params.lambda)?;
+        let prior_z = prior_forward(&factor, &self.prior);
+        let prior_alpha = solve_alpha(&factor, &prior_z, &RefPoints::empty(self.input_dim(), n), n);
+        let alpha = if self.added.is_empty() {
+            prior_alpha.clone()
+        } else {
+            let (cross, added_k) = self.extension_blocks(&self.added);
+            factor.extend(&cross, &added_k, &self.added, n, false)?;
+            solve_alpha(&factor, &prior_z, &self.added, n)
+        };
+        self.mean_factor = factor;
         self.cov_factor = OnceLock::new();
-        self.alpha = solve_alpha(&self.mean_factor, &self.prior, &self.added);
-        self.prior_alpha = self.alpha.clone();
+        self.cov_prior = OnceLock::new();
+        self.prior_z = prior_z;
+        self.prior_alpha = prior_alpha;
+        self.alpha = alpha;
         Ok(())
+    }
+
+    /// Whether extensions form $X$ from a stored $L^{-1}$ ([`Factor::solve_cross`]): once
+    /// this KMP has inserted as many columns as a third of the prior's rows (the
+    /// substitutions so far then cost about half of what forming $L^{-1}$ does, so a
+    /// closed-loop caller amortises it within a few episodes, and a one-off adaptation never
+    /// pays for it), and only for priors up to [`SPARSE_MAX_ROWS`] rows (its memory). A
+    /// decision of this KMP's own history, copied with it: results do not depend on what
+    /// other copies sharing the prior did, or when.
+    fn sparse_extension(&self) -> bool {
+        let rows = self.mean_factor.prior.factor.nrows();
+        rows <= SPARSE_MAX_ROWS && 3 * self.extended_columns >= rows
     }
 
     /// The factor the covariance uses: the mean's when $\lambda_c = \lambda$, else the
@@ -786,25 +1147,32 @@ impl Kmp {
             return Ok(f);
         }
         let n = self.output_dim();
-        let kmat = kernel_matrix(
-            self.sigma_f2,
-            self.r,
-            &self.prior.inputs,
-            &self.prior.inputs,
-        );
-        let mut f = Factor::new(&kmat, &self.prior, n, self.params.lambda_c)?;
+        let prior = match self.cov_prior.get() {
+            Some(f) => f,
+            None => {
+                let kmat = kernel_matrix(
+                    self.sigma_f2,
+                    self.r,
+                    &self.prior.inputs,
+                    &self.prior.inputs,
+                );
+                let f = Factor::new(&kmat, &self.prior, n, self.params.lambda_c)?;
+                self.cov_prior.get_or_init(|| f)
+            }
+        };
+        let mut f = prior.prior_only();
         if !self.added.is_empty() {
             let (cross, added_k) = self.extension_blocks(&self.added);
-            f.extend(&cross, &added_k, &self.added, n)?;
+            f.extend(&cross, &added_k, &self.added, n, false)?;
         }
         Ok(self.cov_factor.get_or_init(|| f))
     }
 
     /// Cross block and inserted block of the kernel for the inserted points `all`.
-    fn extension_blocks(&self, all: &RefPoints) -> (Mat<f64>, DMatrix<f64>) {
-        let cross_k = kernel_matrix(self.sigma_f2, self.r, &self.prior.inputs, &all.inputs);
+    fn extension_blocks(&self, all: &RefPoints) -> (SparseCross, DMatrix<f64>) {
+        let cross = SparseCross::new(self.sigma_f2, self.r, &self.prior.inputs, &all.inputs);
         let added_k = kernel_matrix(self.sigma_f2, self.r, &all.inputs, &all.inputs);
-        (cross_block(&cross_k, self.output_dim()), added_k)
+        (cross, added_k)
     }
 
     /// Inserts desired points (start/via/end) with their covariances. In append mode the
@@ -857,8 +1225,10 @@ impl Kmp {
         let (cross_prior, new_kmat) = self.extension_blocks(&points);
         let cross_added = kernel_matrix(self.sigma_f2, self.r, &self.added.inputs, &points.inputs);
         let mut factor = self.mean_factor.clone();
-        factor.append(&cross_prior, &cross_added, &new_kmat, &points, n)?;
-        self.alpha = solve_alpha(&factor, &self.prior, &all);
+        let sparse = self.sparse_extension();
+        factor.append(&cross_prior, &cross_added, &new_kmat, &points, n, sparse)?;
+        self.extended_columns += points.len() * n;
+        self.alpha = solve_alpha(&factor, &self.prior_z, &all, n);
         self.mean_factor = factor;
         self.cov_factor = OnceLock::new();
         self.added = all;
@@ -868,13 +1238,15 @@ impl Kmp {
     /// The mean factor and α with the inserted points `all` (in place of the current ones).
     fn extended(&self, all: &RefPoints) -> Result<(Factor, DMatrix<f64>)> {
         let (cross, added_k) = self.extension_blocks(all);
-        let mut f = Factor {
-            lambda: self.mean_factor.lambda,
-            prior: Arc::clone(&self.mean_factor.prior),
-            ext: None,
-        };
-        f.extend(&cross, &added_k, all, self.output_dim())?;
-        let alpha = solve_alpha(&f, &self.prior, all);
+        let mut f = self.mean_factor.prior_only();
+        f.extend(
+            &cross,
+            &added_k,
+            all,
+            self.output_dim(),
+            self.sparse_extension(),
+        )?;
+        let alpha = solve_alpha(&f, &self.prior_z, all, self.output_dim());
         Ok((f, alpha))
     }
 
@@ -1061,6 +1433,163 @@ pub fn refit_all(params: KmpParams, kmp: &Kmp) -> Result<Kmp> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// Makes `Factor::solve_cross` use the substitution (the reference) on this thread.
+        pub(super) static FORCE_SUBSTITUTION: Cell<bool> = const { Cell::new(false) };
+        /// How many extensions on this thread took the sparse product.
+        pub(super) static SPARSE_PRODUCTS: Cell<usize> = const { Cell::new(0) };
+    }
+
+    /// A push-button-like prior: 200 points along a 3-D path (approach, then a dwell at the
+    /// button, as the demonstrated press), 6 outputs (a Cholesky vector), the environment's
+    /// kernel (5 mm) and output noise.
+    fn path_prior() -> (RefPoints, KmpParams) {
+        let t = 200;
+        let inputs = DMatrix::from_fn(t, 3, |i, c| {
+            let s = (i as f64 / 120.0).min(1.0);
+            [0.4 + 0.1 * s, 0.002 * (1.0 - s), 0.4 - 0.23 * s][c]
+        });
+        let means = DMatrix::from_fn(t, 6, |i, c| {
+            let s = i as f64 / (t - 1) as f64;
+            [
+                20.0 + 5.0 * s,
+                3.0,
+                14.0 + 2.0 * s,
+                0.5 * s,
+                1.0,
+                18.0 - 4.0 * s,
+            ][c]
+        });
+        let covariances = (0..t).map(|_| DMatrix::identity(6, 6) * 30.0).collect();
+        let params = KmpParams::new()
+            .sigma_f2(KernelVariance::Fixed(100.0))
+            .r(KernelScale::Fixed(20000.0));
+        (
+            RefPoints {
+                inputs,
+                means,
+                covariances,
+            },
+            params,
+        )
+    }
+
+    /// A closed loop's decision `d`: a pin at the current path point and a via-point ahead.
+    fn decision(prior: &RefPoints, d: usize) -> RefPoints {
+        let (pin, ahead) = (10 + 15 * d, 22 + 15 * d);
+        RefPoints {
+            inputs: DMatrix::from_fn(2, 3, |r, c| prior.inputs[([pin, ahead][r], c)]),
+            means: DMatrix::from_fn(2, 6, |r, c| {
+                prior.means[([pin, ahead][r], c)] * (1.0 + 0.05 * (d as f64 + r as f64).sin())
+            }),
+            covariances: vec![
+                DMatrix::identity(6, 6) * 1e-8,
+                DMatrix::identity(6, 6) * 1e-6,
+            ],
+        }
+    }
+
+    /// Predictions after each of 11 decisions and of a pure 12th, with the error of each
+    /// against a dense refit of all points (an independent factorisation).
+    /// Inserts and clears `points` until the KMP has inserted a third of its prior's rows
+    /// (where [`Kmp::sparse_extension`] turns on), counting nothing.
+    fn warm_up(kmp: &mut Kmp, points: &RefPoints) {
+        let rows = kmp.prior.len() * kmp.output_dim();
+        while !kmp.sparse_extension() {
+            kmp.add_points(points.clone()).unwrap();
+            kmp.clear_points();
+        }
+        assert!(3 * kmp.extended_columns >= rows);
+        SPARSE_PRODUCTS.with(|c| c.set(0));
+    }
+
+    fn decisions_then_predictions(substitution: bool) -> (Vec<DMatrix<f64>>, Vec<f64>, usize) {
+        FORCE_SUBSTITUTION.with(|f| f.set(substitution));
+        SPARSE_PRODUCTS.with(|c| c.set(0));
+        let (prior, params) = path_prior();
+        let mut kmp = Kmp::fit(params, prior.clone()).unwrap();
+        warm_up(&mut kmp, &decision(&prior, 0));
+        let q = DMatrix::from_fn(50, 3, |i, c| prior.inputs[(4 * i, c)] + 1e-3);
+        let (mut out, mut against_refit) = (vec![], vec![]);
+        for d in 0..11 {
+            kmp.add_points(decision(&prior, d)).unwrap();
+            let m = kmp.predict_mean(&q).unwrap();
+            let refit = refit_all(params, &kmp).unwrap().predict_mean(&q).unwrap();
+            against_refit.push((&refit - &m).amax() / refit.amax());
+            out.push(m);
+        }
+        out.push(kmp.predict_mean_with(&decision(&prior, 11), &q).unwrap());
+        FORCE_SUBSTITUTION.with(|f| f.set(false));
+        (out, against_refit, SPARSE_PRODUCTS.with(|c| c.get()))
+    }
+
+    #[test]
+    fn the_sparse_product_agrees_with_the_substitution() {
+        let (fast, fast_error, products) = decisions_then_predictions(false);
+        let (reference, reference_error, none) = decisions_then_predictions(true);
+        assert_eq!(none, 0);
+        assert!(
+            products >= 7,
+            "the sparse product was taken {products} of 12 times"
+        );
+        // While the inserted points are well apart (decisions 0–7), the two agree to
+        // rounding; later pins and via-points sit on the demonstration's dwell, where both
+        // differ from the dense refit by up to ~1e-7 (the conditioning), and the sparse
+        // product must be no less accurate than the substitution there.
+        for (d, (a, b)) in fast.iter().zip(&reference).enumerate().take(8) {
+            let rel = (a - b).amax() / b.amax();
+            assert!(rel <= 1e-12, "decision {d}: relative difference {rel:e}");
+        }
+        for (d, (f, r)) in fast_error.iter().zip(&reference_error).enumerate() {
+            assert!(
+                *f <= (10.0 * r).max(1e-13),
+                "decision {d}: {f:e} from the refit, the substitution {r:e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_one_off_adaptation_does_not_form_the_inverse() {
+        let (prior, params) = path_prior();
+        let mut kmp = Kmp::fit(params, prior.clone()).unwrap();
+        SPARSE_PRODUCTS.with(|c| c.set(0));
+        for d in 0..5 {
+            kmp.add_points(decision(&prior, d)).unwrap();
+        }
+        assert_eq!(SPARSE_PRODUCTS.with(|c| c.get()), 0);
+        assert!(kmp.mean_factor.prior.lower_inverse.get().is_none());
+        let copy = kmp.clone();
+        assert_eq!(
+            copy.extended_columns, 60,
+            "the history is copied with the KMP"
+        );
+    }
+
+    #[test]
+    fn an_ill_conditioned_prior_falls_back_to_the_substitution() {
+        // 400 noise-free points on [0, 1] with a wide kernel: L⁻¹ is far from exact.
+        let mut reference = reference(400);
+        for c in reference.covariances.iter_mut() {
+            *c = DMatrix::identity(2, 2) * 1e-10;
+        }
+        let params = KmpParams::paper(20.0);
+        let q = DMatrix::from_fn(21, 1, |i, _| i as f64 / 20.0);
+        let run = |substitution: bool| {
+            FORCE_SUBSTITUTION.with(|f| f.set(substitution));
+            SPARSE_PRODUCTS.with(|c| c.set(0));
+            let mut kmp = Kmp::fit(params, reference.clone()).unwrap();
+            warm_up(&mut kmp, &via(0.3, [1.0, 0.0]));
+            kmp.add_points(via(0.5, [2.0, -1.0])).unwrap();
+            let m = kmp.predict_mean(&q).unwrap();
+            FORCE_SUBSTITUTION.with(|f| f.set(false));
+            (m, SPARSE_PRODUCTS.with(|c| c.get()))
+        };
+        let ((fast, products), (exact, _)) = (run(false), run(true));
+        assert_eq!(products, 0, "an inaccurate inverse was used");
+        assert_eq!(fast, exact);
+    }
 
     fn reference(t: usize) -> RefPoints {
         let inputs = DMatrix::from_fn(t, 1, |i, _| i as f64 / (t - 1) as f64);
@@ -1132,8 +1661,9 @@ mod tests {
             assert!((a - b).amax() < 1e-8, "{a} vs {b}");
         }
         // The stored extension holds every point once, in insertion order.
-        let (x, l22) = incremental.mean_factor.ext.as_ref().unwrap();
-        assert_eq!((x.ncols(), l22.nrows()), (12, 12));
+        let (blocks, l22) = incremental.mean_factor.ext.as_ref().unwrap();
+        let columns: usize = blocks.iter().map(|x| x.ncols()).sum();
+        assert_eq!((blocks.len(), columns, l22.nrows()), (6, 12, 12));
     }
 
     #[test]

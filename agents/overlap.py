@@ -1,0 +1,141 @@
+"""CrossQ with its gradient updates beside the env steps: training's wall time approaches
+max(env, learner) instead of their sum.
+
+SB3's off-policy loop alternates ``collect_rollouts`` (the envs step, ``train_freq`` calls)
+and ``train`` (``gradient_steps`` updates), so on a 2-core machine one core idles while the
+other steps the envs or runs the update. :class:`OverlappedCrossQ` changes one thing: ``train``
+samples its batch from the replay buffer at once (on the caller's thread, so the buffer's
+random stream stays in order) and then runs the compiled update on a worker thread; the
+updated parameters are committed when the *next* ``collect_rollouts`` returns. While the update
+runs, the envs (native, GIL released) and the policy's forward passes (JAX runs independent
+computations at the same time) go on with the parameters committed before.
+
+What this changes in the algorithm: the data each update sees are exactly SB3's (everything
+collected before it); the policy that acts in iteration ``i + 1`` is the one before update
+``i`` (one iteration, i.e. ``train_freq`` calls and ``gradient_steps`` updates, staler than in
+SB3). Actor-learner lags of this kind are what distributed off-policy learners run with (e.g.
+Ape-X, Horgan et al., ICLR 2018; IMPALA's actors, Espeholt et al., ICML 2018); here the lag is
+one iteration. The results stay exactly reproducible for a seed on one machine: the update is a
+pure function of inputs fixed before the worker starts, and the commit happens at a fixed
+point of the loop, whatever the threads' timing. ``overlap_updates=False`` gives SBX's CrossQ
+unchanged (the sequential mode).
+
+A checkpoint saved by a callback inside ``collect_rollouts`` holds the parameters committed
+so far; the update then in flight is not in it (a resumed run goes on from the saved state,
+one iteration of updates short).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import jax
+import numpy as np
+import sbx
+from sbx.common.type_aliases import ReplayBufferSamplesNp
+
+
+class OverlappedCrossQ(sbx.CrossQ):
+    """:class:`sbx.CrossQ` whose updates run beside the next iteration's env steps (see the
+    module doc). Takes CrossQ's arguments and ``overlap_updates`` (default ``True``;
+    ``False``: SBX's sequential CrossQ)."""
+
+    def __init__(self, *args: Any, overlap_updates: bool = True, **kwargs: Any) -> None:
+        self.overlap_updates = bool(overlap_updates)
+        self._pending: threading.Thread | None = None
+        self._pending_result: dict[str, Any] = {}
+        self._pending_steps = 0
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_pending", "_pending_result", "_pending_steps"]
+
+    def _batch(self, gradient_steps: int, batch_size: int) -> ReplayBufferSamplesNp:
+        """``gradient_steps`` batches at once, as numpy arrays (as SBX's ``train`` samples)."""
+        assert self.replay_buffer is not None
+        data = self.replay_buffer.sample(batch_size * gradient_steps, env=self._vec_normalize_env)
+        if isinstance(data.observations, dict):
+            keys = list(self.observation_space.keys())  # type: ignore[attr-defined]
+            obs = np.concatenate([data.observations[k].numpy() for k in keys], axis=1)
+            next_obs = np.concatenate([data.next_observations[k].numpy() for k in keys], axis=1)
+        else:
+            obs, next_obs = data.observations.numpy(), data.next_observations.numpy()
+        if data.discounts is None:
+            discounts = np.full((batch_size * gradient_steps,), self.gamma, dtype=np.float32)
+        else:  # n-step returns
+            discounts = data.discounts.numpy().flatten()
+        return ReplayBufferSamplesNp(
+            obs,
+            data.actions.numpy(),
+            next_obs,
+            data.dones.numpy().flatten(),
+            data.rewards.numpy().flatten(),
+            discounts,
+        )
+
+    def train(self, gradient_steps: int, batch_size: int) -> None:
+        if not self.overlap_updates:
+            super().train(gradient_steps, batch_size)
+            return
+        self._commit()  # at most one update in flight
+        data = self._batch(gradient_steps, batch_size)
+        self._maybe_reset_params()
+        inputs = (
+            self.target_entropy,
+            gradient_steps,
+            data,
+            self.policy_delay,
+            (self._n_updates + 1) % self.policy_delay,
+            self.policy.qf_state,
+            self.policy.actor_state,
+            self.ent_coef_state,
+            self.key,
+        )
+        result = self._pending_result
+        result.clear()
+
+        def update() -> None:
+            try:
+                out = self._train(*inputs)
+                jax.block_until_ready(out)
+                result["out"] = out
+            except BaseException as e:  # re-raised on the training thread at the commit
+                result["error"] = e
+
+        self._pending = threading.Thread(target=update, name="crossq-update", daemon=True)
+        self._pending.start()
+        self._pending_steps = gradient_steps
+
+    def _commit(self) -> None:
+        """Waits for the update in flight, if any, and takes its parameters."""
+        if self._pending is None:
+            return
+        self._pending.join()
+        self._pending = None
+        if "error" in self._pending_result:
+            raise self._pending_result.pop("error")
+        (
+            self.policy.qf_state,
+            self.policy.actor_state,
+            self.ent_coef_state,
+            self.key,
+            (actor_loss, qf_loss, ent_coef_loss, ent_coef),
+        ) = self._pending_result.pop("out")
+        self._n_updates += self._pending_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/actor_loss", actor_loss.item())
+        self.logger.record("train/critic_loss", qf_loss.item())
+        self.logger.record("train/ent_coef_loss", ent_coef_loss.item())
+        self.logger.record("train/ent_coef", ent_coef.item())
+
+    def collect_rollouts(self, *args: Any, **kwargs: Any) -> Any:
+        rollout = super().collect_rollouts(*args, **kwargs)
+        self._commit()
+        return rollout
+
+    def learn(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().learn(*args, **kwargs)
+        finally:
+            self._commit()

@@ -1,0 +1,124 @@
+"""Training decisions/s of the closed-loop default with and without the overlapped updates.
+
+    python benchmarks/bench_training.py [--decisions 6000] [--env kmpgym/PushButtonReplanSPD-v0]
+
+CrossQ with the id's YAML hyperparameters on the native vector env (2 envs, 2 threads), timed
+from 400 decisions after ``learning_starts`` (every decision then pays its update, and the
+update's compilations, one per policy-delay phase, are behind): SBX's sequential loop
+(``overlap_updates=False``) against :class:`agents.overlap.OverlappedCrossQ`, next to the env
+alone (random actions through the same vector env) and the learner alone (the same number of
+updates on a filled buffer), so that the overlap's ceiling, max(env, learner), is in the same
+table. One table per run, with the CPU it ran on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from agents.common import REPLAN_ID  # noqa: I001  (pins one thread first)
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecMonitor
+
+from agents.overlap import OverlappedCrossQ
+from agents.train import load_hyperparams
+from agents.vec_env import NativeVecEnv
+from bench_replan import cpu_name
+
+
+WARM_UP = 400
+"""Decisions after ``learning_starts`` before the clock starts."""
+
+
+class StartClock(BaseCallback):
+    """Records the wall time when the run passes ``learning_starts``."""
+
+    def __init__(self, start: int) -> None:
+        super().__init__()
+        self.start, self.t0 = start, None
+
+    def _on_step(self) -> bool:
+        if self.t0 is None and self.num_timesteps >= self.start:
+            self.t0 = time.perf_counter()
+        return True
+
+
+def run(env_id: str, decisions: int, overlap: bool, seed: int = 0) -> tuple[float, float]:
+    """(decisions/s after learning_starts, final mean of the last 20 episode rewards)."""
+    hp = load_hyperparams("crossq", env_id)
+    n_envs = int(hp.pop("n_envs", 2))
+    for key in ("n_timesteps", "policy"):
+        hp.pop(key, None)
+    starts = int(hp["learning_starts"]) + WARM_UP
+    env = VecMonitor(NativeVecEnv(env_id, n_envs))
+    model = OverlappedCrossQ("MlpPolicy", env, seed=seed, overlap_updates=overlap, **hp)
+    clock = StartClock(starts)
+    model.learn(starts + decisions, callback=clock)
+    assert clock.t0 is not None
+    rate = (model.num_timesteps - starts) / (time.perf_counter() - clock.t0)
+    env.close()
+    return rate, float(np.mean([e["r"] for e in list(model.ep_info_buffer)[-20:]]))
+
+
+def env_alone(env_id: str, decisions: int) -> float:
+    env = NativeVecEnv(env_id, 2)
+    env.reset()
+    rng = np.random.default_rng(0)
+    calls = decisions // 2
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        env.step(rng.uniform(-1, 1, (2, *env.action_space.shape)).astype(np.float32))
+    env.close()
+    return 2 * calls / (time.perf_counter() - t0)
+
+
+def learner_alone(env_id: str, decisions: int) -> float:
+    """Updates/s: ``gradient_steps`` per ``train`` call on a buffer filled at random."""
+    hp = load_hyperparams("crossq", env_id)
+    for key in ("n_timesteps", "policy", "n_envs"):
+        hp.pop(key, None)
+    env = NativeVecEnv(env_id, 2)
+    model = OverlappedCrossQ("MlpPolicy", env, seed=0, overlap_updates=False, **hp)
+    model.learn(int(hp["learning_starts"]) + 2)  # fills the buffer
+    steps = int(hp["gradient_steps"])
+    for _ in range(int(hp.get("policy_delay", 1))):  # one compilation per phase
+        model.train(steps, int(hp["batch_size"]))
+    calls = max(1, decisions // steps)
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        model.train(steps, int(hp["batch_size"]))
+    env.close()
+    return calls * steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=REPLAN_ID)
+    parser.add_argument("--decisions", type=int, default=6000)
+    args = parser.parse_args()
+    print(f"CPU: {cpu_name()}; {args.env}, {args.decisions} decisions after learning_starts")
+    print()
+    e = env_alone(args.env, args.decisions)
+    u = learner_alone(args.env, args.decisions)
+    seq, r_seq = run(args.env, args.decisions, overlap=False)
+    ovl, r_ovl = run(args.env, args.decisions, overlap=True)
+    ceiling = min(e, u)  # one update per decision: the slower of the two bounds the rate
+    serial = 1.0 / (1.0 / e + 1.0 / u)
+    print("| training loop | decisions/s | vs sequential | share of max(env, learner) |")
+    print("|---|---|---|---|")
+    print(f"| env alone (2 envs, 2 threads, random actions) | {e:.0f} | - | - |")
+    print(f"| learner alone (updates/s) | {u:.0f} | - | - |")
+    print(f"| sum of both (what a serial loop can reach) | {serial:.0f} | - | - |")
+    print(f"| SBX CrossQ, sequential | {seq:.0f} | 1.00× | {100 * seq / ceiling:.0f} % |")
+    print(f"| OverlappedCrossQ | {ovl:.0f} | {ovl / seq:.2f}× | {100 * ovl / ceiling:.0f} % |")
+    print()
+    print(f"(mean reward of the last 20 episodes: sequential {r_seq:.3f}, overlapped {r_ovl:.3f})")
+
+
+if __name__ == "__main__":
+    main()
