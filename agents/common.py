@@ -17,15 +17,16 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 import kmpgym  # noqa: E402, F401  (registers the environments)
+from kmpgym import envs  # noqa: E402  (the registered ids, named once)
 from kmpgym.envs.base import ContextDistribution  # noqa: E402
 from kmpgym.sim.scene import TaskContext  # noqa: E402
 from kmpgym.stats import wilson_interval  # noqa: E402, F401  (re-exported for the agents)
 
-ENV_ID = "kmpgym/PushButtonViaSPD-v0"
+ENV_ID = envs.VIA_SPD_ID
 MAKE_ID = f"kmpgym:{ENV_ID}"
-FRAGILE_ID = "kmpgym/PushButtonFragileViaSPD-v0"
-REPLAN_ID = "kmpgym/PushButtonReplanSPD-v0"
 """``module:id`` form: gym.make imports kmpgym first, as subprocess workers need."""
+FRAGILE_ID = envs.FRAGILE_VIA_SPD_ID
+REPLAN_ID = envs.REPLAN_SPD_ID
 EVAL_SEED = 20_241_213
 """Seed of the fixed evaluation contexts (shared by training, evaluation and CI)."""
 HELD_OUT_SEED = 20_261_213
@@ -33,15 +34,15 @@ HELD_OUT_SEED = 20_261_213
 its periodic evaluations."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
 DEFAULT_ALGOS = {
-    "kmpgym/PushButtonViaSPD-v0": "sac",
-    "kmpgym/PushButtonFragileViaSPD-v0": "sac",
-    "kmpgym/PushButtonReplanSPD-v0": "crossq",
-    "kmpgym/PushButtonTiltedViaSPD-v0": "crossq",
-    "kmpgym/PushButtonTiltedReplanSPD-v0": "crossq",
-    "kmpgym/PushButtonTiltedViaSPD-v1": "crossq",
-    "kmpgym/PushButtonTiltedReplanSPD-v1": "crossq",
-    "kmpgym/PushButtonNoisyAxisViaSPD-v1": "crossq",
-    "kmpgym/PushButtonNoisyAxisReplanSPD-v1": "crossq",
+    envs.VIA_SPD_ID: "sac",
+    envs.FRAGILE_VIA_SPD_ID: "sac",
+    envs.REPLAN_SPD_ID: "crossq",
+    envs.TILTED_VIA_SPD_V0_ID: "crossq",
+    envs.TILTED_REPLAN_SPD_V0_ID: "crossq",
+    envs.TILTED_VIA_SPD_ID: "crossq",
+    envs.TILTED_REPLAN_SPD_ID: "crossq",
+    envs.NOISY_AXIS_VIA_SPD_ID: "crossq",
+    envs.NOISY_AXIS_REPLAN_SPD_ID: "crossq",
 }
 """Each registered id's learner when ``--algo`` is not given: the one its README section
 measured (CrossQ for the closed loop and the tilted family, SAC for the paper's one-shot

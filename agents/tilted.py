@@ -35,20 +35,18 @@ import numpy as np
 
 from agents.common import HELD_OUT_SEED, evaluation_contexts, wilson_interval
 from agents.evaluate import load_model, run_method
+from kmpgym import envs
 from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
 from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.pushbutton.task import SIDE_LOAD_WINDOW
 from kmpgym.sim.scene import rotation_from_z
 
-ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v1"
-CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v1"
+ONE_SHOT = envs.TILTED_VIA_SPD_ID
+CLOSED_LOOP = envs.TILTED_REPLAN_SPD_ID
 FAMILY_IDS = {
-    "tilted": ("kmpgym/PushButtonTiltedViaSPD-v1", "kmpgym/PushButtonTiltedReplanSPD-v1"),
-    "tilted-v0": ("kmpgym/PushButtonTiltedViaSPD-v0", "kmpgym/PushButtonTiltedReplanSPD-v0"),
-    "noisy-axis": (
-        "kmpgym/PushButtonNoisyAxisViaSPD-v1",
-        "kmpgym/PushButtonNoisyAxisReplanSPD-v1",
-    ),
+    "tilted": (envs.TILTED_VIA_SPD_ID, envs.TILTED_REPLAN_SPD_ID),
+    "tilted-v0": (envs.TILTED_VIA_SPD_V0_ID, envs.TILTED_REPLAN_SPD_V0_ID),
+    "noisy-axis": (envs.NOISY_AXIS_VIA_SPD_ID, envs.NOISY_AXIS_REPLAN_SPD_ID),
 }
 """``--family`` → (one-shot id, closed-loop id) of the table."""
 ALONG, ACROSS = (1500.0, 900.0), 200.0

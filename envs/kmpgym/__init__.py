@@ -8,6 +8,7 @@ from kmpgym import errors, spd
 from kmpgym._spdkmp import (
     LEARN_DEFAULTS,
     SKILL_FORMAT_VERSION,
+    ControllerGains,
     Gmm,
     Kmp,
     SpdSkill,
@@ -28,6 +29,7 @@ __all__ = [
     "ENV_IDS",
     "LEARN_DEFAULTS",
     "SKILL_FORMAT_VERSION",
+    "ControllerGains",
     "Gmm",
     "Kmp",
     "SpdSkill",

@@ -4,16 +4,31 @@ from typing import Any
 
 from gymnasium.envs.registration import register
 
+VIA_SPD_ID = "kmpgym/PushButtonViaSPD-v0"
+"""The paper's push-button task, one shot: an agent places the via-SPD points once."""
+FRAGILE_VIA_SPD_ID = "kmpgym/PushButtonFragileViaSPD-v0"
+"""One shot on the uncertain, fragile family."""
+REPLAN_SPD_ID = "kmpgym/PushButtonReplanSPD-v0"
+"""Closed-loop replanning on the fragile family: one via-SPD point per decision."""
+TILTED_VIA_SPD_V0_ID = "kmpgym/PushButtonTiltedViaSPD-v0"
+TILTED_REPLAN_SPD_V0_ID = "kmpgym/PushButtonTiltedReplanSPD-v0"
+"""The tilted family with the prior in world axes (v0)."""
+TILTED_VIA_SPD_ID = "kmpgym/PushButtonTiltedViaSPD-v1"
+TILTED_REPLAN_SPD_ID = "kmpgym/PushButtonTiltedReplanSPD-v1"
+"""The tilted family with the prior transported into the perceived button frame (v1)."""
+NOISY_AXIS_VIA_SPD_ID = "kmpgym/PushButtonNoisyAxisViaSPD-v1"
+NOISY_AXIS_REPLAN_SPD_ID = "kmpgym/PushButtonNoisyAxisReplanSPD-v1"
+"""The tilted family with an axis perceived with 10° of noise."""
 ENV_IDS = (
-    "kmpgym/PushButtonViaSPD-v0",
-    "kmpgym/PushButtonFragileViaSPD-v0",
-    "kmpgym/PushButtonReplanSPD-v0",
-    "kmpgym/PushButtonTiltedViaSPD-v0",
-    "kmpgym/PushButtonTiltedReplanSPD-v0",
-    "kmpgym/PushButtonTiltedViaSPD-v1",
-    "kmpgym/PushButtonTiltedReplanSPD-v1",
-    "kmpgym/PushButtonNoisyAxisViaSPD-v1",
-    "kmpgym/PushButtonNoisyAxisReplanSPD-v1",
+    VIA_SPD_ID,
+    FRAGILE_VIA_SPD_ID,
+    REPLAN_SPD_ID,
+    TILTED_VIA_SPD_V0_ID,
+    TILTED_REPLAN_SPD_V0_ID,
+    TILTED_VIA_SPD_ID,
+    TILTED_REPLAN_SPD_ID,
+    NOISY_AXIS_VIA_SPD_ID,
+    NOISY_AXIS_REPLAN_SPD_ID,
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -40,18 +55,18 @@ TILTED_REPLAN_V1_KWARGS: dict[str, Any] = {
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")
 _CLOSED_LOOP = ("kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv", "make_replan_vector_env")
 _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
-    "kmpgym/PushButtonViaSPD-v0": (_ONE_SHOT, {}),
-    "kmpgym/PushButtonFragileViaSPD-v0": (_ONE_SHOT, FRAGILE_KWARGS),
-    "kmpgym/PushButtonReplanSPD-v0": (_CLOSED_LOOP, {}),
-    "kmpgym/PushButtonTiltedViaSPD-v0": (_ONE_SHOT, {**TILTED_KWARGS, "observe_force": False}),
-    "kmpgym/PushButtonTiltedReplanSPD-v0": (_CLOSED_LOOP, TILTED_KWARGS),
-    "kmpgym/PushButtonTiltedViaSPD-v1": (_ONE_SHOT, {**TILTED_V1_KWARGS, "observe_force": False}),
-    "kmpgym/PushButtonTiltedReplanSPD-v1": (_CLOSED_LOOP, TILTED_REPLAN_V1_KWARGS),
-    "kmpgym/PushButtonNoisyAxisViaSPD-v1": (
+    VIA_SPD_ID: (_ONE_SHOT, {}),
+    FRAGILE_VIA_SPD_ID: (_ONE_SHOT, FRAGILE_KWARGS),
+    REPLAN_SPD_ID: (_CLOSED_LOOP, {}),
+    TILTED_VIA_SPD_V0_ID: (_ONE_SHOT, {**TILTED_KWARGS, "observe_force": False}),
+    TILTED_REPLAN_SPD_V0_ID: (_CLOSED_LOOP, TILTED_KWARGS),
+    TILTED_VIA_SPD_ID: (_ONE_SHOT, {**TILTED_V1_KWARGS, "observe_force": False}),
+    TILTED_REPLAN_SPD_ID: (_CLOSED_LOOP, TILTED_REPLAN_V1_KWARGS),
+    NOISY_AXIS_VIA_SPD_ID: (
         _ONE_SHOT,
         {**TILTED_V1_KWARGS, "family": "tilted-noisy-axis", "observe_force": False},
     ),
-    "kmpgym/PushButtonNoisyAxisReplanSPD-v1": (
+    NOISY_AXIS_REPLAN_SPD_ID: (
         _CLOSED_LOOP,
         {**TILTED_REPLAN_V1_KWARGS, "family": "tilted-noisy-axis"},
     ),

@@ -92,7 +92,6 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self.weights = weights
         self.success_bonus = weights.success_bonus
         self.progress_weight = weights.progress_weight
         self.force_penalty_weight = weights.force_penalty_weight

@@ -258,7 +258,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     def reward_terms(self, attempt: Attempt) -> dict[str, float]:
         """Each reward term of an attempt (see Rewards); the worst ones for an attempt whose
         profile could not be built."""
-        side = self.task.lateral_force_limit is not None
+        side = self.task.judges_side_load
         if attempt.mean_stiffness is None:
             terms = {
                 "reward_success": 0.0,

@@ -385,7 +385,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         assert self._execution is not None
         # One read of the recorded rows: the whole execution when the side load is judged on
         # it, else the segment alone.
-        judged = self.task.lateral_force_limit is not None
+        judged = self.task.judges_side_load
         rows = self._execution.recorded_since(0 if judged else since)
         offset = since if judged else 0
         vectors = rows["contact_force"][offset:]
@@ -558,7 +558,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             "reward_force": -self.force_penalty_weight * (over - self._potential["force"]),
             "reward_effort": -self.effort_weight * segment_effort / (self.steps * 1000.0),
         }
-        if self.task.lateral_force_limit is not None:
+        if self.task.judges_side_load:
             terms["reward_side_load"] = -self.side_load_weight * (
                 side - self._potential["side_load"]
             )
@@ -577,7 +577,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         }
         if via is not None:  # absent, not None, where no via-point was placed (one schema)
             info["via_point"] = via
-        if self.task.lateral_force_limit is not None:
+        if self.task.judges_side_load:
             info["side_load"] = self._side_load
         if terminated:
             info["is_success"] = success

@@ -342,14 +342,19 @@ class PushButtonTask:
         return min(self.safety_force_limit, self.context.required_force + self.force_margin)
 
     @property
+    def judges_side_load(self) -> bool:
+        """Whether a success also needs the side load within ``lateral_force_limit``."""
+        return self.lateral_force_limit is not None
+
+    @property
     def records(self) -> bool:
         """Whether executions must be recorded to be judged (the side-load rule)."""
-        return self.lateral_force_limit is not None
+        return self.judges_side_load
 
     def side_load(self, outcome: Outcome) -> float | None:
         """:meth:`side_load_of` an outcome's traces, ``None`` without a lateral limit or
         traces."""
-        if self.lateral_force_limit is None or outcome.traces is None:
+        if not self.judges_side_load or outcome.traces is None:
             return None
         return self.side_load_of(outcome.traces.contact_force, outcome.traces.travel)
 
@@ -366,7 +371,7 @@ class PushButtonTask:
         an outcome without either cannot be judged and fails)."""
         if not is_success(outcome, self.force_limit):
             return False
-        if self.lateral_force_limit is None:
+        if self.lateral_force_limit is None:  # not judges_side_load (spelled out for mypy)
             return True
         if load is None:
             load = self.side_load(outcome)

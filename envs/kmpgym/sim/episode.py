@@ -40,8 +40,9 @@ MAX_JOINT_SPEED = 20.0
 TRAVEL_LIMIT = 2 * BUTTON_TRAVEL
 """|travel| (m) beyond which the button state is not physical."""
 RUNNERS = ("native", "python")
-HOME_TUPLE = tuple(float(v) for v in HOME_QPOS)
 """``"native"``: the Rust step loop (default); ``"python"``: the NumPy reference."""
+HOME_TUPLE = tuple(float(v) for v in HOME_QPOS)
+"""The home posture as the native runner takes it."""
 
 
 @lru_cache(maxsize=1)

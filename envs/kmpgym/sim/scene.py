@@ -73,11 +73,6 @@ class ConeGuide:
         if not (isinstance(self.segments, (int, np.integer)) and 6 <= self.segments <= 64):
             raise ValueError(f"segments must be an integer in [6, 64], got {self.segments!r}")
 
-    @property
-    def wall_angle_deg(self) -> float:
-        """Slope of the guide's wall from the button axis (deg)."""
-        return float(np.degrees(np.arctan2(self.top_radius - self.floor_radius, self.depth)))
-
     def geoms_xml(self) -> str:
         """The guide's capsules in the button body's frame (z along the axis, the seat at
         z = ``CAP_HALF_HEIGHT``)."""

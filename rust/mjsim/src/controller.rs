@@ -1,5 +1,5 @@
-//! Cartesian variable-impedance control of the `tcp` site; the law of
-//! `kmpgym/sim/controller.py`, step for step:
+//! Cartesian variable-impedance control of the `tcp` site; the law of the NumPy reference
+//! `kmpgym/sim/reference/controller.py`, step for step:
 //!
 //! $$\tau = J^\top [F; M] + N\,\tau_{posture} + q_{frc,bias},\qquad
 //! F = -K(p - p_d) - D(v - v_d),\qquad M = -K_r e_R - D_r\omega,$$
@@ -26,7 +26,8 @@ const INERTIA_JITTER: f64 = 1e-9;
 /// Eigenvalue floor of the symmetric square roots (as in the Python controller).
 const SQRT_FLOOR: f64 = 1e-12;
 
-/// Gains of the controller (the keyword arguments of `CartesianImpedanceController`).
+/// Gains of the controller (the fields of Python's `kmpgym.ControllerGains`, which both
+/// runners take).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerParams {
     /// Modal damping ratio ζ of the translational impedance.

@@ -7,7 +7,7 @@
 //! * [`spd`]: geometry of the SPD manifold (Cholesky/Mandel vectors, log/exp maps, Karcher
 //!   mean, distances);
 //! * [`gmm`]: Gaussian mixtures fitted by EM;
-//! * [`gmr`]: Gaussian mixture regression;
+//! * [`gmr`](mod@gmr): Gaussian mixture regression;
 //! * [`kmp`]: Kernelized Movement Primitives with block-extended via-points;
 //! * [`skill`]: the paper's Algorithm 1 ([`skill::SpdSkill`], [`skill::TrajectorySkill`]).
 //!
@@ -29,8 +29,7 @@ pub mod spd;
 pub use error::{Error, Result};
 pub use gmm::{Gmm, GmmFit, GmmInit, GmmParams};
 pub use gmr::{gmr, GmrPrediction};
-pub use kmp::{
-    numerics_info, InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, NumericsInfo, RefPoints,
-};
+pub use kmp::{InsertMode, KernelScale, KernelVariance, Kmp, KmpParams, RefPoints};
+pub use numerics::{numerics_info, NumericsInfo};
 pub use skill::{MatrixBatch, SkillParams, SpdMapping, SpdSkill, TrajectorySkill};
 pub use spd::Metric;

@@ -74,3 +74,33 @@ mod tests {
         assert!(outside > 0.0 && outside < f64::MIN_POSITIVE);
     }
 }
+
+/// How this process runs the KMP numerics: the instruction set of the kernel loops (`pulp`'s
+/// run-time dispatch), the threads faer may use for systems of ≥ 2048 rows, and whether
+/// subnormals are flushed (see `numerics::without_subnormals`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NumericsInfo {
+    /// `"x86-64-v3 (AVX2, FMA)"` or `"scalar"`.
+    pub kernel_simd: &'static str,
+    /// Threads of faer's dense algebra (1 in a forked child, see [`crate::Kmp`]).
+    pub threads: usize,
+    /// True where KMP flushes subnormals to zero (x86-64).
+    pub subnormals_flushed: bool,
+}
+
+/// See [`NumericsInfo`].
+pub fn numerics_info() -> NumericsInfo {
+    let kernel_simd = match pulp::Arch::new() {
+        pulp::Arch::Scalar => "scalar",
+        #[cfg(target_arch = "x86_64")]
+        pulp::Arch::V3(_) => "x86-64-v3 (AVX2, FMA)",
+        #[allow(unreachable_patterns)]
+        _ => "other",
+    };
+    let threads = crate::kmp::parallel_threads();
+    NumericsInfo {
+        kernel_simd,
+        threads,
+        subnormals_flushed: cfg!(target_arch = "x86_64"),
+    }
+}
