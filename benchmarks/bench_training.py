@@ -48,12 +48,18 @@ class StartClock(BaseCallback):
         return True
 
 
-def run(env_id: str, decisions: int, overlap: bool, seed: int = 0) -> tuple[float, float]:
-    """(decisions/s after learning_starts, final mean of the last 20 episode rewards)."""
+def algorithm_hyperparams(env_id: str) -> tuple[dict, int]:
+    """The id's CrossQ YAML entry without the keys ``agents.train`` reads itself, and n_envs."""
     hp = load_hyperparams("crossq", env_id)
     n_envs = int(hp.pop("n_envs", 2))
     for key in ("n_timesteps", "policy"):
         hp.pop(key, None)
+    return hp, n_envs
+
+
+def run(env_id: str, decisions: int, overlap: bool, seed: int = 0) -> tuple[float, float]:
+    """(decisions/s after learning_starts, final mean of the last 20 episode rewards)."""
+    hp, n_envs = algorithm_hyperparams(env_id)
     starts = int(hp["learning_starts"]) + WARM_UP
     env = VecMonitor(NativeVecEnv(env_id, n_envs))
     model = OverlappedCrossQ("MlpPolicy", env, seed=seed, overlap_updates=overlap, **hp)
@@ -79,10 +85,8 @@ def env_alone(env_id: str, decisions: int) -> float:
 
 def learner_alone(env_id: str, decisions: int) -> float:
     """Updates/s: ``gradient_steps`` per ``train`` call on a buffer filled at random."""
-    hp = load_hyperparams("crossq", env_id)
-    for key in ("n_timesteps", "policy", "n_envs"):
-        hp.pop(key, None)
-    env = NativeVecEnv(env_id, 2)
+    hp, n_envs = algorithm_hyperparams(env_id)
+    env = NativeVecEnv(env_id, n_envs)
     model = OverlappedCrossQ("MlpPolicy", env, seed=0, overlap_updates=False, **hp)
     model.learn(int(hp["learning_starts"]) + 2)  # fills the buffer
     steps = int(hp["gradient_steps"])

@@ -39,6 +39,8 @@ def trained(cls, decisions: int = 72, seed: int = 3, **kwargs) -> list[np.ndarra
 
 
 def test_overlapped_updates_are_reproducible_and_change_only_the_acting_lag():
+    # Exact compares: the same seed and code on one machine in one process, whatever the
+    # threads' timing (not across CPUs).
     a = trained(OverlappedCrossQ)
     b = trained(OverlappedCrossQ)
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))

@@ -12,7 +12,7 @@ use faer::{Accum, Mat, Par};
 use nalgebra::DMatrix;
 use std::sync::{Arc, OnceLock};
 
-use super::kernel::{kernel, row};
+use super::kernel::{exp_nonpositive, row, squared_distance};
 use super::reference::RefPoints;
 use crate::error::{Error, Result};
 
@@ -144,9 +144,9 @@ impl SparseCross {
             let (mut f, mut w) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
             for (i, pi) in rows.iter().enumerate() {
                 // The same kernel (and rounding) as `kernel_matrix`.
-                f[i] = kernel(sigma_f2, r, pi, &pv);
-                let d2: f64 = pi.iter().zip(&pv).map(|(a, b)| (a - b) * (a - b)).sum();
-                if -r * d2 >= CROSS_KERNEL_EXPONENT_CUTOFF {
+                let exponent = -r * squared_distance(pi, &pv);
+                f[i] = sigma_f2 * exp_nonpositive(exponent);
+                if exponent >= CROSS_KERNEL_EXPONENT_CUTOFF {
                     w[i] = f[i];
                     active[i] = true;
                 }

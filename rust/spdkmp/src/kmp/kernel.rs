@@ -58,8 +58,12 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
 /// the system and the queries, and no libm call, whose underflow path (exponents below
 /// −708, common for short length scales) made fitting 5× slower on glibc.
 pub(super) fn kernel(sigma_f2: f64, r: f64, a: &[f64], b: &[f64]) -> f64 {
-    let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-    sigma_f2 * exp_nonpositive(-r * d2)
+    sigma_f2 * exp_nonpositive(-r * squared_distance(a, b))
+}
+
+/// $\|a - b\|^2$, summed in order (the kernel's rounding).
+pub(super) fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
 pub(super) fn row(m: &DMatrix<f64>, i: usize) -> Vec<f64> {

@@ -60,8 +60,16 @@ fn decision(prior: &RefPoints, d: usize) -> RefPoints {
     }
 }
 
-/// Predictions after each of 11 decisions and of a pure 12th, with the error of each
-/// against a dense refit of all points (an independent factorisation).
+/// Runs `f` on this thread with the substitution forced (or not) and returns its result
+/// with the number of extensions that took the sparse product.
+fn counting_sparse_products<T>(substitution: bool, f: impl FnOnce() -> T) -> (T, usize) {
+    FORCE_SUBSTITUTION.with(|c| c.set(substitution));
+    SPARSE_PRODUCTS.with(|c| c.set(0));
+    let out = f();
+    FORCE_SUBSTITUTION.with(|c| c.set(false));
+    (out, SPARSE_PRODUCTS.with(|c| c.get()))
+}
+
 /// Inserts and clears `points` until the KMP has inserted a third of its prior's rows
 /// (where [`Kmp::sparse_extension`] turns on), counting nothing.
 fn warm_up(kmp: &mut Kmp, points: &RefPoints) {
@@ -74,9 +82,9 @@ fn warm_up(kmp: &mut Kmp, points: &RefPoints) {
     SPARSE_PRODUCTS.with(|c| c.set(0));
 }
 
-fn decisions_then_predictions(substitution: bool) -> (Vec<DMatrix<f64>>, Vec<f64>, usize) {
-    FORCE_SUBSTITUTION.with(|f| f.set(substitution));
-    SPARSE_PRODUCTS.with(|c| c.set(0));
+/// Predictions after each of 11 decisions and of a pure 12th, with the error of each
+/// against a dense refit of all points (an independent factorisation).
+fn decisions_then_predictions() -> (Vec<DMatrix<f64>>, Vec<f64>) {
     let (prior, params) = path_prior();
     let mut kmp = Kmp::fit(params, prior.clone()).unwrap();
     warm_up(&mut kmp, &decision(&prior, 0));
@@ -90,14 +98,15 @@ fn decisions_then_predictions(substitution: bool) -> (Vec<DMatrix<f64>>, Vec<f64
         out.push(m);
     }
     out.push(kmp.predict_mean_with(&decision(&prior, 11), &q).unwrap());
-    FORCE_SUBSTITUTION.with(|f| f.set(false));
-    (out, against_refit, SPARSE_PRODUCTS.with(|c| c.get()))
+    (out, against_refit)
 }
 
 #[test]
 fn the_sparse_product_agrees_with_the_substitution() {
-    let (fast, fast_error, products) = decisions_then_predictions(false);
-    let (reference, reference_error, none) = decisions_then_predictions(true);
+    let ((fast, fast_error), products) =
+        counting_sparse_products(false, decisions_then_predictions);
+    let ((reference, reference_error), none) =
+        counting_sparse_products(true, decisions_then_predictions);
     assert_eq!(none, 0);
     assert!(
         products >= 7,
@@ -146,18 +155,16 @@ fn an_ill_conditioned_prior_falls_back_to_the_substitution() {
     let params = KmpParams::paper(20.0);
     let q = DMatrix::from_fn(21, 1, |i, _| i as f64 / 20.0);
     let run = |substitution: bool| {
-        FORCE_SUBSTITUTION.with(|f| f.set(substitution));
-        SPARSE_PRODUCTS.with(|c| c.set(0));
-        let mut kmp = Kmp::fit(params, reference.clone()).unwrap();
-        warm_up(&mut kmp, &via(0.3, [1.0, 0.0]));
-        kmp.add_points(via(0.5, [2.0, -1.0])).unwrap();
-        let m = kmp.predict_mean(&q).unwrap();
-        FORCE_SUBSTITUTION.with(|f| f.set(false));
-        (m, SPARSE_PRODUCTS.with(|c| c.get()))
+        counting_sparse_products(substitution, || {
+            let mut kmp = Kmp::fit(params, reference.clone()).unwrap();
+            warm_up(&mut kmp, &via(0.3, [1.0, 0.0]));
+            kmp.add_points(via(0.5, [2.0, -1.0])).unwrap();
+            kmp.predict_mean(&q).unwrap()
+        })
     };
     let ((fast, products), (exact, _)) = (run(false), run(true));
     assert_eq!(products, 0, "an inaccurate inverse was used");
-    assert_eq!(fast, exact);
+    assert_eq!(fast, exact); // the same code path on one machine: bitwise
 }
 
 fn reference(t: usize) -> RefPoints {
