@@ -106,17 +106,24 @@ class FeedbackRule:
         """The action whose via-point is K* as closely as the action's bounds allow."""
         e = env.unwrapped
         self.sense(e, obs)
-        k0 = e.executed_stiffness
-        root = spd.sqrtm(k0)
-        inv = np.linalg.inv(root)
-        s_world = spd.logm(inv @ self.target(e, obs) @ inv)
-        r = e.action_rotation()
-        s = r.T @ s_world @ r
-        coords = np.asarray(spd.mandel(0.5 * (s + s.T)))
-        if e.action.diagonal:
-            coords = coords[:3]
-        a = np.concatenate([[-1.0], coords / e.action.tangent_scale])
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return action_towards(e, self.target(e, obs))
+
+
+def action_towards(env: Any, target: np.ndarray, offset: float = -1.0) -> np.ndarray:
+    """The closed-loop action whose via-point moves the executed stiffness K₀ towards
+    ``target`` (3×3, world axes) as far as the action's bounds allow: the decode inverted,
+    S = logm(K₀^-½ K* K₀^-½) in the action's frame over ``tangent_scale``, clipped to the box;
+    ``offset`` is the action's first entry (-1: the nearest via-point)."""
+    e = env.unwrapped
+    inv = np.linalg.inv(spd.sqrtm(e.executed_stiffness))
+    s_world = spd.logm(inv @ target @ inv)
+    r = e.action_rotation()
+    s = r.T @ s_world @ r
+    coords = np.asarray(spd.mandel(0.5 * (s + s.T)))
+    if e.action.diagonal:
+        coords = coords[:3]
+    a = np.concatenate([[offset], coords / e.action.tangent_scale])
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
 def evaluate_rule(

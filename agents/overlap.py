@@ -41,20 +41,77 @@ class OverlappedCrossQ(sbx.CrossQ):
     module doc). Takes CrossQ's arguments and ``overlap_updates`` (default ``True``;
     ``False``: SBX's sequential CrossQ)."""
 
-    def __init__(self, *args: Any, overlap_updates: bool = True, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        overlap_updates: bool = True,
+        demos: str | None = None,
+        demo_fraction: float = 0.5,
+        **kwargs: Any,
+    ) -> None:
         self.overlap_updates = bool(overlap_updates)
         self._pending: threading.Thread | None = None
         self._pending_result: dict[str, Any] = {}
         self._pending_steps = 0
+        if demos is not None and not overlap_updates:
+            raise ValueError("demos are mixed into the overlapped updates' batches: keep overlap")
+        if not 0.0 < demo_fraction < 1.0:
+            raise ValueError(f"demo_fraction must be in (0, 1), got {demo_fraction!r}")
+        self.demos = None if demos is None else str(demos)
+        self.demo_fraction = float(demo_fraction)
+        self._demo: ReplayBufferSamplesNp | None = None
         super().__init__(*args, **kwargs)
+        if self.demos is not None:
+            self._load_demos()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_pending", "_pending_result", "_pending_steps"]
+        # The demonstrations stay in their file (``demos`` names it): loaded again on resume.
+        return [
+            *super()._excluded_save_params(),
+            "_pending",
+            "_pending_result",
+            "_pending_steps",
+            "_demo",
+        ]
+
+    def _load_demos(self) -> ReplayBufferSamplesNp:
+        """The demonstrations (``agents.oracle_rollouts``) as n-step transitions, with the
+        replay buffer's n and γ (what SB3's n-step buffer computes at sampling)."""
+        if self._demo is not None:
+            return self._demo
+        assert self.demos is not None
+        self._demo = demo_transitions(
+            self.demos,
+            self.observation_space,
+            self.action_space,
+            int(getattr(self, "n_steps", 1)),
+            float(self.gamma),
+        )
+        return self._demo
 
     def _batch(self, gradient_steps: int, batch_size: int) -> ReplayBufferSamplesNp:
-        """``gradient_steps`` batches at once, as numpy arrays (as SBX's ``train`` samples)."""
+        """``gradient_steps`` batches at once, as numpy arrays (as SBX's ``train`` samples);
+        with ``demos``, each batch takes ``demo_fraction`` of its rows from them (RLPD's
+        symmetric sampling, Ball et al., ICML 2023), the rest from the replay buffer."""
+        if self.demos is None:
+            return self._replay_batch(batch_size * gradient_steps)
+        demo = self._load_demos()
+        n_demo = max(1, round(self.demo_fraction * batch_size))
+        online = self._replay_batch((batch_size - n_demo) * gradient_steps)
+        # SB3's buffer samples from NumPy's global stream; drawing right after it keeps the
+        # demo rows as reproducible (and as restored on resume) as the buffer's own.
+        rows = np.random.randint(0, len(demo.rewards), size=n_demo * gradient_steps)  # noqa: NPY002
+        parts = []
+        for field in ReplayBufferSamplesNp._fields:
+            a = getattr(online, field).reshape(gradient_steps, batch_size - n_demo, -1)
+            b = getattr(demo, field)[rows].reshape(gradient_steps, n_demo, -1)
+            whole = np.concatenate([a, b], axis=1).reshape(gradient_steps * batch_size, -1)
+            parts.append(whole[:, 0] if getattr(online, field).ndim == 1 else whole)
+        return ReplayBufferSamplesNp(*parts)
+
+    def _replay_batch(self, size: int) -> ReplayBufferSamplesNp:
         assert self.replay_buffer is not None
-        data = self.replay_buffer.sample(batch_size * gradient_steps, env=self._vec_normalize_env)
+        data = self.replay_buffer.sample(size, env=self._vec_normalize_env)
         if isinstance(data.observations, dict):
             keys = list(self.observation_space.keys())  # type: ignore[attr-defined]
             obs = np.concatenate([data.observations[k].numpy() for k in keys], axis=1)
@@ -62,7 +119,7 @@ class OverlappedCrossQ(sbx.CrossQ):
         else:
             obs, next_obs = data.observations.numpy(), data.next_observations.numpy()
         if data.discounts is None:
-            discounts = np.full((batch_size * gradient_steps,), self.gamma, dtype=np.float32)
+            discounts = np.full((size,), self.gamma, dtype=np.float32)
         else:  # n-step returns
             discounts = data.discounts.numpy().flatten()
         return ReplayBufferSamplesNp(
@@ -139,3 +196,44 @@ class OverlappedCrossQ(sbx.CrossQ):
             return super().learn(*args, **kwargs)
         finally:
             self._commit()
+
+
+def demo_transitions(
+    path: str, observation_space: Any, action_space: Any, n_steps: int, gamma: float
+) -> ReplayBufferSamplesNp:
+    """The transitions of an ``agents.oracle_rollouts`` file as n-step samples: the return of
+    up to ``n_steps`` rewards within the episode, the observation and termination where they
+    end, the discount γ^m of the m steps taken. A file whose spaces differ is refused."""
+    with np.load(path) as f:
+        obs = np.asarray(f["observations"], np.float32)
+        actions = np.asarray(f["actions"], np.float32)
+        rewards = np.asarray(f["rewards"], np.float32)
+        next_obs = np.asarray(f["next_observations"], np.float32)
+        terminated = np.asarray(f["terminated"], bool)
+        episode = np.asarray(f["episode"])
+    if obs.shape[1:] != observation_space.shape or actions.shape[1:] != action_space.shape:
+        raise ValueError(
+            f"{path}: demonstrations of observations {obs.shape[1:]} and actions "
+            f"{actions.shape[1:]}, the env has {observation_space.shape} and "
+            f"{action_space.shape}: record them on this env (agents.oracle_rollouts)"
+        )
+    n = len(rewards)
+    returns = np.zeros(n, np.float32)
+    last = np.arange(n)
+    steps = np.zeros(n, np.int64)
+    for t in range(n):
+        g, m = 0.0, 0
+        while m < n_steps and t + m < n and episode[t + m] == episode[t]:
+            g += gamma**m * float(rewards[t + m])
+            m += 1
+            if terminated[t + m - 1]:
+                break
+        returns[t], last[t], steps[t] = g, t + m - 1, m
+    return ReplayBufferSamplesNp(
+        obs,
+        actions,
+        next_obs[last],
+        terminated[last].astype(np.float32),
+        returns,
+        (gamma**steps).astype(np.float32),
+    )

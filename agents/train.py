@@ -4,6 +4,7 @@
                            [--vec-env native|subproc|dummy] [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
                            [--env-kwargs '{"action": "diagonal-task"}']
+                           [--demos runs/oracle_rollouts/rollouts.npz --demo-fraction 0.5]
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (keyed by env id). Training
 envs run in kmpgym's native vector env (``--vec-env native``, one process, parallel
@@ -13,6 +14,8 @@ select SB3's ``SubprocVecEnv``/``DummyVecEnv``) and are monitored with
 ``EvalCallback`` evaluates on fixed seeded contexts and logs ``eval/success_rate``;
 TensorBoard logs go to ``DIR/tb``; checkpoints (with the off-policy replay buffer) go to
 ``DIR/checkpoints`` and ``--resume`` continues from the newest one without losing steps.
+``--demos`` (CrossQ) mixes oracle rollouts (``agents.oracle_rollouts``) into every batch,
+``--demo-fraction`` of its rows (RLPD's symmetric sampling); the file is read again on resume.
 """
 
 from __future__ import annotations
@@ -408,6 +411,8 @@ def train(
     restart: bool = False,
     on_checkpoint: Callable[[int], None] | None = None,
     sequential_updates: bool = False,
+    demos: Path | None = None,
+    demo_fraction: float = 0.5,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
 
@@ -535,6 +540,16 @@ def train(
             raise SystemExit(f"--sequential-updates is CrossQ's; {algo} updates sequentially")
         hp["overlap_updates"] = False
         identity["sequential_updates"] = True  # recorded only when set: older runs resume
+    if demos is not None:
+        if algo != "crossq" or sequential_updates:
+            raise SystemExit("--demos mixes into CrossQ's overlapped updates: --algo crossq")
+        if not Path(demos).is_file():
+            raise SystemExit(f"--demos {demos}: no such file (agents.oracle_rollouts writes one)")
+        if not 0.0 < demo_fraction < 1.0:
+            raise SystemExit(f"--demo-fraction must be in (0, 1), got {demo_fraction}")
+        hp["demos"], hp["demo_fraction"] = str(demos), float(demo_fraction)
+        # Recorded only when set: older runs resume.
+        identity["demos"], identity["demo_fraction"] = str(demos), float(demo_fraction)
     if resume:
         check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
@@ -676,6 +691,15 @@ def main(argv: list[str] | None = None) -> None:
         help="CrossQ: SBX's loop, each update after the env steps (default: beside them)",
     )
     parser.add_argument(
+        "--demos",
+        type=Path,
+        default=None,
+        help="CrossQ: oracle rollouts (agents.oracle_rollouts) mixed into every batch",
+    )
+    parser.add_argument(
+        "--demo-fraction", type=float, default=0.5, help="share of each batch from --demos"
+    )
+    parser.add_argument(
         "--env-kwargs",
         type=env_kwargs_json,
         default={},
@@ -699,6 +723,8 @@ def main(argv: list[str] | None = None) -> None:
         restart=args.restart,
         env_kwargs=args.env_kwargs or None,
         sequential_updates=args.sequential_updates,
+        demos=args.demos,
+        demo_fraction=args.demo_fraction,
     )
     print(json.dumps(summary, indent=2))
 

@@ -487,6 +487,18 @@ def one_line_refusal(out: subprocess.CompletedProcess[str], text: str) -> None:
         (["agents.train", "--env-kwargs", '{"action": "upper"}'], "action must be one of"),
         (["agents.train", "--env-kwargs", '{"family": {"tilt": 3}}'], "unknown field"),
         (["agents.grid_oracle", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1"], "closed-loop"),
+        (
+            ["agents.structured_oracle", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1"],
+            "closed-loop",
+        ),
+        (["agents.structured_oracle", "--budget", "0"], "--budget must be >= 1"),
+        (["agents.oracle_rollouts", "--env", "kmpgym/PushButtonTiltedViaSPD-v1"], "one-shot"),
+        (["agents.oracle_rollouts", "--max-tries", "0"], "--max-tries must be >= 1"),
+        (["agents.train", "--demos", "/nonexistent.npz"], "CrossQ's overlapped updates"),
+        (
+            ["agents.train", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1", "--demos", "/no.npz"],
+            "no such file",
+        ),
         (["agents.feedback_rule", "--env", "kmpgym/PushButtonTiltedViaSPD-v1"], "one-shot"),
     ],
 )

@@ -71,3 +71,69 @@ def test_an_update_that_fails_raises_on_the_training_thread(monkeypatch):
         assert model._pending is None
     finally:
         env.close()
+
+
+def write_demos(path, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+    """Two episodes (3 and 2 transitions) in agents.oracle_rollouts' format."""
+    rng = np.random.default_rng(0)
+    n = 5
+    data = {
+        "observations": rng.uniform(-1, 1, (n, obs_dim)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
+        "rewards": np.array([0.1, 0.2, 1.0, -0.5, 0.3], np.float32),
+        "next_observations": rng.uniform(-1, 1, (n, obs_dim)).astype(np.float32),
+        "terminated": np.array([False, False, True, False, True]),
+        "episode": np.array([0, 0, 0, 1, 1]),
+    }
+    np.savez(path, **data)
+    return data
+
+
+def test_demo_transitions_are_the_n_step_returns_within_each_episode(tmp_path):
+    from gymnasium import spaces
+
+    from agents.overlap import demo_transitions
+
+    data = write_demos(tmp_path / "d.npz", 3, 2)
+    obs_space, act_space = spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (2,))
+    g = 0.9
+    d = demo_transitions(str(tmp_path / "d.npz"), obs_space, act_space, 2, g)
+    # t = 0: r0 + g r1, bootstrapped from next_obs[1] with g²; t = 2 and t = 4 end their
+    # episodes (one step, terminal); t = 3: r3 + g r4, terminal at 4.
+    np.testing.assert_allclose(d.rewards, [0.1 + g * 0.2, 0.2 + g * 1.0, 1.0, -0.5 + g * 0.3, 0.3])
+    np.testing.assert_allclose(d.discounts, [g**2, g**2, g, g**2, g], rtol=1e-6)
+    np.testing.assert_array_equal(d.dones, [0, 1, 1, 1, 1])
+    np.testing.assert_array_equal(d.next_observations, data["next_observations"][[1, 2, 2, 4, 4]])
+    one = demo_transitions(str(tmp_path / "d.npz"), obs_space, act_space, 1, g)
+    np.testing.assert_allclose(one.rewards, data["rewards"])
+    with pytest.raises(ValueError, match="record them on this env"):
+        demo_transitions(str(tmp_path / "d.npz"), spaces.Box(-1, 1, (4,)), act_space, 1, g)
+
+
+def test_demos_fill_their_share_of_every_batch_and_stay_reproducible(tmp_path):
+    env = NativeVecEnv(REPLAN_ID, 2)
+    obs_dim = env.observation_space.shape[0]
+    act_dim = env.action_space.shape[0]
+    data = write_demos(tmp_path / "d.npz", obs_dim, act_dim)
+    try:
+        with pytest.raises(ValueError, match="keep overlap"):
+            OverlappedCrossQ("MlpPolicy", env, overlap_updates=False, demos="x", **HP)
+        with pytest.raises(ValueError, match="demo_fraction"):
+            OverlappedCrossQ("MlpPolicy", env, demos="x", demo_fraction=1.0, **HP)
+        model = OverlappedCrossQ(
+            "MlpPolicy", env, seed=3, demos=str(tmp_path / "d.npz"), demo_fraction=0.25, **HP
+        )
+        model.learn(60)
+        np.random.seed(5)  # noqa: NPY002 (the stream SB3's buffer samples from)
+        batch = model._batch(4, 16)
+        assert batch.observations.shape == (64, obs_dim) and batch.rewards.shape == (64,)
+        demo_rows = {tuple(np.round(o, 6)) for o in data["observations"]}
+        for step in range(4):  # 4 of each batch's 16 rows are demonstrations, at its end
+            rows = batch.observations[16 * step : 16 * (step + 1)]
+            from_demos = [tuple(np.round(o, 6)) in demo_rows for o in rows]
+            assert from_demos == [False] * 12 + [True] * 4
+        np.random.seed(5)  # noqa: NPY002 (the stream SB3's buffer samples from)
+        again = model._batch(4, 16)
+        assert all(np.array_equal(x, y) for x, y in zip(batch, again, strict=True))
+    finally:
+        env.close()

@@ -339,6 +339,86 @@ def test_grid_oracle_candidates_span_every_action_set_and_frame():
     env.close()
 
 
+def test_structured_oracle_profiles_have_each_sets_structure_and_frame():
+    from agents.structured_oracle import (
+        ACROSS_RANGE,
+        ALONG_RANGE,
+        DIMENSIONS,
+        MAX_TURN_DEG,
+        START,
+        solve_context,
+        stiffnesses,
+    )
+
+    perceived = tilted_axis(18.0, 2.0)
+    r = rotation_from_z(perceived)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        for name, dim in DIMENSIONS.items():
+            x = rng.uniform(-1.2, 1.2, dim)  # outside the box too: clipped onto it
+            ks = stiffnesses(name, x, perceived)
+            assert len(ks) == 3
+            for k in ks:
+                w = np.linalg.eigvalsh(k)
+                assert ACROSS_RANGE[0] * (1 - 1e-9) <= w[0] and w[-1] <= ALONG_RANGE[1] * (1 + 1e-9)
+                np.testing.assert_allclose(k, k.T, atol=1e-9)
+            if name == "full":  # one stiff direction for all three, within the turn bound
+                for k in ks:
+                    w, v = np.linalg.eigh(k)
+                    d = v[:, np.argmax(np.abs(v.T @ perceived))]
+                    k_along = d @ k @ d
+                    np.testing.assert_allclose(k @ d, k_along * d, atol=1e-6 * k_along)
+                    angle = np.degrees(np.arccos(min(1.0, abs(d @ perceived))))
+                    assert angle <= np.hypot(MAX_TURN_DEG, MAX_TURN_DEG) + 1e-6
+            elif name == "diagonal-task":
+                for k in ks:
+                    inner = r.T @ k @ r
+                    np.testing.assert_allclose(inner, np.diag(np.diag(inner)), atol=1e-9)
+            else:
+                for k in ks:
+                    np.testing.assert_array_equal(k, np.diag(np.diag(k)))
+    # The centre: the stiff direction on the perceived axis, the ranges' geometric means.
+    k = stiffnesses("full", np.asarray(START["full"]), perceived)[0]
+    np.testing.assert_allclose(perceived @ k @ perceived, np.sqrt(np.prod(ALONG_RANGE)))
+    np.testing.assert_allclose(k @ perceived, (perceived @ k @ perceived) * perceived, atol=1e-9)
+    with pytest.raises(ValueError, match="8 numbers"):
+        stiffnesses("full", np.zeros(9), perceived)
+    # One real context: solved within a small budget; a zero budget reports why not.
+    env = gym.make(ONE_SHOT, action="full-world")
+    result = solve_context(env, "full", 0, tilted_context(15.0, 15.0), 3, budget=120)
+    assert result["solved"] and result["episodes"] <= 120 and len(result["x"]) == 8
+    assert solve_context(env, "full", 0, tilted_context(15.0, 15.0), 3, budget=0) == {
+        "solved": False,
+        "episodes": 0,
+        "failure": "never pressed",
+    }
+    env.close()
+
+
+def test_oracle_rollouts_are_successful_closed_loop_episodes_as_the_agent_sees_them():
+    from agents.oracle_rollouts import candidate_set, oracle_rollouts
+
+    assert candidate_set(gym.make("kmpgym/PushButtonTiltedReplanSPD-v1")) == "full"
+    for action, name in (("diagonal-task", "diagonal-task"), ("diagonal-world", "diagonal-world")):
+        assert candidate_set(gym.make("kmpgym/PushButtonTiltedReplanSPD-v1", action=action)) == name
+    data = oracle_rollouts("kmpgym/PushButtonTiltedReplanSPD-v1", 2, seed=31, max_tries=80)
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1")
+    n = len(data["rewards"])
+    assert data["observations"].shape == (n, env.observation_space.shape[0])
+    assert data["actions"].shape == (n, env.action_space.shape[0])
+    assert np.all(np.abs(data["actions"]) <= 1.0) and np.all(np.abs(data["observations"]) <= 1.0)
+    for i in np.flatnonzero(data["solved"]):
+        rows = np.flatnonzero(data["episode"] == i)
+        assert len(rows) == env.unwrapped.n_decisions  # whole episodes, ending terminated
+        assert data["terminated"][rows[-1]] and not data["terminated"][rows[:-1]].any()
+        # each episode succeeded: its success bonus is in its last reward
+        assert data["rewards"][rows[-1]] > 0.5
+        np.testing.assert_array_equal(
+            data["observations"][rows[1:]], data["next_observations"][rows[:-1]]
+        )
+    assert data["solved"].sum() >= 1 and data["episodes_spent"] >= data["solved"].sum()
+
+
 def test_the_body_quaternion_and_the_path_rotation_agree():
     import mujoco
 
