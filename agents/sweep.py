@@ -215,7 +215,7 @@ def run_trial(
 def _pack_checkpoint(work: Path, into: Path) -> None:
     """The newest model checkpoint (zip, replay buffer, env streams) and the logs of
     ``work`` into ``into``: everything a resumed trial needs, on any node."""
-    from agents.train import checkpoints
+    from agents.persistence import checkpoints
 
     found = checkpoints(work / "train" / "checkpoints")
     if found:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 import warnings
@@ -40,6 +39,14 @@ from agents.common import (
     require_env_kwargs,
     require_kmpgym_env,
     require_positive,
+)
+from agents.persistence import (
+    RUN_FILE,
+    check_resumable_logs,
+    check_resume_identity,
+    load_latest_valid,
+    restore_env_rng,
+    trim_monitor_to_checkpoint,
 )
 
 ALGOS = ("ppo", "sac", "crossq", "sbx_sac")
@@ -75,94 +82,6 @@ def _quiet_jax() -> None:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(cache))
 
 
-def progress_callback(total: int, evaluations: Any = None, every: float = 0.1) -> Any:
-    """Prints one line per ``every`` of the budget when stdout is not a terminal (where
-    SB3's progress bar does not draw): decisions, episodes, the last evaluation's success,
-    elapsed and estimated remaining time."""
-    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
-
-    class ProgressLines(BaseCallback):
-        def _on_training_start(self) -> None:
-            self.t0 = time.perf_counter()
-            self.start = self.num_timesteps
-            self.next = self.start + max(1, int(every * (total - self.start)))
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= self.next or self.num_timesteps >= total:
-                self.next += max(1, int(every * (total - self.start)))
-                elapsed = time.perf_counter() - self.t0
-                done = self.num_timesteps - self.start
-                left = elapsed / done * (total - self.num_timesteps) if done else float("nan")
-                success = ""
-                if isinstance(evaluations, EvalCallback) and evaluations.evaluations_successes:
-                    last = evaluations.evaluations_successes[-1]
-                    success = f", eval success {100 * sum(last) / len(last):.0f} %"
-                episodes = getattr(self.model, "_episode_num", 0)
-                print(
-                    f"{self.num_timesteps}/{total} decisions, {episodes} episodes{success}, "
-                    f"{elapsed / 60:.1f} min elapsed, ~{left / 60:.1f} min left",
-                    flush=True,
-                )
-            return True
-
-    return ProgressLines()
-
-
-RUN_FILE = "run.json"
-"""What a run is (algorithm, env id and kwargs, seed, evaluation episodes), written when it
-starts: a ``--resume`` must match it."""
-
-
-def check_resume_identity(log_folder: Path, identity: dict[str, Any]) -> None:
-    """The one resume contract: a run continues only as the run it is. Refuses (one line, the
-    logs untouched) when ``log_folder``'s recorded run differs in algorithm (CrossQ and SBX
-    SAC checkpoints load into each other and then crash), env id or kwargs (the policy would
-    act on another env), seed, or evaluation episodes (``evaluations.npz`` holds one row
-    length). A run recorded before this file existed is resumed as before."""
-    path = log_folder / RUN_FILE
-    if not path.exists():
-        return
-    try:
-        recorded = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SystemExit(f"--resume: {path} is unreadable ({e}); nothing was changed") from None
-    differs = [
-        f"{key} {recorded.get(key)!r} → {value!r}"
-        for key, value in identity.items()
-        if json.loads(json.dumps(value)) != recorded.get(key)
-    ]
-    if differs:
-        raise SystemExit(
-            f"--resume: {log_folder} is another run ({'; '.join(differs)}); nothing was "
-            "changed. Resume with the run's own arguments, or train into a new --log-folder"
-        )
-
-
-def check_resumable_logs(log_folder: Path) -> None:
-    """The logs a resume appends to must be there and readable: a deleted ``monitor/`` or a
-    corrupt ``eval/evaluations.npz`` is refused (one line, nothing changed), since the
-    resumed run's logs would otherwise start mid-run or be overwritten."""
-    import numpy as np
-
-    monitor = log_folder / "monitor"
-    if not any(monitor.glob("*monitor.csv")):
-        raise SystemExit(
-            f"--resume: {monitor} holds no monitor CSV (deleted?); the resumed logs would "
-            "start mid-run. Restore it, or pass --restart to start afresh"
-        )
-    npz = log_folder / "eval" / "evaluations.npz"
-    if npz.exists():
-        try:
-            with np.load(npz) as f:
-                if not {"timesteps", "results", "ep_lengths"} <= set(f.files):
-                    raise ValueError(f"it holds only {sorted(f.files)}")
-        except Exception as e:
-            raise SystemExit(
-                f"--resume: {npz} is unreadable ({e}); nothing was changed. Move it away to "
-                "resume without the earlier evaluations, or pass --restart"
-            ) from None
-
-
 POSITIVE_HYPERPARAMS = ("learning_rate", "batch_size", "buffer_size", "n_steps", "n_epochs")
 
 
@@ -193,134 +112,6 @@ def check_hyperparams(cls: Any, algo: str, env_id: str, hp: dict[str, Any]) -> N
     gamma = hp.get("gamma")
     if gamma is not None and not (isinstance(gamma, (int, float)) and 0.0 <= gamma <= 1.0):
         raise SystemExit(f"{where}: gamma must be in [0, 1], got {gamma!r}")
-
-
-def checkpoints(folder: Path) -> list[tuple[Path, int]]:
-    """``model_<steps>_steps.zip`` in ``folder``, newest first."""
-    found = []
-    for p in folder.glob("model_*_steps.zip"):
-        m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
-        if m:
-            found.append((p, int(m.group(1))))
-    return sorted(found, key=lambda c: -c[1])
-
-
-def latest_checkpoint(folder: Path) -> tuple[Path, int] | None:
-    """Newest ``model_<steps>_steps.zip`` in ``folder``."""
-    found = checkpoints(folder)
-    return found[0] if found else None
-
-
-def replay_buffer_path(folder: Path, steps: int) -> Path:
-    return folder / f"model_replay_buffer_{steps}_steps.pkl"
-
-
-def load_latest_valid(
-    cls: Any, folder: Path, verbose: int, off_policy: bool = False, n_envs: int | None = None
-) -> tuple[Any, Path, int, list[Any] | None] | None:
-    """The newest checkpoint whose files all load: the model zip, for off-policy algorithms
-    its replay buffer, and the env streams saved with it (``n_envs`` of them). A corrupt one
-    (e.g. truncated by a kill while it was written) is skipped with a warning, falling back
-    to the one before. Returns (model with its buffer, path, steps, env streams or None)."""
-    for path, steps in checkpoints(folder):
-        try:
-            model = cls.load(path, device="cpu")
-            buffer = replay_buffer_path(folder, steps)
-            if off_policy:
-                if not buffer.exists():
-                    raise FileNotFoundError(f"its replay buffer {buffer.name} is missing")
-                model.load_replay_buffer(buffer)
-                held = getattr(model.replay_buffer, "obs_shape", None)
-                if held is not None and tuple(held) != tuple(model.observation_space.shape):
-                    raise ValueError(
-                        f"its replay buffer holds observations of shape {tuple(held)}, the "
-                        f"model's are {tuple(model.observation_space.shape)} (another run's)"
-                    )
-            streams = read_env_rng(rng_state_path(folder, steps), n_envs)
-            return model, path, steps, streams
-        except Exception as e:
-            warnings.warn(
-                f"checkpoint {path} is unusable ({type(e).__name__}: {e}); "
-                "falling back to the previous one",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-    return None
-
-
-def rng_state_path(folder: Path, steps: int) -> Path:
-    return folder / f"env_rng_{steps}_steps.json"
-
-
-def save_env_rng(env: Any, path: Path) -> None:
-    """The training envs' random generators (their context streams), as JSON."""
-    states = [g.bit_generator.state for g in env.get_attr("np_random")]
-    path.write_text(json.dumps(states))
-
-
-def read_env_rng(path: Path, n_envs: int | None) -> list[Any] | None:
-    """The env streams saved at ``path`` as generators (None if absent); an error if
-    unreadable or saved for another number of envs."""
-    import numpy as np
-
-    if not path.exists():
-        return None
-    states = json.loads(path.read_text())
-    if not isinstance(states, list) or (n_envs is not None and len(states) != n_envs):
-        count = len(states) if isinstance(states, list) else "no"
-        raise ValueError(f"{path.name} holds {count} env streams, the run has {n_envs}")
-    generators = []
-    for state in states:
-        g = np.random.Generator(getattr(np.random, state["bit_generator"])())
-        g.bit_generator.state = state
-        generators.append(g)
-    return generators
-
-
-def restore_env_rng(env: Any, generators: list[Any] | None) -> bool:
-    """Continues the training envs' context streams with ``generators``; False if None."""
-    if generators is None:
-        return False
-    for i, g in enumerate(generators):
-        env.set_attr("np_random", g, indices=[i])
-    return True
-
-
-def monitor_rows_path(folder: Path, steps: int) -> Path:
-    return folder / f"monitor_rows_{steps}_steps.json"
-
-
-def count_monitor_rows(monitor_dir: Path) -> dict[str, int]:
-    """Episodes (data rows) in each monitor CSV now: two header lines, then one per episode."""
-    counts = {}
-    for csv in sorted(monitor_dir.glob("*monitor.csv")):
-        with csv.open() as f:
-            counts[csv.name] = max(0, sum(1 for _ in f) - 2)
-    return counts
-
-
-def trim_monitor_to_checkpoint(monitor_dir: Path, ckpt_dir: Path, steps: int) -> int:
-    """Makes the monitor CSVs describe the run the checkpoint saw: the episodes logged after
-    it (a kill, or a fallback to an older checkpoint) move to a marked side file,
-    ``<name>.after_<steps>_steps.csv``; returns how many moved. Nothing is trimmed for a
-    checkpoint saved before the row counts were recorded."""
-    record = monitor_rows_path(ckpt_dir, steps)
-    if not record.exists():
-        return 0
-    moved = 0
-    for name, keep in json.loads(record.read_text()).items():
-        csv = monitor_dir / name
-        if not csv.exists():
-            continue
-        lines = csv.read_text().splitlines(keepends=True)
-        head, rows = lines[:2], lines[2:]
-        if len(rows) <= keep:
-            continue
-        side = monitor_dir / f"{name.removesuffix('.csv')}.after_{steps}_steps.csv"
-        side.write_text("".join(head + rows[keep:]))
-        csv.write_text("".join(head + rows[:keep]))
-        moved += len(rows) - keep
-    return moved
 
 
 def default_vec_env(env_id: str) -> str:
@@ -432,65 +223,15 @@ def train(
     ``sequential_updates`` gives SBX's CrossQ loop unchanged (both are reproducible for a
     seed on one machine).
     """
-    import numpy as np
     import torch
-    from stable_baselines3.common.callbacks import (
-        BaseCallback,
-        CallbackList,
-        CheckpointCallback,
-        EvalCallback,
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from agents.callbacks import (
+        CheckpointWithRng,
+        ContinuingEvalCallback,
+        NotifyCheckpoint,
+        ProgressLines,
     )
-
-    class CheckpointWithRng(CheckpointCallback):
-        """Saves the envs' random generators next to each model checkpoint."""
-
-        def _on_step(self) -> bool:
-            if self.n_calls % self.save_freq == 0:
-                save_env_rng(self.training_env, rng_state_path(ckpt_dir, self.num_timesteps))
-                rows = count_monitor_rows(log_folder / "monitor")
-                monitor_rows_path(ckpt_dir, self.num_timesteps).write_text(json.dumps(rows))
-            return super()._on_step()
-
-    class ContinuingEvalCallback(EvalCallback):
-        """Keeps the evaluations of the run being resumed in ``evaluations.npz``, and adds
-        ``wall_seconds``: the training wall time at each evaluation (continued on resume)."""
-
-        wall_seconds: list[float]
-
-        def _init_callback(self) -> None:
-            super()._init_callback()
-            self.wall_seconds = []
-            old = Path(self.log_path + ".npz") if self.log_path else None
-            if resume and old is not None and old.exists():
-                with np.load(old) as f:
-                    # Evaluations after the checkpoint resumed from are redone: drop them.
-                    keep = [i for i, t in enumerate(f["timesteps"]) if t <= done]
-                    self.evaluations_timesteps = [int(f["timesteps"][i]) for i in keep]
-                    self.evaluations_results = [list(f["results"][i]) for i in keep]
-                    self.evaluations_length = [list(f["ep_lengths"][i]) for i in keep]
-                    if "successes" in f:
-                        self.evaluations_successes = [list(f["successes"][i]) for i in keep]
-                    if "wall_seconds" in f:
-                        self.wall_seconds = [float(f["wall_seconds"][i]) for i in keep]
-            self.wall_offset = self.wall_seconds[-1] if self.wall_seconds else 0.0
-            self.wall_start = time.perf_counter()
-
-        def _on_step(self) -> bool:
-            before = len(self.evaluations_timesteps)
-            go_on = super()._on_step()
-            if len(self.evaluations_timesteps) > before and self.log_path is not None:
-                self.wall_seconds.append(self.wall_offset + time.perf_counter() - self.wall_start)
-                successes = self.evaluations_successes
-                extra = {"successes": successes} if successes else {}
-                np.savez(
-                    self.log_path,
-                    timesteps=self.evaluations_timesteps,
-                    results=self.evaluations_results,
-                    ep_lengths=self.evaluations_length,
-                    wall_seconds=self.wall_seconds,
-                    **extra,  # type: ignore[arg-type]
-                )
-            return go_on
 
     require_kmpgym_env(env_id)
     require_positive(
@@ -500,18 +241,6 @@ def train(
         n_envs=n_envs,
         n_evals=n_evals,
     )
-
-    class NotifyCheckpoint(BaseCallback):
-        """Calls ``notify(steps)`` after the checkpoint and evaluation of a step are saved."""
-
-        def __init__(self, every: int, notify: Callable[[int], None]) -> None:
-            super().__init__()
-            self.every, self.notify = every, notify
-
-        def _on_step(self) -> bool:
-            if self.n_calls % self.every == 0:
-                self.notify(self.num_timesteps)
-            return True
 
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
@@ -616,12 +345,14 @@ def train(
         best_model_save_path=str(log_folder / "best"),
         log_path=str(log_folder / "eval"),
         verbose=0,
+        resumed_from=done if resume else None,
     )
     checkpoints_cb = CheckpointWithRng(
         save_freq=save_every,
         save_path=str(ckpt_dir),
         name_prefix="model",
         save_replay_buffer=off_policy,
+        monitor_dir=log_folder / "monitor",
     )
     callback_list = [checkpoints_cb, evaluations]
     if on_checkpoint is not None:
@@ -629,7 +360,7 @@ def train(
     # SB3's progress bar draws on a terminal only; elsewhere (a log file, CI) print lines.
     bar = progress_bar and sys.stdout.isatty()
     if progress_bar and not bar:
-        callback_list.append(progress_callback(total, evaluations))
+        callback_list.append(ProgressLines(total, evaluations))
     callbacks = CallbackList(callback_list)
     t0 = time.perf_counter()
     remaining = max(0, total - done)

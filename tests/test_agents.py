@@ -10,7 +10,8 @@ import pytest
 
 from agents.common import ENV_ID, FRAGILE_ID, REPLAN_ID, evaluation_contexts, wilson_interval
 from agents.evaluate import evaluate
-from agents.train import checkpoints, latest_checkpoint, train
+from agents.persistence import checkpoints, latest_checkpoint
+from agents.train import train
 
 N_EVAL = 30
 
