@@ -189,6 +189,34 @@ def test_the_prior_anchor_makes_a_zero_action_return_to_the_prior():
         StiffnessAction(anchor="start")
 
 
+@pytest.mark.parametrize("structure", ["full", "diagonal"])
+def test_the_nominal_anchor_makes_the_action_a_residual_about_a_task_frame_constant(structure):
+    action = {"frame": "task", "anchor": "nominal", "structure": structure}
+    action["nominal_stiffness"] = [150.0, 1200.0]  # a JSON list is accepted
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1", action=action).unwrapped
+    env.reset(seed=4)
+    width = env.action_space.shape[0]
+    env.step(np.ones(width, np.float32))  # the executed stiffness moves away first
+    axis = np.asarray(env.perception.axis)
+    _, k = env.via_point(np.zeros(width))
+    # A zero action: the nominal itself, turned onto the perceived axis, whatever was executed.
+    np.testing.assert_allclose(k @ axis, 1200.0 * axis, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.eigvalsh(k), [150.0, 150.0, 1200.0], rtol=1e-9)
+    # A constant action, a constant stiffness (the base does not drift with the execution).
+    a = np.full(width, 0.3, np.float32)
+    _, k1 = env.via_point(a)
+    env.step(a)
+    _, k2 = env.via_point(a)
+    np.testing.assert_allclose(k1, k2, rtol=1e-12)
+    if structure == "diagonal":  # still diagonal in the task frame
+        r = env.action_rotation()
+        inner = r.T @ k1 @ r
+        np.testing.assert_allclose(inner, np.diag(np.diag(inner)), atol=1e-9)
+    for bad in ([1.0, 1000.0], [200.0], "stiff"):
+        with pytest.raises(ValueError, match="nominal_stiffness"):
+            StiffnessAction(anchor="nominal", nominal_stiffness=bad)  # type: ignore[arg-type]
+
+
 def test_the_feedback_rule_targets_its_stiffness_and_acts_within_the_box():
     from agents.feedback_rule import FeedbackRule
 

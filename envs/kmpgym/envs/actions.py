@@ -42,10 +42,13 @@ STRUCTURES = ("full", "diagonal")
 """``full``: every K(t) a full SPD matrix; ``diagonal``: per-axis gains in the action's frame."""
 FRAMES = ("world", "task")
 """``world``: base axes; ``task``: the perceived button frame (+z on the perceived axis)."""
-ANCHORS = ("prior", "executed")
+ANCHORS = ("prior", "executed", "nominal")
 """The base stiffness P a via-point's tangent is taken at: ``prior``, the prior's K at the
 via-point's input (a zero action reproduces the prior; the one-shot env's only anchor);
-``executed``, the stiffness executed now (closed loop: a zero action holds it)."""
+``executed``, the stiffness executed now (closed loop: a zero action holds it); ``nominal``,
+a constant stiff along the perceived axis and compliant across it, R diag(a, a, k) Rᵀ with
+(a, k) = ``nominal_stiffness`` (closed loop: a zero action tracks it, a constant action is a
+constant stiffness: the residual about a task-frame nominal)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,8 @@ class StiffnessAction:
     off_diagonal_scale: float = 1.0
     """Full SPD: the 3 off-diagonal coordinates (in the frame) are scaled by it as well, so
     that exploration mostly scales the frame's axes and turns them less (1: as the rest)."""
+    nominal_stiffness: tuple[float, float] = (200.0, 1000.0)
+    """N/m across and along the perceived axis: the base of ``anchor="nominal"``."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ANCHORS:
@@ -92,6 +97,20 @@ class StiffnessAction:
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
             object.__setattr__(self, name, float(value))
         object.__setattr__(self, "stiffness_range", check_stiffness_range(self.stiffness_range))
+        try:
+            across, along = (float(v) for v in self.nominal_stiffness)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"nominal_stiffness must be two numbers (N/m across, along), got "
+                f"{self.nominal_stiffness!r}"
+            ) from None
+        lo, hi = self.stiffness_range
+        if not (lo <= across <= hi and lo <= along <= hi):
+            raise ValueError(
+                f"nominal_stiffness must be within stiffness_range [{lo:g}, {hi:g}] N/m, got "
+                f"{self.nominal_stiffness!r}"
+            )
+        object.__setattr__(self, "nominal_stiffness", (across, along))
 
     @property
     def name(self) -> str:
@@ -134,6 +153,16 @@ class StiffnessAction:
         return spd.bounded_exp_map(
             base, self.tangent(coordinates, rotation), self.tangent_scale, self.max_log_ratio
         )
+
+    def nominal(self, perceived_axis: F64) -> F64:
+        """The ``nominal`` anchor's K (world axes): R_d diag(a, a, k) R_dᵀ, R_d onto the
+        perceived axis, projected onto the structure in the action's frame."""
+        from kmpgym.sim.scene import rotation_from_z
+
+        across, along = self.nominal_stiffness
+        r = rotation_from_z(np.asarray(perceived_axis, float))
+        k = r @ np.diag([across, across, along]) @ r.T
+        return self.project(k, self.rotation(perceived_axis))
 
     def project(self, profile: F64, rotation: F64) -> F64:
         """``profile`` ([S, 3, 3] or [3, 3]) on the structure: itself (full SPD), or the

@@ -76,7 +76,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     one decision scales the stiffness along an axis by at most e ≈ 2.7. With
     ``action={"anchor": "prior"}`` the tangent is taken at the prior's K at the via-point's
     input instead (a zero action returns to the prior; a constant action, a constant
-    stiffness).
+    stiffness); with ``{"anchor": "nominal"}`` at a constant R diag(a, a, k) Rᵀ turned onto the
+    perceived axis (``nominal_stiffness`` = (a, k)): the action is a residual about it.
 
     ## Observation Space
 
@@ -460,6 +461,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             # At the executed stiffness, not at the plan there (which relaxes towards the
             # prior beyond the last via-point): a zero tangent holds the current stiffness.
             base = self._k_now
+        elif self.action.anchor == "nominal":
+            base = self.action.nominal(self._perception.axis)
         else:  # the prior's K at the via-point's input (the episode's skill before replans)
             prior = self.task.prior.stiffness.predict(self.task.stiffness_queries[[via]])
             base = self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
