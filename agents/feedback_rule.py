@@ -2,7 +2,7 @@
 
     python -m agents.feedback_rule [--env kmpgym/PushButtonTiltedReplanSPD-v1]
                                    [--family JSON] [--train-contexts 60] [--contexts 400]
-                                   [--out runs/feedback_rule]
+                                   [--rule feedback|constant] [--out runs/feedback_rule]
 
 Each decision the rule sets a target stiffness K* = R_d diag(across, across, along) R_dᵀ,
 stiff along a direction d and compliant across it, and takes the env's action that moves
@@ -20,9 +20,11 @@ since it, the measured force vector, the perceived axis, the executed stiffness.
   ``FOLLOW_FORCE`` N, onto the direction of the sensed force (the cap pushes back along its
   true axis): the adaptive-compliance idea, which cancels a side load the perception caused.
 
-Its parameters are chosen by a grid on training contexts (seed ``EVAL_SEED``, never the
-held-out seed) and then evaluated once on the held-out contexts. Writes
-``feedback_rule.json``.
+``--rule constant`` is the closed loop's blind peer instead (:class:`ConstantTarget`): one
+constant target on the perceived axis, tracked the same way at every decision, from the fine
+grid's 39 task-frame values. Its parameters, like the rule's, are chosen by a grid on
+training contexts (seed ``EVAL_SEED``, never the held-out seed) and then evaluated once on
+the held-out contexts. Writes ``feedback_rule.json``.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ import numpy as np
 
 from agents.common import EVAL_SEED, HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
 from agents.evaluate import run_method
+from agents.grid_oracle import ACROSS_GRID, AXIAL_GRID
 from kmpgym import spd
 from kmpgym.sim.scene import TaskContext, rotation_from_z
 
@@ -126,8 +129,28 @@ def action_towards(env: Any, target: np.ndarray, offset: float = -1.0) -> np.nda
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
+@dataclass
+class ConstantTarget:
+    """No feedback: every decision moves the executed stiffness towards one constant
+    K* = R diag(across, across, along) Rᵀ, R onto the perceived axis. Tuned on training
+    contexts, it is what a closed loop does without using what it senses (the closed loop's
+    blind peer, as ``agents.optimize``'s blind CMA-ES is the one-shot's)."""
+
+    across: float = 80.0
+    along: float = 650.0
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        e = env.unwrapped
+        r = rotation_from_z(np.asarray(e.perception.axis, float))
+        return action_towards(e, r @ np.diag([self.across, self.across, self.along]) @ r.T)
+
+
 def evaluate_rule(
-    rule: FeedbackRule, env_id: str, contexts: list[Any], seed: int, env_kwargs: dict[str, Any]
+    rule: FeedbackRule | ConstantTarget,
+    env_id: str,
+    contexts: list[Any],
+    seed: int,
+    env_kwargs: dict[str, Any],
 ) -> dict[str, Any]:
     env = gym.make(env_id, **env_kwargs)
     result = run_method(env, contexts, lambda e, obs: e.step(rule.act(e, obs)), seed)
@@ -143,19 +166,27 @@ GRID = {
     "follow_force": (False, True),
 }
 """The parameters tuned on training contexts (the rest keep their defaults)."""
+CONSTANT_GRID = {"along": AXIAL_GRID, "across": ACROSS_GRID}
+""":class:`ConstantTarget`'s candidates: the fine grid oracle's (13 axial × 3 across)."""
+RULES: dict[str, tuple[Any, dict[str, tuple[Any, ...]]]] = {
+    "feedback": (FeedbackRule, GRID),
+    "constant": (ConstantTarget, CONSTANT_GRID),
+}
 
 
 def tune(
-    env_id: str, n: int, env_kwargs: dict[str, Any]
-) -> tuple[FeedbackRule, list[dict[str, Any]]]:
-    """The best rule of :data:`GRID` on ``n`` training contexts (ties: the first)."""
+    env_id: str, n: int, env_kwargs: dict[str, Any], kind: str = "feedback"
+) -> tuple[Any, list[dict[str, Any]]]:
+    """The best rule of the kind's grid (:data:`RULES`) on ``n`` training contexts (ties: the
+    first)."""
+    cls, grid = RULES[kind]
     env: Any = gym.make(env_id, **env_kwargs)
     contexts = evaluation_contexts(n, EVAL_SEED, env.unwrapped.contexts)
     env.close()
     tried = []
-    best: tuple[float, FeedbackRule] | None = None
-    for values in itertools.product(*GRID.values()):
-        rule = FeedbackRule(**dict(zip(GRID, values, strict=True)))  # type: ignore[arg-type]
+    best: tuple[float, Any] | None = None
+    for values in itertools.product(*grid.values()):
+        rule = cls(**dict(zip(grid, values, strict=True)))
         rate = evaluate_rule(rule, env_id, contexts, EVAL_SEED, env_kwargs)["success_rate"]
         tried.append({**asdict(rule), "train_success": rate})
         if best is None or rate > best[0]:
@@ -172,6 +203,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     parser.add_argument("--train-contexts", type=int, default=60)
     parser.add_argument("--contexts", type=int, default=400)
+    parser.add_argument(
+        "--rule",
+        choices=list(RULES),
+        default="feedback",
+        help="feedback: the rule above; constant: one target K*, no feedback (the blind peer)",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/feedback_rule"))
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
@@ -181,7 +218,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--train-contexts and --contexts must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
     t0 = time.perf_counter()
-    rule, tried = tune(args.env, args.train_contexts, args.env_kwargs)
+    rule, tried = tune(args.env, args.train_contexts, args.env_kwargs, args.rule)
     env: Any = gym.make(args.env, **args.env_kwargs)
     contexts = evaluation_contexts(args.contexts, HELD_OUT_SEED, env.unwrapped.contexts)
     env.close()
@@ -189,7 +226,7 @@ def main(argv: list[str] | None = None) -> None:
     k = sum(e["is_success"] for e in held_out["episodes"])
     lo, hi = held_out["success_ci95"]
     print(
-        f"feedback rule {asdict(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
+        f"{args.rule} rule {asdict(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
         f"{100 * hi:.1f}] of {args.contexts} held-out contexts "
         f"({time.perf_counter() - t0:.0f} s with the tuning)"
     )
@@ -197,6 +234,7 @@ def main(argv: list[str] | None = None) -> None:
     report = {
         "env_id": args.env,
         "env_kwargs": args.env_kwargs,
+        "kind": args.rule,
         "rule": asdict(rule),
         "tuning": tried,
         "held_out": {k: v for k, v in held_out.items() if k != "episodes"},

@@ -6,8 +6,8 @@
                             [--optimize-diagonal runs/optimize_diagonal/optimize.json]
                             [--figure-runs runs/closed-full runs/closed-diagonal]
                             [--family tilted|tilted-v0|noisy-axis] [--contexts 400]
-                            [--grid-report runs/grid_v1/grid_oracle.json]
-                            [--rule-report runs/feedback_rule/feedback_rule.json]
+                            [--grid-report GRID.json STRUCTURED.json ...]
+                            [--rule-report RULE.json CONSTANT.json ...]
                             [--out runs/tilted/report]
 
 Assembles one table on the same held-out contexts (``HELD_OUT_SEED``; context ``i`` reset
@@ -120,14 +120,18 @@ def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]
     if made_on != env_id.replace("ReplanSPD", "ViaSPD"):
         raise SystemExit(f"{path} was made on {report['env_id']}, not on this table's {env_id}")
     if kind == "grid":
+        # agents.structured_oracle writes the same rows, with its search budget beside them.
+        label = "structured CMA-ES oracle" if "budget" in report else "grid oracle"
         return {
-            f"grid oracle (true episode), {name}": {
+            f"{label} (true episode), {name}": {
                 **{k: v for k, v in r.items() if k != "solved"},
                 "method": "oracle",
             }
             for name, r in report["rows"].items()
         }
     solved = report["solved"]
+    if report.get("kind") == "constant":  # agents.feedback_rule --rule constant
+        return {f"constant target {report['rule']}": row(solved, method="blind")}
     return {f"feedback rule {report['rule']}": row(solved, method="hand-written")}
 
 
@@ -351,8 +355,20 @@ def main(argv: list[str] | None = None) -> None:
         help="two closed-loop agents.train folders: full SPD, per-axis",
     )
     parser.add_argument("--family", choices=tuple(FAMILY_IDS), default="tilted")
-    parser.add_argument("--grid-report", type=Path, default=None, help="agents.grid_oracle JSON")
-    parser.add_argument("--rule-report", type=Path, default=None, help="agents.feedback_rule JSON")
+    parser.add_argument(
+        "--grid-report",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="agents.grid_oracle / agents.structured_oracle JSON files",
+    )
+    parser.add_argument(
+        "--rule-report",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="agents.feedback_rule JSON files (either --rule)",
+    )
     parser.add_argument("--contexts", type=int, default=400)
     parser.add_argument(
         "--grid-oracle", type=int, default=0, help="held-out contexts for the grid oracles"
@@ -375,10 +391,10 @@ def main(argv: list[str] | None = None) -> None:
     rows.update(hand_set_rows(args.contexts, one_shot))
     if args.grid_oracle:
         rows.update(grid_oracle_rows(args.grid_oracle, one_shot))
-    if args.grid_report:
-        rows.update(report_rows(args.grid_report, one_shot, "grid"))
-    if args.rule_report:
-        rows.update(report_rows(args.rule_report, one_shot, "rule"))
+    for path in args.grid_report or []:
+        rows.update(report_rows(path, one_shot, "grid"))
+    for path in args.rule_report or []:
+        rows.update(report_rows(path, one_shot, "rule"))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
     if args.figure_runs:

@@ -242,6 +242,25 @@ def test_the_feedback_rule_targets_its_stiffness_and_acts_within_the_box():
     _, k1 = e.via_point(rule.act(env, obs))
     target = rule.target(e, obs)
     assert spd.distance(k1, target) < spd.distance(k0, target)
+    # The blind peer: the same tracking of one constant target, whatever is sensed.
+    from agents.feedback_rule import ConstantTarget
+
+    blind = ConstantTarget(across=80.0, along=900.0)
+    obs, _ = env.reset(seed=2)
+    r = e.action_rotation()
+    target = r @ np.diag([80.0, 80.0, 900.0]) @ r.T
+    done, closest = False, np.inf
+    while not done:
+        before = spd.distance(e.executed_stiffness, target)
+        action = blind.act(env, obs)
+        assert env.action_space.contains(action)
+        obs, _, done, _, info = env.step(action)
+        closest = min(closest, spd.distance(e.executed_stiffness, target))
+        if info["decision"] == 1:  # the first step moves towards it
+            assert spd.distance(e.executed_stiffness, target) < before
+    # It gets there (where the path stands still at the end, no via-point is placed and the
+    # plan relaxes towards the prior: the executed K at the very end is not the target).
+    assert closest < 0.05 * spd.distance(k0, target)
 
 
 def test_the_off_diagonal_scale_scales_the_turning_coordinates_only():

@@ -445,6 +445,15 @@ def test_report_readers_refuse_another_envs_reports_and_keep_every_run(tmp_path)
         optimizer_rows(tmp_path / "optimize.json", "full", ONE_SHOT)
     (tmp_path / "grid.json").write_text(json.dumps({"env_id": CLOSED_LOOP, "rows": {}}))
     assert report_rows(tmp_path / "grid.json", ONE_SHOT, "grid") == {}  # its sibling: fine
+    structured = {"env_id": ONE_SHOT, "budget": 8, "rows": {"full": {"success_rate": 1.0}}}
+    (tmp_path / "structured.json").write_text(json.dumps(structured))
+    assert list(report_rows(tmp_path / "structured.json", ONE_SHOT, "grid")) == [
+        "structured CMA-ES oracle (true episode), full"
+    ]
+    rule = {"env_id": CLOSED_LOOP, "kind": "constant", "rule": {"along": 1.0}, "solved": [True]}
+    (tmp_path / "constant.json").write_text(json.dumps(rule))
+    (constant,) = report_rows(tmp_path / "constant.json", ONE_SHOT, "rule").values()
+    assert constant["method"] == "blind" and constant["success_rate"] == 1.0
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(SystemExit, match="not a readable"):
         report_rows(tmp_path / "bad.json", ONE_SHOT, "grid")
