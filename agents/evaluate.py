@@ -260,9 +260,9 @@ def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
         chosen[name] = points
     title = (
         f"closed loop, one held-out fragile button: {context.required_force:.1f} N to press, "
-        f"peak force budget {env.force_budget:.1f} N"
+        f"peak force budget {env.force_limit:.1f} N"
     )
-    return plot_push_button(outcomes, path, title, chosen, context.required_force, env.force_budget)
+    return plot_push_button(outcomes, path, title, chosen, context.required_force, env.force_limit)
 
 
 def recorded_env_kwargs(model: Path, env_id: str) -> dict[str, Any] | None:

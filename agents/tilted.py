@@ -273,7 +273,7 @@ def plot_tilted_episode(runs: dict[str, dict[str, Any]], path: Path) -> Path | N
     seat = np.asarray(context.button_pos)
     env = first["env"]
     dt = env.dt
-    budget, limit = env.force_budget, env.task.lateral_force_limit
+    budget, limit = env.force_limit, env.task.lateral_force_limit
 
     def plane(p: np.ndarray) -> np.ndarray:
         d = np.asarray(p) - seat

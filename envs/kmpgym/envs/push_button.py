@@ -336,7 +336,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
             **self.outcome_info(outcome),
             "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
-            "stiffness_clipped": attempt.stiffness_saturated,
+            "stiffness_saturated": attempt.stiffness_saturated,
             **terms,
         }
         if attempt.side_load is not None:  # absent (masked), not None, where not judged

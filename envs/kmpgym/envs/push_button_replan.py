@@ -188,7 +188,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     * v1 (tilted only): the stiffness prior and the action in the perceived button frame.
     * v0: initial release; the plan is predicted one segment at a time and
-      ``info["stiffness_clipped"]`` counts executed steps (same dynamics). The family and
+      ``info["stiffness_saturated"]`` (was ``stiffness_clipped``; ``force_limit`` was
+      ``force_budget``) counts executed steps (same dynamics). The family and
       action arguments replaced the flat ones (same episodes, bitwise); ``info["via_point"]``
       is absent (not ``None``) at decisions that place none, so vector envs out of phase
       batch it.
@@ -342,7 +343,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         return None if self._onset is None else np.array(self._onset)
 
     @property
-    def force_budget(self) -> float:
+    def force_limit(self) -> float:
         """The peak force (N) a success may reach in this context."""
         return self.task.force_limit
 
@@ -575,7 +576,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             "stiffness": self._k_now.tolist(),
             "measured_force": self._sensor_mean,
             **self.outcome_info(outcome),
-            "force_budget": self.force_budget,
+            "force_limit": self.force_limit,
             "knots": self.skill.n_added,
         }
         if via is not None:  # absent, not None, where no via-point was placed (one schema)
@@ -585,7 +586,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         if terminated:
             info["is_success"] = success
             info["mean_stiffness"] = self._stiffness_sum / max(self._step_index, 1)
-            info["stiffness_clipped"] = self._saturated / self.steps
+            info["stiffness_saturated"] = self._saturated / self.steps
         obs = self.observe()
         if terminated:
             self._step_index = self.steps  # a failed episode is over too
