@@ -208,3 +208,11 @@ def test_kmp_with_subnormal_scale_kernels_stays_exact_against_numpy():
     q = np.linspace(0.0, 1.0, 37)[:, None]
     expected = np.exp(-r * (q - t.T) ** 2) @ alpha
     np.testing.assert_allclose(kmp.predict(q), expected, atol=1e-12)
+
+
+def test_gmm_far_from_the_data_is_typed_not_nan() -> None:
+    gmm = Gmm(2, seed=0)
+    gmm.fit(np.random.default_rng(0).normal(size=(100, 2)))
+    assert np.all(np.isfinite(gmm.predict_proba(np.array([[1e10, 0.0]]))))
+    with pytest.raises(kmpgym.NumericalOverflowError):
+        gmm.predict_proba(np.array([[1e200, 0.0]]))

@@ -1,14 +1,19 @@
-"""The native (Rust) episode runner against the NumPy reference, and its edges."""
+"""The native (Rust) episode runner against the NumPy reference, and its edges: bounded loops,
+MuJoCo errors, foreign objects, one caller per simulation (cases that could hang or take the
+interpreter with them run in a fresh interpreter)."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import mujoco
 import numpy as np
 import pytest
+from isolated import expect_line, run_isolated
 
 import kmpgym
 from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, ControllerGains, NativeEpisode, PressRule
@@ -16,6 +21,7 @@ from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
 from kmpgym.pushbutton import BASELINE_VIA_POINTS
 from kmpgym.sim.episode import (
+    HOME_TUPLE,
     MAX_JOINT_SPEED,
     TRAVEL_LIMIT,
     PushButtonSim,
@@ -223,3 +229,204 @@ def test_native_ik_equals_the_numpy_reference() -> None:
         q_ref = solve_ik(sim.model, np.array(target))
         q = solve_ik_native(sim.model, sim.data, mujoco_library(), target, HOME_TUPLE)
         np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-9)
+
+
+def test_ik_with_a_nan_quaternion_is_refused_not_a_hang() -> None:
+    out = run_isolated(
+        """
+        s = PushButtonSim(TaskContext())
+        try:
+            solve_ik_native(s.model, s.data, mujoco_library(), (0.5, 0, 0.3), HOME_TUPLE,
+                            quat=(float("nan"),) * 4)
+        except kmpgym.InvalidParameterError as e:
+            print("refused:", e.name)
+        """
+    )
+    expect_line(out, "refused: quat")
+
+
+@pytest.mark.parametrize("runner", ["native", "python"])
+def test_an_unreachable_start_is_a_convergence_error_in_both_runners(runner: str) -> None:
+    out = run_isolated(
+        f"""
+        s = PushButtonSim(TaskContext(), runner={runner!r})
+        try:
+            s.begin(np.array([1e306, 0.0, 0.0]))
+        except kmpgym.ConvergenceError as e:
+            print("typed:", e.what)
+        """
+    )
+    expect_line(out, "typed: inverse kinematics")
+
+
+@pytest.mark.parametrize("runner", ["native", "python"])
+def test_a_path_beyond_double_precision_is_a_failed_outcome(runner: str) -> None:
+    sim = PushButtonSim(TaskContext(), runner=runner)
+    execution = sim.begin(np.array([0.5, 0.0, 0.3]))
+    n = 50
+    steps = execution.run(
+        np.full((n, 3), 1e308), np.zeros((n, 3)), np.tile(np.eye(3) * 500.0, (n, 1, 1))
+    )
+    outcome = execution.outcome()
+    assert steps == 0 and not outcome.pressed
+    assert outcome.failure is not None and "non-finite control torque" in outcome.failure
+
+
+def test_the_ik_iteration_count_is_bounded() -> None:
+    sim = PushButtonSim(TaskContext())
+    from kmpgym._spdkmp import solve_ik_native
+
+    with pytest.raises(kmpgym.InvalidParameterError, match="iterations"):
+        solve_ik_native(
+            sim.model, sim.data, mujoco_library(), (0.5, 0, 0.3), HOME_TUPLE, iterations=10**9
+        )
+
+
+def test_data_of_another_model_and_foreign_objects_are_refused_not_a_segfault() -> None:
+    out = run_isolated(
+        """
+        s = PushButtonSim(TaskContext())
+        other = mujoco.MjModel.from_xml_string(
+            '<mujoco><worldbody><body><freejoint/><geom size=".1"/></body></worldbody></mujoco>')
+        class Fake:
+            _address = 12345
+        for model, data in [(s.model, mujoco.MjData(other)), (Fake(), s.data), (s.model, Fake())]:
+            try:
+                solve_ik_native(model, data, mujoco_library(), (0.5, 0, 0.3), HOME_TUPLE)
+            except kmpgym.InvalidParameterError as e:
+                print("refused:", e.name)
+        s.data = mujoco.MjData(other)  # reassigned behind the simulation's back
+        try:
+            s.begin(np.array([0.5, 0.0, 0.3]))
+        except kmpgym.KmpgymError as e:
+            print("refused begin:", type(e).__name__)
+        """
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.count("refused: data") == 2 and "refused: model" in out.stdout
+    assert "refused begin:" in out.stdout
+
+
+def test_a_second_library_path_is_refused() -> None:
+    sim = PushButtonSim(TaskContext())
+    from kmpgym._spdkmp import solve_ik_native
+
+    solve_ik_native(sim.model, sim.data, mujoco_library(), (0.5, 0, 0.3), HOME_TUPLE)
+    with pytest.raises(kmpgym.MujocoLibraryError, match="already uses MuJoCo"):
+        solve_ik_native(sim.model, sim.data, "/bin/ls", (0.5, 0, 0.3), HOME_TUPLE)
+
+
+@pytest.mark.parametrize("runner", ["native", "python"])
+def test_a_mujoco_error_in_the_step_loop_is_a_simulation_error(runner: str) -> None:
+    out = run_isolated(
+        f"""
+        ctx = TaskContext()
+        xml = scene_xml(ctx)
+        i = xml.index(">", xml.index("<mujoco")) + 1
+        small = mujoco.MjModel.from_xml_string(xml[:i] + '<size memory="6K"/>' + xml[i:])
+        sim = PushButtonSim(ctx, runner={runner!r})
+        sim.model, sim.data = small, mujoco.MjData(small)
+        b = np.asarray(ctx.button_pos)
+        p = np.linspace(b + [0, 0, 0.08], b - [0, 0, 0.02], 400)
+        try:
+            sim.run(p, np.tile(np.eye(3) * 800.0, (400, 1, 1)))
+        except kmpgym.SimulationError as e:
+            print("typed:", "mj_stackAlloc" in str(e))
+        print("alive")
+        """
+    )
+    expect_line(out, "typed: True")
+    assert "alive" in out.stdout
+
+
+def test_a_mujoco_error_in_a_native_batch_is_a_simulation_error() -> None:
+    out = run_isolated(
+        """
+        from kmpgym.sim.episode import run_batch
+        ctx = TaskContext()
+        xml = scene_xml(ctx)
+        i = xml.index(">", xml.index("<mujoco")) + 1
+        small = mujoco.MjModel.from_xml_string(xml[:i] + '<size memory="6K"/>' + xml[i:])
+        sims = [PushButtonSim(ctx), PushButtonSim(ctx)]
+        sims[1].model, sims[1].data = small, mujoco.MjData(small)
+        b = np.asarray(ctx.button_pos)
+        p = np.linspace(b + [0, 0, 0.08], b - [0, 0, 0.02], 300)
+        k = np.tile(np.eye(3) * 800.0, (300, 1, 1))
+        try:
+            run_batch(sims, [p, p], [k, k], threads=2)
+        except kmpgym.SimulationError:
+            print("typed")
+        """
+    )
+    expect_line(out, "typed")
+
+
+def test_one_sim_used_from_three_threads_refuses_the_extra_callers() -> None:
+    """PushButtonSim and Execution are public: begin() (reset, IK, mj_forward) racing
+    another thread's run segfaulted in 5 of 8 runs; now the extra callers are refused."""
+    out = run_isolated(
+        """
+        import threading
+        import numpy as np
+        from kmpgym.sim.episode import PushButtonSim
+        from kmpgym.sim.scene import TaskContext
+        sim = PushButtonSim(TaskContext())
+        start = np.array([0.5, 0.0, 0.3])
+        p = np.tile(start, (400, 1))
+        k = np.tile(np.eye(3) * 300.0, (400, 1, 1))
+        refused, others = [], []
+        def work():
+            for _ in range(8):
+                try:
+                    sim.run(p, k)
+                    execution = sim.begin(start)
+                    execution.run(p[:50], np.zeros((50, 3)), k[:50])
+                    sim.set_context(TaskContext())
+                except kmpgym.ConcurrentUseError:
+                    refused.append(1)
+                except Exception as e:
+                    others.append(type(e).__name__)
+        threads = [threading.Thread(target=work) for _ in range(3)]
+        [t.start() for t in threads]; [t.join() for t in threads]
+        print("survived", len(refused) > 0, sorted(set(others)))
+        """,
+        timeout=300,
+    )
+    expect_line(out, "survived True []")
+
+
+def test_two_native_calls_on_one_data_are_refused() -> None:
+    """The runner's own guard, below the envs' locks: one MjData, one native stepper."""
+    sim = PushButtonSim(TaskContext())
+    first = sim.begin(np.array([0.5, 0.0, 0.3]))
+    second = first.native
+    assert second is not None
+    from kmpgym._spdkmp import NativeEpisode
+
+    other = NativeEpisode(
+        sim.model, sim.data, mujoco_library(), sim.gains, sim.press_rule(), HOME_TUPLE
+    )
+    n = 150_000  # ~1 s of native stepping with the GIL released
+    p = np.tile([0.5, 0.0, 0.3], (n, 1))
+    k = np.tile(np.eye(3) * 300.0, (n, 1, 1))
+    seen: list[str] = []
+    t = threading.Thread(target=lambda: second.run(p, np.zeros((n, 3)), k))
+    t.start()
+    time.sleep(0.2)  # the long run holds the data now
+    try:
+        other.run(p[:2], np.zeros((2, 3)), k[:2])
+    except kmpgym.ConcurrentUseError:
+        seen.append("refused")
+    t.join()
+    assert seen == ["refused"]
+
+
+def test_execution_run_checks_spd_like_the_whole_profile_run() -> None:
+    sim = PushButtonSim(TaskContext())
+    execution = sim.begin(np.array([0.5, 0.0, 0.3]))
+    n = 20
+    p = np.tile([0.5, 0.0, 0.3], (n, 1))
+    with pytest.raises(kmpgym.NotSpdError):
+        execution.run(p, np.zeros((n, 3)), np.tile(-1000.0 * np.eye(3), (n, 1, 1)))
+    with pytest.raises(kmpgym.NonFiniteError):
+        execution.run(p, np.full((n, 3), np.nan), np.tile(np.eye(3), (n, 1, 1)))
