@@ -109,6 +109,28 @@ def test_rewards_are_the_sum_of_the_terms_and_sum_like_the_one_shot_env(env):
     assert totals["reward_effort"] == pytest.approx(-0.1 * final["mean_stiffness"] / 1000, rel=1e-9)
 
 
+def test_the_contact_term_telescopes_to_the_peak_over_the_required_force():
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1", contact_weight=0.5)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    total, done = 0.0, False
+    while not done:
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        _, reward, terminated, truncated, info = env.step(action)
+        terms = [k for k in info if k.startswith("reward_")]
+        assert "reward_contact" in terms and reward == pytest.approx(sum(info[k] for k in terms))
+        total += info["reward_contact"]
+        done = terminated or truncated
+    expected = 0.5 * min(1.0, info["peak_force"] / info["required_force"])
+    assert total == pytest.approx(expected, abs=1e-12) and total > 0
+    # Off by default: no such term, so the registered ids' rewards and info are unchanged.
+    plain = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1")
+    plain.reset(seed=3)
+    assert "reward_contact" not in plain.step(np.zeros(7, np.float32))[4]
+    with pytest.raises(ValueError, match="contact_weight must be in"):
+        gym.make("kmpgym/PushButtonReplanSPD-v0", contact_weight=-1.0)
+
+
 def test_the_sensed_contact_drives_the_press():
     """Stiffening along z once the force sensor reports contact presses a 20 N button that
     the prior alone (a zero action holds the stiffness) cannot move past the threshold."""

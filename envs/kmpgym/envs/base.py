@@ -46,6 +46,8 @@ class RewardWeights:
     effort_weight: float = 0.1
     side_load_weight: float = 1.0
     """Weight of ``reward_side_load`` (only families with a ``lateral_force_limit`` have it)."""
+    contact_weight: float = 0.0
+    """Weight of ``reward_contact`` (closed loop; the term exists only when it is > 0)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -54,6 +56,7 @@ class RewardWeights:
             "force_penalty_weight",
             "effort_weight",
             "side_load_weight",
+            "contact_weight",
         ):
             value = float(getattr(self, name))
             # Bounded: the terms are summed, and 1e308-sized weights overflow to -inf rewards.
@@ -97,6 +100,7 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
         self.force_penalty_weight = weights.force_penalty_weight
         self.effort_weight = weights.effort_weight
         self.side_load_weight = weights.side_load_weight
+        self.contact_weight = weights.contact_weight
         self.family = as_family(family, default_family)
         self.action = as_action(action, default_action)
         self.contexts = self.family.contexts

@@ -108,7 +108,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     * ``reward_progress = progress_weight · Δ[min(1, travel/threshold) · min(1, hold/hold time)]``;
     * ``reward_force = −force_penalty_weight · Δ[min(1, max(0, peak − budget) / budget)]``;
     * ``reward_effort = −effort_weight · Σ_segment (tr K / 3) / (steps · 1000 N/m)``;
-    * ``reward_success = success_bonus`` on the final step of a success.
+    * ``reward_success = success_bonus`` on the final step of a success;
+    * with ``contact_weight`` > 0 (default 0: no such term),
+      ``reward_contact = contact_weight · Δ[min(1, peak / required force)]``: how close the
+      peak contact force has come to the (unobserved) required force, a dense signal before
+      the cap moves.
 
     ## Starting State
 
@@ -150,7 +154,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | ``min_spacing`` | 0.002 | m; no replan where the path moves less |
     | ``pin_covariance`` | 1e-8 | KMP covariance of the pin at the current stiffness |
     | ``force_noise`` | 0.5 | N; σ of the force sensor |
-    | ``success_bonus`` … ``side_load_weight`` | 1, 0.3, 1, 0.1, 1 | ``RewardWeights`` |
+    | ``success_bonus`` … ``contact_weight`` | 1, 0.3, 1, 0.1, 1, 0 | ``RewardWeights`` |
     | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
     | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
     | ``render_mode``, ``prior``, ``runner`` | None, None, ``"native"`` | as in the one-shot env |
@@ -212,6 +216,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         force_penalty_weight: float = 1.0,
         effort_weight: float = 0.1,
         side_load_weight: float = 1.0,
+        contact_weight: float = 0.0,
         mapping: str = "cholesky",
         stiffness_length_scale: float = 0.005,
         render_mode: str | None = None,
@@ -236,6 +241,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 force_penalty_weight,
                 effort_weight,
                 side_load_weight,
+                contact_weight,
             ),
             family,
             "fragile",
@@ -301,7 +307,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._plan = np.zeros((0, 3, 3))
         self._v_d = np.zeros((0, 3))
         self._k_now = np.eye(3) * NOMINAL_STIFFNESS
-        self._potential = {"progress": 0.0, "force": 0.0, "side_load": 0.0}
+        self._potential = {"progress": 0.0, "force": 0.0, "side_load": 0.0, "contact": 0.0}
         self._onset: F64 | None = None
         self._peak_measured = 0.0
         self._sensor_mean = 0.0
@@ -566,7 +572,19 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             terms["reward_side_load"] = -self.side_load_weight * (
                 side - self._potential["side_load"]
             )
-        self._potential = {"progress": progress, "force": over, "side_load": side}
+        # How close the peak contact force came to the required force (privileged: the
+        # reward may know the spring, the observation does not).
+        contact = min(1.0, outcome.peak_force / self.context.required_force)
+        if not math.isfinite(contact):  # a failed execution: no change of the potential
+            contact = self._potential["contact"]
+        if self.contact_weight > 0:
+            terms["reward_contact"] = self.contact_weight * (contact - self._potential["contact"])
+        self._potential = {
+            "progress": progress,
+            "force": over,
+            "side_load": side,
+            "contact": contact,
+        }
         reward = float(sum(terms.values()))
         self._frames = []
         info: dict[str, Any] = {
