@@ -121,6 +121,46 @@ def solve_context(env: Any, name: str, i: int, context: Any, seed: int) -> dict[
     return {"solved": False, "episodes": len(tried), "failure": failure_kind(tried, e.task)}
 
 
+def over_contexts(envs: list[Any], contexts: list[Any], solve: Any) -> list[Any]:
+    """``solve(env, i, context)`` for every context, context ``i`` on ``envs[i % len(envs)]``
+    (one thread per env: the native executions release the GIL), in the contexts' order."""
+    threads = len(envs)
+
+    def work(w: int) -> list[tuple[int, Any]]:
+        return [(i, solve(envs[w], i, c)) for i, c in enumerate(contexts) if i % threads == w]
+
+    with ThreadPoolExecutor(threads) as pool:
+        results = [r for part in pool.map(work, range(threads)) for r in part]
+    return [r for _, r in sorted(results, key=lambda r: r[0])]
+
+
+def oracle_row(name: str, per: list[dict[str, Any]], t0: float, **extra: Any) -> dict[str, Any]:
+    """One set's row from its contexts' results (``solved``, ``episodes``, ``failure``),
+    printed as one line."""
+    n = len(per)
+    k = sum(r["solved"] for r in per)
+    lo, hi = wilson_interval(k, n)
+    failures = {f: sum(r.get("failure") == f for r in per) for f in FAILURES}
+    row = {
+        "success_rate": k / n,
+        "success_ci95": [lo, hi],
+        "n_contexts": n,
+        "episodes": sum(r["episodes"] for r in per),
+        **extra,
+        "failures": failures,
+        "wall_seconds": time.perf_counter() - t0,
+        "solved": [bool(r["solved"]) for r in per],
+    }
+    f = ", ".join(f"{v} {key}" for key, v in failures.items() if v)
+    print(
+        f"{name:16s} {100 * k / n:5.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] of {n}  "
+        f"({row['episodes']} episodes, {row['wall_seconds']:.0f} s)"
+        + (f"  unsolved: {f}" if f else ""),
+        flush=True,
+    )
+    return row
+
+
 def grid_oracle(
     env_id: str,
     n: int,
@@ -138,41 +178,13 @@ def grid_oracle(
         envs: list[Any] = [gym.make(env_id, action=SETS[name], **extra) for _ in range(threads)]
         contexts = evaluation_contexts(n, seed, envs[0].unwrapped.contexts)
         t0 = time.perf_counter()
-
-        def work(
-            w: int, name: str = name, envs: list[Any] = envs, contexts: list[Any] = contexts
-        ) -> list[tuple[int, Any]]:
-            return [
-                (i, solve_context(envs[w], name, i, c, seed))
-                for i, c in enumerate(contexts)
-                if i % threads == w
-            ]
-
-        with ThreadPoolExecutor(threads) as pool:
-            results = sorted(r for part in pool.map(work, range(threads)) for r in part)
+        per = over_contexts(
+            envs, contexts, lambda env, i, c, name=name: solve_context(env, name, i, c, seed)
+        )
         for env in envs:
             env.close()
-        per = [r for _, r in results]
-        k = sum(r["solved"] for r in per)
-        lo, hi = wilson_interval(k, n)
-        failures = {f: sum(r.get("failure") == f for r in per) for f in FAILURES}
-        rows[name] = {
-            "success_rate": k / n,
-            "success_ci95": [lo, hi],
-            "n_contexts": n,
-            "episodes": sum(r["episodes"] for r in per),
-            "candidates": len(candidates(name, np.eye(3)[2], np.eye(3)[2])),
-            "failures": failures,
-            "wall_seconds": time.perf_counter() - t0,
-            "solved": [bool(r["solved"]) for r in per],
-        }
-        f = ", ".join(f"{v} {key}" for key, v in failures.items() if v)
-        print(
-            f"{name:16s} {100 * k / n:5.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] of {n}  "
-            f"({rows[name]['episodes']} episodes, {rows[name]['wall_seconds']:.0f} s)"
-            + (f"  unsolved: {f}" if f else ""),
-            flush=True,
-        )
+        count = len(candidates(name, np.eye(3)[2], np.eye(3)[2]))
+        rows[name] = oracle_row(name, per, t0, candidates=count)
     return rows
 
 

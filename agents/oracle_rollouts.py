@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +33,7 @@ import numpy as np
 
 from agents.common import env_kwargs_json
 from agents.feedback_rule import action_towards
-from agents.grid_oracle import candidates
+from agents.grid_oracle import candidates, over_contexts
 
 ROLLOUT_SEED = 31
 """The training contexts' seed (never an evaluation seed)."""
@@ -92,21 +91,13 @@ def oracle_rollouts(
     rng = np.random.default_rng(seed)
     contexts = [envs[0].unwrapped.contexts.sample(rng) for _ in range(n)]
 
-    def work(w: int) -> list[tuple[int, dict | None, int]]:
-        return [
-            (i, *solve_context(envs[w], i, c, seed, max_tries))
-            for i, c in enumerate(contexts)
-            if i % threads == w
-        ]
-
-    with ThreadPoolExecutor(threads) as pool:
-        results = sorted(
-            (r for part in pool.map(work, range(threads)) for r in part), key=lambda r: r[0]
-        )
+    results = over_contexts(
+        envs, contexts, lambda env, i, c: solve_context(env, i, c, seed, max_tries)
+    )
     for env in envs:
         env.close()
     data: dict[str, Any] = {k: [] for k in (*FIELDS, "episode")}
-    for i, rows, _ in results:
+    for i, (rows, _) in enumerate(results):
         if rows is None:
             continue
         for k in FIELDS:
@@ -119,8 +110,8 @@ def oracle_rollouts(
         "next_observations": np.asarray(data["next_observations"], np.float32),
         "terminated": np.asarray(data["terminated"], bool),
         "episode": np.asarray(data["episode"], np.int64),
-        "solved": np.asarray([rows is not None for _, rows, _ in results]),
-        "episodes_spent": int(sum(spent for _, _, spent in results)),
+        "solved": np.asarray([rows is not None for rows, _ in results]),
+        "episodes_spent": int(sum(spent for _, spent in results)),
     }
     if not out["solved"].any():
         raise SystemExit(f"no context of {env_id} was solved within {max_tries} targets")

@@ -35,15 +35,14 @@ import argparse
 import json
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts, wilson_interval
-from agents.grid_oracle import FAILURES, GRID_PHASES, failure_kind
+from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
+from agents.grid_oracle import GRID_PHASES, failure_kind, oracle_row, over_contexts
 from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.sim.scene import rotation_from_z
 
@@ -169,44 +168,14 @@ def structured_oracle(
         envs: list[Any] = [gym.make(env_id, action=SETS[name], **extra) for _ in range(threads)]
         contexts = evaluation_contexts(n, seed, envs[0].unwrapped.contexts)
         t0 = time.perf_counter()
-
-        def work(
-            w: int, name: str = name, envs: list[Any] = envs, contexts: list[Any] = contexts
-        ) -> list[tuple[int, Any]]:
-            return [
-                (i, solve_context(envs[w], name, i, c, seed, budget))
-                for i, c in enumerate(contexts)
-                if i % threads == w
-            ]
-
-        with ThreadPoolExecutor(threads) as pool:
-            results = sorted(
-                (r for part in pool.map(work, range(threads)) for r in part), key=lambda r: r[0]
-            )
+        per = over_contexts(
+            envs,
+            contexts,
+            lambda env, i, c, name=name: solve_context(env, name, i, c, seed, budget),
+        )
         for env in envs:
             env.close()
-        per = [r for _, r in results]
-        k = sum(r["solved"] for r in per)
-        lo, hi = wilson_interval(k, n)
-        failures = {f: sum(r.get("failure") == f for r in per) for f in FAILURES}
-        rows[name] = {
-            "success_rate": k / n,
-            "success_ci95": [lo, hi],
-            "n_contexts": n,
-            "episodes": sum(r["episodes"] for r in per),
-            "dimensions": DIMENSIONS[name],
-            "budget": budget,
-            "failures": failures,
-            "wall_seconds": time.perf_counter() - t0,
-            "solved": [bool(r["solved"]) for r in per],
-        }
-        f = ", ".join(f"{v} {key}" for key, v in failures.items() if v)
-        print(
-            f"{name:16s} {100 * k / n:5.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] of {n}  "
-            f"({rows[name]['episodes']} episodes, {rows[name]['wall_seconds']:.0f} s)"
-            + (f"  unsolved: {f}" if f else ""),
-            flush=True,
-        )
+        rows[name] = oracle_row(name, per, t0, dimensions=DIMENSIONS[name], budget=budget)
     return rows
 
 
