@@ -178,6 +178,9 @@ def trained_rows(runs: list[Path], n: int) -> dict[str, dict[str, Any]]:
         env.close()
         loop = "closed-loop" if "Replan" in summary["env_id"] else "one-shot"
         settings = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "defaults"
+        identity = run / "run.json"  # what agents.train recorded beyond the env (e.g. --demos)
+        if identity.exists() and json.loads(identity.read_text()).get("demos"):
+            settings += ", oracle rollouts in the batches"
         name = unique(out, f"{loop} agent ({summary['algo']}, {settings}), seed {summary['seed']}")
         out[name] = row(
             [r["is_success"] for r in result["episodes"]],
