@@ -232,3 +232,13 @@ def test_envs_refuse_pickling_and_deep_copies_with_what_to_do() -> None:
         pickle.dumps(env)
     with pytest.raises(TypeError, match=r"gym\.make\(env\.spec\.id"):
         copy.deepcopy(env)
+
+
+def test_env_arguments_and_options_are_checked() -> None:
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="tangent_scale"):
+        gym.make("kmpgym/PushButtonViaSPD-v0", action={"tangent_scale": float("nan")})
+    env = gym.make("kmpgym/PushButtonViaSPD-v0")
+    with pytest.raises(kmpgym.InvalidContextError):
+        env.reset(options={"context": "x"})

@@ -216,3 +216,32 @@ def test_gmm_far_from_the_data_is_typed_not_nan() -> None:
     assert np.all(np.isfinite(gmm.predict_proba(np.array([[1e10, 0.0]]))))
     with pytest.raises(kmpgym.NumericalOverflowError):
         gmm.predict_proba(np.array([[1e200, 0.0]]))
+
+
+def test_a_huge_kmp_is_a_typed_error_not_an_abort() -> None:
+    n = 300_000
+    with pytest.raises(kmpgym.ProblemTooLargeError) as e:
+        Kmp(np.linspace(0, 1, n)[:, None], np.zeros((n, 1)), 1e-3, r=1.0, sigma_f2=1.0)
+    assert e.value.size == n and e.value.limit == 32_768
+
+
+def test_gmm_score_on_nothing_and_regression_far_away_are_typed() -> None:
+    g = Gmm(2).fit(np.random.default_rng(0).normal(size=(100, 2)))
+    with pytest.raises(kmpgym.ShapeError):
+        g.score(np.zeros((0, 2)))
+    with pytest.raises(kmpgym.NumericalOverflowError):
+        g.regress(np.array([[1e200]]), [0], [1])
+    mean, cov = g.regress(np.array([[30.0]]), [0], [1])  # far, but representable
+    assert np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))
+
+
+def test_subnormal_lambda_c_is_refused() -> None:
+    x = np.linspace(0, 1, 10)[:, None]
+    with pytest.raises(kmpgym.InvalidParameterError, match="lambda_c"):
+        Kmp(x, np.zeros((10, 1)), 1e-3, lambda_c=5e-324)
+
+
+def test_gmr_dimension_indices_must_be_non_negative() -> None:
+    g = Gmm(2).fit(np.random.default_rng(0).normal(size=(50, 2)))
+    with pytest.raises(kmpgym.InvalidParameterError):
+        g.regress(np.zeros((1, 1)), [-1], [1])

@@ -149,3 +149,86 @@ def test_skill_input_errors(demos):
         skill.adapt([[0.5]], -np.eye(2))
     with pytest.raises(kmpgym.NonFiniteError):
         skill.predict([[np.nan]])
+
+
+@pytest.fixture(scope="module")
+def skill_json() -> dict:
+    demos = rotating_stiffness(n_demos=2, n_steps=20, seed=0)
+    skill = SpdSkill.learn(demos.inputs, demos.spd, mapping="cholesky", n_components=2)
+    return json.loads(skill.to_json())
+
+
+def _load(doc: dict) -> SpdSkill:
+    return SpdSkill.from_json(json.dumps(doc))
+
+
+def test_skill_files_with_absurd_sizes_are_format_errors(skill_json) -> None:
+    doc = json.loads(json.dumps(skill_json))
+    doc["spd"]["m"] = 18446744073709551613
+    with pytest.raises(kmpgym.SkillFormatError):
+        _load(doc)
+    big = json.loads(json.dumps(skill_json))
+    ref = big["reference"]
+    reps = 20_000 // len(ref["inputs"]) + 1
+    for key in ("inputs", "means", "covariances"):
+        ref[key] = ref[key] * reps
+    with pytest.raises(kmpgym.SkillFormatError, match="exceeds the limit"):
+        _load(big)
+
+
+@pytest.mark.parametrize(
+    ("path", "value"),
+    [
+        (("params", "gmm", "n_components"), 0),
+        (("params", "gmm", "tol"), -1.0),
+        (("params", "gmm", "reg_covar"), -1.0),
+        (("params", "output_noise"), -1.0),
+        (("kernel", "sigma_f2"), 0.0),
+        (("kernel", "r"), -2.0),
+    ],
+)
+def test_skill_file_parameters_are_validated_like_learn(skill_json, path, value) -> None:
+    doc = json.loads(json.dumps(skill_json))
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    assert path[-1] in node, f"skill format changed: no {path}"
+    node[path[-1]] = value
+    with pytest.raises(kmpgym.SkillFormatError):
+        _load(doc)
+
+
+def test_zero_added_covariances_and_non_utf8_files_are_format_errors(skill_json, tmp_path):
+    demos = rotating_stiffness(n_demos=2, n_steps=20, seed=0)
+    skill = SpdSkill.learn(demos.inputs, demos.spd, mapping="cholesky", n_components=2)
+    skill.adapt([[0.5]], np.diag([300.0, 100.0]), covariances=1e-6)
+    doc = json.loads(skill.to_json())
+    doc["added"]["covariances"] = [[[0.0] * 3] * 3]
+    with pytest.raises(kmpgym.SkillFormatError):
+        _load(doc)
+    bad = tmp_path / "bad.json"
+    bad.write_bytes(b"\xff\xfe{not utf-8")
+    with pytest.raises(kmpgym.SkillFormatError, match="UTF-8"):
+        SpdSkill.load(bad)
+
+
+def test_skill_files_use_the_api_spellings_and_old_files_still_load(skill_json) -> None:
+    text = json.dumps(skill_json)
+    assert '"equal_bins"' in text and '"append"' in text
+    assert "EqualBins" not in text and '"Append"' not in text
+    old = text.replace('"equal_bins"', '"EqualBins"').replace('"append"', '"Append"')
+    skill = SpdSkill.from_json(old)
+    assert json.loads(skill.to_json())["params"] == skill_json["params"]
+
+
+def test_learn_options_have_one_set_of_defaults_and_unknown_ones_are_refused() -> None:
+    assert kmpgym.LEARN_DEFAULTS["n_components"] == 5
+    assert kmpgym.LEARN_DEFAULTS["mapping"] == "riemannian"
+    demos = rotating_stiffness(n_demos=2, n_steps=20, seed=0)
+    a = SpdSkill.learn(demos.inputs, demos.spd, n_components=2)
+    b = SpdSkill.learn(demos.inputs, demos.spd, **{**kmpgym.LEARN_DEFAULTS, "n_components": 2})
+    assert a.to_json() == b.to_json()
+    with pytest.raises(kmpgym.InvalidParameterError, match="unknown option"):
+        SpdSkill.learn(demos.inputs, demos.spd, n_component=2)
+    with pytest.raises(kmpgym.InvalidParameterError, match="unknown option"):
+        TrajectorySkill.learn(demos.inputs, demos.inputs, mapping="cholesky")

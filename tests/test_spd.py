@@ -162,3 +162,40 @@ def test_wrong_shapes_raise_shape_error(shape):
         return
     with pytest.raises(kmpgym.ShapeError):
         spd.logm(x)
+
+
+def test_overflow_is_an_error_not_a_nan() -> None:
+    eye = np.eye(3)
+    with pytest.raises(kmpgym.NumericalOverflowError):
+        spd.expm(1000 * eye)
+    with pytest.raises(kmpgym.NumericalOverflowError):
+        spd.exp_map(eye, 1e6 * eye)
+    big = spd.log_map(eye, np.diag([1.7e308] * 3))
+    np.testing.assert_allclose(np.diag(big), np.log(1.7e308), rtol=1e-12)
+    assert np.all(np.isfinite(spd.chol_vec(1e300 * eye)))
+
+
+finite_big = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(finite_big, min_size=9, max_size=9), st.sampled_from(["expm", "logm", "sqrtm"]))
+def test_matrix_functions_never_return_non_finite(values, name) -> None:
+    a = np.array(values).reshape(3, 3)
+    a = 0.5 * a + 0.5 * a.T
+    try:
+        out = getattr(spd, name)(a)
+    except kmpgym.KmpgymError:
+        return
+    assert np.all(np.isfinite(out))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(min_value=-1e8, max_value=1e8, allow_nan=False), min_size=4, max_size=4))
+def test_nearest_spd_always_passes_check_spd(values) -> None:
+    a = np.array(values).reshape(2, 2)
+    spd.check_spd(spd.nearest_spd(a))  # raises if not
+
+
+def test_nearest_spd_of_the_reported_case() -> None:
+    spd.check_spd(spd.nearest_spd(np.diag([-1.0, 1e6])))
