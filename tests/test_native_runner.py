@@ -16,7 +16,13 @@ import pytest
 from isolated import expect_line, run_isolated
 
 import kmpgym
-from kmpgym._spdkmp import MUJOCO_HEADER_VERSION, ControllerGains, NativeEpisode, PressRule
+from kmpgym._spdkmp import (
+    MUJOCO_HEADER_VERSION,
+    ControllerGains,
+    ExecutionState,
+    NativeEpisode,
+    PressRule,
+)
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
 from kmpgym.pushbutton import BASELINE_VIA_POINTS
@@ -95,6 +101,10 @@ def test_recorded_since_is_the_tail_of_the_traces(runner: str) -> None:
         # One run read twice: the same numbers, not merely close ones.
         np.testing.assert_array_equal(tail[key], rows[250:])
     assert all(len(v) == 0 for v in execution.recorded_since(10_000).values())
+    # Both runners describe the state with the one native type.
+    state = execution._impl.outcome()
+    assert type(state) is ExecutionState and state.steps == 300
+    assert repr(state).startswith("ExecutionState(pressed=")
 
 
 def test_batch_equals_serial_runs() -> None:

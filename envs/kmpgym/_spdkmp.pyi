@@ -439,6 +439,15 @@ class PressRule:
 class ExecutionState:
     """The state of an execution so far: named fields, the same for both runners."""
 
+    def __new__(
+        cls,
+        pressed: bool,
+        max_travel: float,
+        hold_time: float,
+        peak_force: float,
+        failure: str | None = None,
+        steps: int = 0,
+    ) -> ExecutionState: ...
     @property
     def pressed(self) -> bool:
         """Whether the travel stayed past the threshold for the hold time (and nothing failed)."""

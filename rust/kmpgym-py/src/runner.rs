@@ -197,6 +197,44 @@ pub struct PyExecutionState {
     steps: usize,
 }
 
+#[pymethods]
+impl PyExecutionState {
+    /// The native runner makes these; the NumPy reference runner
+    /// (`kmpgym.sim.reference`) makes the same type, so both runners return one type.
+    #[new]
+    #[pyo3(signature = (pressed, max_travel, hold_time, peak_force, failure = None, steps = 0))]
+    fn new(
+        pressed: bool,
+        max_travel: f64,
+        hold_time: f64,
+        peak_force: f64,
+        failure: Option<String>,
+        steps: usize,
+    ) -> Self {
+        Self {
+            pressed,
+            max_travel,
+            hold_time,
+            peak_force,
+            failure,
+            steps,
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "ExecutionState(pressed={}, max_travel={}, hold_time={}, peak_force={}, failure={:?}, \
+             steps={})",
+            if self.pressed { "True" } else { "False" },
+            self.max_travel,
+            self.hold_time,
+            self.peak_force,
+            self.failure,
+            self.steps
+        )
+    }
+}
+
 /// An execution on a `(MjModel, MjData)` pair of the `mujoco` package.
 #[pyclass(name = "NativeEpisode", module = "kmpgym._spdkmp")]
 pub struct PyNativeEpisode {

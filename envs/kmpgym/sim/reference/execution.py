@@ -7,7 +7,6 @@ runs it; ``tests/test_native_runner.py`` holds the two runners together (same ou
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -15,6 +14,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from kmpgym._spdkmp import ExecutionState
 from kmpgym.errors import (
     ConvergenceError,
     InvalidParameterError,
@@ -39,18 +39,6 @@ BAD_STATE_WARNINGS = (
     (mujoco.mjtWarning.mjWARN_BADCTRL, "bad ctrl"),
 )
 """MuJoCo warnings that end an execution as unstable (as ``rust/mjsim/src/sim.rs``)."""
-
-
-@dataclass(frozen=True)
-class ExecutionState:
-    """The state of an execution so far: the fields of the native ``ExecutionState``."""
-
-    pressed: bool
-    max_travel: float
-    hold_time: float
-    peak_force: float
-    failure: str | None
-    steps: int
 
 
 def solve_ik(
