@@ -19,7 +19,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from kmpgym.pushbutton import (
+from kmpgym.sim.scene import TaskContext
+from kmpgym.task import (
     BASELINE_VIA_POINTS,
     SAFETY_FORCE_LIMIT,
     PushButtonTask,
@@ -27,7 +28,6 @@ from kmpgym.pushbutton import (
     run_reproduction,
     sample_context,
 )
-from kmpgym.sim.scene import TaskContext
 
 METHODS = {"reproduction": run_reproduction, "baseline": run_baseline}
 METHOD_VIA_POINTS = {"reproduction": (), "baseline": BASELINE_VIA_POINTS}
@@ -49,7 +49,7 @@ def evaluate(n_contexts: int, seed: int) -> dict[str, object]:
                     "button_pos": list(ctx.button_pos),
                     "required_force": ctx.required_force,
                     "success": a.success,
-                    **a.outcome.as_dict(),
+                    **a.state.as_dict(),
                 }
             )
     summary = {
@@ -118,9 +118,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.video:
         from kmpgym.render import render_frames, save_mp4
 
-        for name, outcome in nominal.items():
-            assert outcome.traces is not None
-            path = save_mp4(render_frames(task.sim.model, outcome.traces), args.out / f"{name}.mp4")
+        for name, attempt in nominal.items():
+            assert attempt.traces is not None
+            path = save_mp4(render_frames(task.sim.model, attempt.traces), args.out / f"{name}.mp4")
             print(f"video: {path}")
 
 

@@ -33,7 +33,7 @@ from agents.common import (
     wilson_interval,
 )
 from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
-from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
+from kmpgym.task.hand_set import BASELINE_VIA_POINTS
 
 
 def run_method(
@@ -221,13 +221,13 @@ def plot_episodes(model: Path | None, seed: int, path: Path, env_id: str = ENV_I
     if model is not None:
         action, _ = load_model(model).predict(obs, deterministic=True)
         chosen["agent"] = env.via_points(action)
-    outcomes = {name: env.task.attempt(pts, record=True).outcome for name, pts in chosen.items()}
+    attempts = {name: env.task.attempt(pts, record=True) for name, pts in chosen.items()}
     title = (
         f"one held-out context: button at ({', '.join(f'{v:.3f}' for v in context.button_pos)}) m, "
         f"{context.required_force:.1f} N to press"
     )
     return plot_push_button(
-        outcomes, path, title, chosen, context.required_force, env.safety_force_limit
+        attempts, path, title, chosen, context.required_force, env.safety_force_limit
     )
 
 
@@ -236,14 +236,14 @@ def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
     prior's stiffness held ("hold") against the closed-loop agent, its via-points (one per
     decision) marked, side by side (Figs. 9–10 style)."""
     from kmpgym.plots import have_matplotlib, plot_push_button
-    from kmpgym.pushbutton.prior import ViaPoint
+    from kmpgym.task.prior import ViaPoint
 
     if not have_matplotlib():
         return None
     context = evaluation_contexts(1, seed)[0]
     env: Any = gym.make(REPLAN_ID).unwrapped
     policy = load_model(model)
-    outcomes, chosen = {}, {}
+    attempts, chosen = {}, {}
     for name in ("hold", "closed-loop agent"):
         obs, _ = env.reset(seed=seed, options={"context": context})
         done, points = False, []
@@ -256,13 +256,13 @@ def plot_replan_episode(model: Path, seed: int, path: Path) -> Path | None:
             if "via_point" in info:
                 v = info["via_point"]
                 points.append(ViaPoint(v["phase"], np.asarray(v["stiffness"])))
-        outcomes[name] = env.outcome()
+        attempts[name] = env.attempt()
         chosen[name] = points
     title = (
         f"closed loop, one held-out fragile button: {context.required_force:.1f} N to press, "
         f"peak force budget {env.force_limit:.1f} N"
     )
-    return plot_push_button(outcomes, path, title, chosen, context.required_force, env.force_limit)
+    return plot_push_button(attempts, path, title, chosen, context.required_force, env.force_limit)
 
 
 def recorded_env_kwargs(model: Path, env_id: str) -> dict[str, Any] | None:

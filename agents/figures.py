@@ -8,7 +8,7 @@ Figs. 9–10 style push-button executions of one held-out context (reproduction,
 baseline, agent) and the RL figure (learning curve beside success against the button's
 force), and, with the closed-loop agent of the main job, one closed-loop episode of the
 fragile family. Without a model at ``--model`` the default v0 agent is trained first
-(``agents.main --task v0``'s training, ~1 min on 2 cores); ``--no-agent`` leaves the agents
+(``agents.main --task v0``'s training); ``--no-agent`` leaves the agents
 out.
 """
 

@@ -39,8 +39,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts, wilson_interval
-from kmpgym.pushbutton.prior import ViaPoint
 from kmpgym.sim.scene import rotation_from_z
+from kmpgym.task.prior import ViaPoint
 
 AXIAL_GRID = tuple(float(v) for v in np.geomspace(250.0, 2500.0, 13).round(1))
 """N/m along the stiff direction, softest first (13 values, geometric)."""
@@ -100,7 +100,7 @@ def failure_kind(attempts: list[Any], task: Any) -> str:
     """Why an unsolved context failed, from every candidate's attempt (see the module doc)."""
     kinds = set()
     for a in attempts:
-        o = a.outcome
+        o = a.state
         if o.pressed and o.peak_force <= task.force_limit:
             kinds.add("side load")
         elif o.pressed:
@@ -132,6 +132,23 @@ def over_contexts(envs: list[Any], contexts: list[Any], solve: Any) -> list[Any]
     with ThreadPoolExecutor(threads) as pool:
         results = [r for part in pool.map(work, range(threads)) for r in part]
     return [r for _, r in sorted(results, key=lambda r: r[0])]
+
+
+def over_held_out(
+    env_id: str, action: str, family: Any, n: int, seed: int, threads: int, solve: Any
+) -> tuple[list[Any], float]:
+    """:func:`over_contexts` on the ``n`` held-out contexts (seed ``seed``) of ``env_id``
+    with ``action`` (and ``family``), on ``threads`` envs made for it and closed after: the
+    results and the time the solving started."""
+    extra = {} if family is None else {"family": family}
+    envs: list[Any] = [gym.make(env_id, action=action, **extra) for _ in range(threads)]
+    try:
+        contexts = evaluation_contexts(n, seed, envs[0].unwrapped.contexts)
+        t0 = time.perf_counter()
+        return over_contexts(envs, contexts, solve), t0
+    finally:
+        for env in envs:
+            env.close()
 
 
 def oracle_row(name: str, per: list[dict[str, Any]], t0: float, **extra: Any) -> dict[str, Any]:
@@ -170,47 +187,69 @@ def grid_oracle(
     threads: int = 2,
 ) -> dict[str, dict[str, Any]]:
     """One row per candidate set on ``n`` held-out episodes of ``env_id`` (a one-shot id)."""
-    extra = {} if family is None else {"family": family}
     rows = {}
     for name in sets:
         if name not in SETS:
             raise SystemExit(f"unknown candidate set {name!r}; use one of {', '.join(SETS)}")
-        envs: list[Any] = [gym.make(env_id, action=SETS[name], **extra) for _ in range(threads)]
-        contexts = evaluation_contexts(n, seed, envs[0].unwrapped.contexts)
-        t0 = time.perf_counter()
-        per = over_contexts(
-            envs, contexts, lambda env, i, c, name=name: solve_context(env, name, i, c, seed)
+        per, t0 = over_held_out(
+            env_id,
+            SETS[name],
+            family,
+            n,
+            seed,
+            threads,
+            lambda env, i, c, name=name: solve_context(env, name, i, c, seed),
         )
-        for env in envs:
-            env.close()
         count = len(candidates(name, np.eye(3)[2], np.eye(3)[2]))
         rows[name] = oracle_row(name, per, t0, candidates=count)
     return rows
 
 
-def main(argv: list[str] | None = None) -> None:
-    from agents.common import require_env_kwargs, require_kmpgym_env
+def oracle_arguments(description: str, out: str, sets: list[str]) -> argparse.ArgumentParser:
+    """The oracles' common command line: a one-shot id, its held-out contexts, a family and
+    the action sets among ``sets`` (``--out`` defaults to ``out``)."""
+    from kmpgym.envs import TILTED_VIA_SPD_ID
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="kmpgym/PushButtonTiltedViaSPD-v0")
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--env", default=TILTED_VIA_SPD_ID)
     parser.add_argument("--contexts", type=int, default=100)
     parser.add_argument("--family", type=env_kwargs_json, default=None, help="JSON family")
-    parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
+    parser.add_argument("--sets", nargs="+", default=list(sets), choices=list(sets))
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("runs/grid_oracle"))
-    args = parser.parse_args(argv)
+    parser.add_argument("--out", type=Path, default=Path(out))
+    return parser
+
+
+def check_oracle_arguments(args: argparse.Namespace) -> None:
+    """Refuses (``SystemExit``, saying what to pass) what no oracle can run."""
+    from agents.common import require_env_kwargs, require_kmpgym_env
+
     require_kmpgym_env(args.env)
     if "Replan" in args.env:
-        raise SystemExit(f"{args.env} is a closed-loop id: the grid oracle runs one-shot ids")
-    if args.contexts < 1 or args.threads < 1:
-        raise SystemExit("--contexts and --threads must be >= 1")
+        raise SystemExit(f"{args.env} is a closed-loop id: the oracles run one-shot ids")
+    for flag, value in (("--contexts", args.contexts), ("--threads", args.threads)):
+        if value < 1:
+            raise SystemExit(f"{flag} must be >= 1, got {value}")
     if args.family is not None:
         require_env_kwargs(args.env, {"family": args.family})
-    rows = grid_oracle(args.env, args.contexts, args.sets, args.family, args.seed, args.threads)
+
+
+def write_oracle_report(args: argparse.Namespace, name: str, **report: Any) -> Path:
+    """``args.out / name``: the id, family, seed and ``report`` (its rows) as JSON."""
     args.out.mkdir(parents=True, exist_ok=True)
-    report = {"env_id": args.env, "family": args.family, "seed": args.seed, "rows": rows}
-    (args.out / "grid_oracle.json").write_text(json.dumps(report, indent=2))
+    path = args.out / name
+    header = {"env_id": args.env, "family": args.family, "seed": args.seed}
+    path.write_text(json.dumps({**header, **report}, indent=2))
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = oracle_arguments(__doc__.splitlines()[0], "runs/grid_oracle", list(SETS))
+    args = parser.parse_args(argv)
+    check_oracle_arguments(args)
+    rows = grid_oracle(args.env, args.contexts, args.sets, args.family, args.seed, args.threads)
+    write_oracle_report(args, "grid_oracle.json", rows=rows)
 
 
 if __name__ == "__main__":

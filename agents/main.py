@@ -3,7 +3,7 @@
     python -m agents.main [--task replan|v0] [--algo crossq|sac|...] [--seed 0]
                           [--out runs/main] [--episodes 50] [--n-timesteps N] [--resume]
 
-``--task replan`` (default, ~5 min on 2 cores): CrossQ (SBX) on the closed-loop
+``--task replan`` (default): CrossQ (SBX) on the closed-loop
 ``kmpgym/PushButtonReplanSPD-v0`` (one via-SPD point every 0.25 s from what the robot
 senses), on the uncertain, fragile family. The checkpoint that scored best on the training
 run's 100 evaluation contexts is then evaluated on 200 held-out contexts (seed 20261213, never
@@ -11,7 +11,7 @@ seen in training or in the checkpoint selection), with the one-shot methods of t
 (hand-set baseline, bare reproduction, random) and the closed-loop "hold" policy (the prior's
 stiffness, never replanned) on the same contexts.
 
-``--task v0`` (~1.5 min): SAC (Stable-Baselines3) on the paper's one-shot task
+``--task v0``: SAC (Stable-Baselines3) on the paper's one-shot task
 ``kmpgym/PushButtonViaSPD-v0`` against the baseline, the reproduction and a random policy.
 
 ``--resume`` continues an interrupted run from its last checkpoint.

@@ -167,7 +167,7 @@ def blind(
     """One action for every context: CMA-ES on the success rate (plus a tenth of the mean
     reward, which ranks ties) over resampled training contexts, then scored on the held-out
     contexts. (On the mean reward alone, the force penalty drew the fragile family's optimum
-    to compliance: 38 %, below the hand-set baseline's 48 %.)"""
+    to compliance, below the hand-set baseline: README, optimiser baselines.)"""
     distribution = scorer.distribution
     rng = np.random.default_rng(seed)
     es = _cma(scorer.dim, generations * popsize, seed, popsize)

@@ -7,9 +7,10 @@
 
 The fine grid (:mod:`agents.grid_oracle`) holds one constant stiffness and turns the stiff
 direction in steps of 5°; this oracle searches a continuous, low-dimensional profile instead
-of the raw 14-D one-shot action (CMA-ES over that action is search-limited: 38 % on the
-tilted v0 family where a grid found 82 %). Each set is three via-points at the grid's phases
-(0.45, 0.7, 0.95), every coordinate in [-1, 1] mapped log-linearly onto the grid's ranges:
+of the raw 14-D one-shot action (CMA-ES over that action is search-limited: on the tilted
+v0 family it found far fewer presses than a grid, README). Each set is three via-points at
+the grid's phases (0.45, 0.7, 0.95), every coordinate in [-1, 1] mapped log-linearly onto
+the grid's ranges:
 
 | set | via-point j | dimensions |
 |---|---|---|
@@ -31,20 +32,23 @@ contexts are sorted by what their candidates did, as the grid's are.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import time
-from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
-from agents.grid_oracle import GRID_PHASES, failure_kind, oracle_row, over_contexts
-from kmpgym.pushbutton.prior import ViaPoint
+from agents.common import HELD_OUT_SEED
+from agents.grid_oracle import (
+    GRID_PHASES,
+    check_oracle_arguments,
+    failure_kind,
+    oracle_arguments,
+    oracle_row,
+    over_held_out,
+    write_oracle_report,
+)
 from kmpgym.sim.scene import rotation_from_z
+from kmpgym.task.prior import ViaPoint
 
 ALONG_RANGE = (150.0, 3000.0)
 """N/m along the stiff direction."""
@@ -100,7 +104,7 @@ def stiffnesses(name: str, x: np.ndarray, perceived_axis: np.ndarray) -> list[np
 
 def objective(attempt: Any, task: Any) -> float:
     """Higher is better (see the module doc)."""
-    o = attempt.outcome
+    o = attempt.state
     progress, over = task.press_scores(o)
     required = task.context.required_force
     shaping = 0.2 * min(o.peak_force, required) / required
@@ -162,58 +166,32 @@ def structured_oracle(
     threads: int = 2,
 ) -> dict[str, dict[str, Any]]:
     """One row per set on ``n`` held-out episodes of ``env_id`` (a one-shot id)."""
-    extra = {} if family is None else {"family": family}
     rows = {}
     for name in sets:
-        envs: list[Any] = [gym.make(env_id, action=SETS[name], **extra) for _ in range(threads)]
-        contexts = evaluation_contexts(n, seed, envs[0].unwrapped.contexts)
-        t0 = time.perf_counter()
-        per = over_contexts(
-            envs,
-            contexts,
+        per, t0 = over_held_out(
+            env_id,
+            SETS[name],
+            family,
+            n,
+            seed,
+            threads,
             lambda env, i, c, name=name: solve_context(env, name, i, c, seed, budget),
         )
-        for env in envs:
-            env.close()
         rows[name] = oracle_row(name, per, t0, dimensions=DIMENSIONS[name], budget=budget)
     return rows
 
 
 def main(argv: list[str] | None = None) -> None:
-    from agents.common import require_env_kwargs, require_kmpgym_env
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="kmpgym/PushButtonTiltedViaSPD-v1")
-    parser.add_argument("--contexts", type=int, default=100)
-    parser.add_argument("--family", type=env_kwargs_json, default=None, help="JSON family")
-    parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
+    parser = oracle_arguments(__doc__.splitlines()[0], "runs/structured_oracle", list(SETS))
     parser.add_argument("--budget", type=int, default=240, help="episodes per context and set")
-    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("runs/structured_oracle"))
     args = parser.parse_args(argv)
-    require_kmpgym_env(args.env)
-    if "Replan" in args.env:
-        raise SystemExit(f"{args.env} is a closed-loop id: the oracle runs one-shot ids")
-    for flag, value in (("--contexts", args.contexts), ("--threads", args.threads)):
-        if value < 1:
-            raise SystemExit(f"{flag} must be >= 1, got {value}")
+    check_oracle_arguments(args)
     if args.budget < 1:
         raise SystemExit(f"--budget must be >= 1 episode per context, got {args.budget}")
-    if args.family is not None:
-        require_env_kwargs(args.env, {"family": args.family})
     rows = structured_oracle(
         args.env, args.contexts, args.sets, args.budget, args.family, args.seed, args.threads
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    report = {
-        "env_id": args.env,
-        "family": args.family,
-        "seed": args.seed,
-        "budget": args.budget,
-        "rows": rows,
-    }
-    (args.out / "structured_oracle.json").write_text(json.dumps(report, indent=2))
+    write_oracle_report(args, "structured_oracle.json", budget=args.budget, rows=rows)
 
 
 if __name__ == "__main__":

@@ -36,10 +36,10 @@ import numpy as np
 from agents.common import HELD_OUT_SEED, evaluation_contexts, wilson_interval
 from agents.evaluate import load_model, run_method
 from kmpgym import envs
-from kmpgym.pushbutton.baseline import BASELINE_VIA_POINTS
-from kmpgym.pushbutton.prior import ViaPoint
-from kmpgym.pushbutton.task import SIDE_LOAD_WINDOW
 from kmpgym.sim.scene import rotation_from_z
+from kmpgym.task.attempts import SIDE_LOAD_WINDOW
+from kmpgym.task.hand_set import BASELINE_VIA_POINTS
+from kmpgym.task.prior import ViaPoint
 
 ONE_SHOT = envs.TILTED_VIA_SPD_ID
 CLOSED_LOOP = envs.TILTED_REPLAN_SPD_ID
@@ -256,7 +256,7 @@ def run_closed_loop(run: Path, index: int, n: int) -> dict[str, Any]:
         "env": env,
         "context": context,
         "perception": env.perception,
-        "traces": env.outcome().traces,
+        "traces": env.attempt().traces,
         "info": info,
     }
 

@@ -65,14 +65,14 @@ def main() -> None:
     points = env.via_points(action)
     task = env.task
     profile, _ = task.executed_profile(points)
-    out = task.sim.run(task.desired_path, profile, record=True, spd_checked=True)
-    assert out.traces is not None
+    _, traces = task.sim.run(task.desired_path, profile, record=True, spd_checked=True)
+    assert traces is not None
     sim = task.sim
     sim.reset(task.desired_path[0])
     state = np.zeros(mujoco.mj_stateSize(sim.model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(sim.model, sim.data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    control = np.zeros((1, len(out.traces.torque), sim.model.nu))
-    control[0, :, :7] = out.traces.torque
+    control = np.zeros((1, len(traces.torque), sim.model.nu))
+    control[0, :, :7] = traces.torque
     data = mujoco.MjData(sim.model)
     t_physics = median_time(
         lambda: mujoco.rollout.rollout(sim.model, data, state[None], control), number=5

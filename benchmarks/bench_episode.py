@@ -19,7 +19,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import mujoco
 
-from kmpgym.pushbutton import BASELINE_VIA_POINTS, PushButtonTask
+from kmpgym.task import BASELINE_VIA_POINTS, PushButtonTask
 
 
 def main() -> None:
@@ -31,10 +31,10 @@ def main() -> None:
     steps = task.prior.steps
 
     def episode() -> None:
-        task.execute(BASELINE_VIA_POINTS)
+        task.attempt(BASELINE_VIA_POINTS)
 
     def reference_episode() -> None:
-        reference.execute(BASELINE_VIA_POINTS)
+        reference.attempt(BASELINE_VIA_POINTS)
 
     def physics() -> None:
         m, d = task.sim.model, task.sim.data

@@ -1,6 +1,6 @@
 """Cost of a closed-loop decision in ``kmpgym/PushButtonReplanSPD-v0``.
 
-    python benchmarks/bench_replan.py [--episodes 20]
+    python benchmarks/bench_replan.py [--episodes 20] [--env kmpgym/PushButtonReplanSPD-v0]
 
 Rows (one thread; medians):
 
@@ -34,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 from kmpgym import SpdSkill
-from kmpgym.pushbutton.prior import PushButtonPrior
+from kmpgym.task.prior import PushButtonPrior
 from kmpgym.sim.scene import TaskContext
 
 
@@ -64,8 +64,9 @@ def median_time(fn, repeats: int = 7) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--env", default=REPLAN_ID, help="a closed-loop id (7-D actions)")
     args = parser.parse_args()
-    print(f"CPU: {cpu_name()}")
+    print(f"CPU: {cpu_name()}; closed loop: {args.env}")
     print()
     prior = PushButtonPrior(stiffness_length_scale=0.005)
     p_d = prior.desired_path(TaskContext())
@@ -102,7 +103,7 @@ def main() -> None:
         )
         print(f"| {k} | {1e3 * fresh:.2f} ms | {1e3 * warmed:.2f} ms | {1e3 * t_all:.2f} ms |")
 
-    replan = gym.make(REPLAN_ID).unwrapped
+    replan = gym.make(args.env).unwrapped
     one_shot = gym.make(ENV_ID).unwrapped
     rng = np.random.default_rng(0)
 
@@ -125,15 +126,15 @@ def main() -> None:
     print(f"| closed loop, {n} decisions | {1e3 * t_cl:.1f} ms | {1e3 * t_cl / n:.2f} ms |")
     print(f"| one-shot v0, 1 decision | {1e3 * t_os:.1f} ms | {1e3 * t_os:.2f} ms |")
     decision_vs_physics(replan, rng, args.episodes)
-    vector_rates(rng, args.episodes)
+    vector_rates(rng, args.episodes, args.env)
 
 
 def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
     """One decision's wall time against its segment's bare physics (same steps, fixed K)."""
     from kmpgym.sim.episode import desired_velocity
 
-    parts = ("via_point", "replan", "_extend_plan", "_run_until", "_sense", "observe")
-    spent = dict.fromkeys(parts, 0.0)
+    parts = ("via_point", "replan", "_extend_plan", "_run_until", "observe")
+    spent = dict.fromkeys((*parts, "sensing"), 0.0)
 
     def timed(name: str, fn):
         def wrapper(*a, **kw):
@@ -147,10 +148,12 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
 
     for name in parts:  # instance attributes shadow the methods for this run only
         setattr(env, name, timed(name, getattr(env, name)))
+    sensing_update = type(env._sensing).update
+    type(env._sensing).update = timed("sensing", sensing_update)
     decisions: list[float] = []
     for _ in range(episodes):
         env.reset(seed=int(rng.integers(1 << 30)))
-        for name in parts:
+        for name in spent:
             spent[name] = 0.0
         done = False
         last: list[float] = []
@@ -163,6 +166,7 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
         share = dict(spent)
     for name in parts:
         delattr(env, name)
+    type(env._sensing).update = sensing_update
     p_d = env.task.desired_path
     v_d = desired_velocity(p_d, env.dt)
     k = np.repeat(np.eye(3)[None] * 500.0, env.period_steps, axis=0)
@@ -185,13 +189,13 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
     )
     # The last episode's decisions by part (the first decision's reset-time segment excluded).
     n = len(last)
-    execution = share["_run_until"] - share["_extend_plan"] - share["_sense"]
+    execution = share["_run_until"] - share["_extend_plan"] - share["sensing"]
     rows = {
         "decode (via_point)": share["via_point"],
         "KMP adaptation (replan)": share["replan"],
         "prediction of the next segment": share["_extend_plan"],
         "native execution": execution,
-        "sensing": share["_sense"],
+        "sensing": share["sensing"],
         "observation": share["observe"],
     }
     total = sum(last)
@@ -203,7 +207,7 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
         print(f"| {name} | {1e3 * t / n:.3f} ms | {100 * t / total:.0f} % |")
 
 
-def vector_rates(rng: np.random.Generator, episodes: int) -> None:
+def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     """Decisions/s: vector entry point with 1 and 2 envs, DummyVecEnv with 2."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -223,10 +227,10 @@ def vector_rates(rng: np.random.Generator, episodes: int) -> None:
     calls = 11 * episodes
     rates = {}
     for n in (1, 2):
-        venv = gym.make_vec(REPLAN_ID, num_envs=n, vectorization_mode="vector_entry_point")
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
         rates[n] = rate(venv, n, calls)
         venv.close()
-    dummy = make_vec_env(f"kmpgym:{REPLAN_ID}", n_envs=2, vec_env_cls=DummyVecEnv)
+    dummy = make_vec_env(f"kmpgym:{env_id}", n_envs=2, vec_env_cls=DummyVecEnv)
     rates["dummy"] = rate(dummy, 2, calls)
     dummy.close()
     limit = parallel_limit()

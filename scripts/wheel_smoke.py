@@ -35,8 +35,8 @@ def main() -> None:
     assert (where.parent / "_spdkmp.pyi").exists() and (where.parent / "py.typed").exists()
     assert (where.parent / "assets" / "push_button_demos.npz").exists()
 
-    sys.argv = ["kmpgym.demo"]
-    runpy.run_module("kmpgym.demo", run_name="__main__")
+    sys.argv = ["kmpgym.quickstart"]
+    runpy.run_module("kmpgym.quickstart", run_name="__main__")
 
     for env_id in kmpgym.ENV_IDS:
         env = gym.make(env_id)

@@ -16,8 +16,8 @@ import kmpgym
 from kmpgym import spd
 from kmpgym.envs.actions import ACTION_NAMES, StiffnessAction, as_action
 from kmpgym.envs.families import FAMILIES, ButtonFamily, as_family
-from kmpgym.pushbutton.task import tilted_axis
 from kmpgym.sim.scene import rotation_from_z
+from kmpgym.task.attempts import tilted_axis
 
 REFERENCE = Path(__file__).parent / "data" / "registered_episodes.json"
 BASE = np.array([[300.0, 40.0, -20.0], [40.0, 250.0, 10.0], [-20.0, 10.0, 400.0]])
@@ -112,8 +112,8 @@ def test_action_and_family_arguments():
 def test_the_task_frame_prior_is_the_demonstration_moved_and_turned():
     """On a tilted button the task-frame prior's nominal K is R K_demo Rᵀ along the press,
     the world-frame prior's is not turned."""
-    from kmpgym.pushbutton.task import Perception
     from kmpgym.sim.scene import TaskContext
+    from kmpgym.task.attempts import Perception
 
     n = tilted_axis(20.0, 0.4)
     context = TaskContext(axis=tuple(n), button_pos=(0.52, 0.01, 0.19))

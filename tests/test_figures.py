@@ -23,15 +23,15 @@ def png_size(path) -> tuple[int, int]:
 
 def test_push_button_figure_marks_vias_and_limits(tmp_path) -> None:
     from kmpgym.plots import plot_push_button
-    from kmpgym.pushbutton import BASELINE_VIA_POINTS, PushButtonTask
+    from kmpgym.task import BASELINE_VIA_POINTS, PushButtonTask
 
     task = PushButtonTask()
-    outcomes = {
-        "reproduction": task.execute((), record=True),
-        "baseline": task.execute(BASELINE_VIA_POINTS, record=True),
+    attempts = {
+        "reproduction": task.attempt((), record=True),
+        "baseline": task.attempt(BASELINE_VIA_POINTS, record=True),
     }
     path = plot_push_button(
-        outcomes,
+        attempts,
         tmp_path / "pb.png",
         "nominal",
         {"reproduction": [], "baseline": list(BASELINE_VIA_POINTS)},
@@ -41,7 +41,7 @@ def test_push_button_figure_marks_vias_and_limits(tmp_path) -> None:
     assert 500 <= w <= 1100 and 600 <= h <= 900  # legible at README width, no huge canvas
     assert path.stat().st_size < 200_000
     with pytest.raises(ValueError, match="traces"):
-        plot_push_button({"x": task.execute(())}, tmp_path / "no.png")
+        plot_push_button({"x": task.attempt(())}, tmp_path / "no.png")
 
 
 def test_experiment_figures_are_written(tmp_path) -> None:

@@ -25,7 +25,6 @@ from kmpgym._spdkmp import (
 )
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.errors import InvalidModelError, NonFiniteError, ShapeError
-from kmpgym.pushbutton import BASELINE_VIA_POINTS
 from kmpgym.sim.episode import (
     HOME_TUPLE,
     MAX_JOINT_SPEED,
@@ -36,6 +35,7 @@ from kmpgym.sim.episode import (
     run_batch,
 )
 from kmpgym.sim.scene import TaskContext
+from kmpgym.task import BASELINE_VIA_POINTS
 
 RELATIVE = 1e-9
 
@@ -55,8 +55,8 @@ def test_native_and_python_runners_agree_on_20_contexts() -> None:
         python.reset(seed=seed)
         actions = [rng.uniform(-1, 1, native.action_space.shape) for _ in range(3)]
         for points in [[], list(BASELINE_VIA_POINTS)] + [native.via_points(a) for a in actions]:
-            on = native.task.execute(points)
-            op = python.task.execute(points)
+            on = native.task.attempt(points).state
+            op = python.task.attempt(points).state
             assert on.pressed == op.pressed, (seed, on, op)
             assert on.failure == op.failure
             for field in ("max_travel", "peak_force", "hold_time"):
@@ -72,18 +72,18 @@ def test_segments_equal_one_run_and_traces_match() -> None:
     p_d = env.task.desired_path
     k = env.task.stiffness_profile(BASELINE_VIA_POINTS)
     v_d = desired_velocity(p_d, sim_a.dt)
-    whole = sim_b.run(p_d, k, record=True)
+    whole, whole_traces = sim_b.run(p_d, k, record=True)
     execution = sim_a.begin(p_d[0], record=True)
     for lo in range(0, len(p_d), 125):  # 16 segments of 0.25 s
         execution.run(p_d[lo : lo + 125], v_d[lo : lo + 125], k[lo : lo + 125])
-    seg = execution.outcome()
-    assert execution._impl.outcome().steps == len(p_d)
+    seg, seg_traces = execution.state(), execution.traces()
+    assert seg.steps == len(p_d)
     assert seg.pressed == whole.pressed
     assert _close(seg.peak_force, whole.peak_force)
-    assert seg.traces is not None and whole.traces is not None
-    np.testing.assert_allclose(seg.traces.qpos, whole.traces.qpos, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(seg.traces.travel, whole.traces.travel, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(seg.traces.force, whole.traces.force, rtol=1e-7, atol=1e-7)
+    assert seg_traces is not None and whole_traces is not None
+    np.testing.assert_allclose(seg_traces.qpos, whole_traces.qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(seg_traces.travel, whole_traces.travel, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(seg_traces.force, whole_traces.force, rtol=1e-7, atol=1e-7)
 
 
 @pytest.mark.parametrize("runner", ["native", "python"])
@@ -102,7 +102,7 @@ def test_recorded_since_is_the_tail_of_the_traces(runner: str) -> None:
         np.testing.assert_array_equal(tail[key], rows[250:])
     assert all(len(v) == 0 for v in execution.recorded_since(10_000).values())
     # Both runners describe the state with the one native type.
-    state = execution._impl.outcome()
+    state = execution._impl.state()
     assert type(state) is ExecutionState and state.steps == 300
     assert repr(state).startswith("ExecutionState(pressed=")
 
@@ -118,8 +118,8 @@ def test_batch_equals_serial_runs() -> None:
         profiles.append(env.task.stiffness_profile(BASELINE_VIA_POINTS))
     batch = run_batch(sims, paths, profiles, threads=2)
     serial = [s.run(p, k) for s, p, k in zip(sims, paths, profiles, strict=True)]
-    for a, b in zip(batch, serial, strict=True):
-        assert a.as_dict() == b.as_dict()  # same machine, same code path: identical
+    for (a, _), (b, _) in zip(batch, serial, strict=True):
+        assert a == b  # same machine, same code path: identical
 
 
 def _native(sim: PushButtonSim, **kw: object) -> NativeEpisode:
@@ -185,14 +185,14 @@ def test_bad_models_and_inputs_are_typed_errors() -> None:
         ep.run(np.zeros((5, 3)), np.zeros((5, 3)), k)
 
 
-def test_exploding_simulation_is_a_failed_outcome() -> None:
+def test_exploding_simulation_is_a_failed_execution() -> None:
     """An absurd stiffness blows the simulation up: a failure with a reason, both runners."""
     for runner in ("native", "python"):
         sim = PushButtonSim(TaskContext(), runner=runner)
         env = PushButtonViaSPDEnv()
         p_d = env.task.desired_path
         k = np.tile(np.eye(3) * 1e9, (len(p_d), 1, 1))
-        out = sim.run(p_d, k)
+        out, _ = sim.run(p_d, k)
         assert not out.pressed and out.failure is not None and "unstable" in out.failure
 
 
@@ -277,9 +277,9 @@ def test_a_path_beyond_double_precision_is_a_failed_outcome(runner: str) -> None
     steps = execution.run(
         np.full((n, 3), 1e308), np.zeros((n, 3)), np.tile(np.eye(3) * 500.0, (n, 1, 1))
     )
-    outcome = execution.outcome()
-    assert steps == 0 and not outcome.pressed
-    assert outcome.failure is not None and "non-finite control torque" in outcome.failure
+    state = execution.state()
+    assert steps == 0 and not state.pressed
+    assert state.failure is not None and "non-finite control torque" in state.failure
 
 
 def test_the_ik_iteration_count_is_bounded() -> None:
@@ -440,3 +440,40 @@ def test_execution_run_checks_spd_like_the_whole_profile_run() -> None:
         execution.run(p, np.zeros((n, 3)), np.tile(-1000.0 * np.eye(3), (n, 1, 1)))
     with pytest.raises(kmpgym.NonFiniteError):
         execution.run(p, np.full((n, 3), np.nan), np.tile(np.eye(3), (n, 1, 1)))
+
+
+@pytest.mark.parametrize("runner", ["native", "python"])
+def test_the_contact_reading_equals_its_numpy_reference(runner: str) -> None:
+    """A tilted, side-loaded press read segment by segment: the runner's reading (native:
+    from the recorded rows in Rust, no copy) against ``read_contact_rows`` of the same rows;
+    the force filter bitwise (NumPy's summation order), the side load to rounding."""
+    from kmpgym.sim.scene import ConeGuide, rotation_from_z
+    from kmpgym.sim.sensing import read_contact_rows
+    from kmpgym.task.attempts import PushButtonTask, side_load_rule, tilted_axis
+
+    context = TaskContext(axis=tuple(tilted_axis(15.0, 0.5)))
+    task = PushButtonTask(context=context, runner=runner, guide=ConeGuide())
+    n = np.asarray(context.axis) / np.linalg.norm(context.axis)
+    k = rotation_from_z(n) @ np.diag([300.0, 300.0, 1200.0]) @ rotation_from_z(n).T
+    p_d = task.desired_path
+    v_d = desired_velocity(p_d, task.sim.dt)
+    rule = side_load_rule(n, context.press_threshold, task.sim.dt)
+    execution = task.sim.begin(p_d[0], record=True)
+    pressed = contacts = 0
+    for lo in range(0, len(p_d), 125):
+        execution.run(p_d[lo : lo + 125], v_d[lo : lo + 125], np.repeat(k[None], 125, 0))
+        got = execution.read_contact(lo, 10, 1.0, rule)
+        want = read_contact_rows(execution.recorded_since(0), lo, 10, 1.0, rule)
+        assert got.force == want.force and got.segment_peak == want.segment_peak
+        np.testing.assert_array_equal(got.force_vector, want.force_vector)
+        assert (got.first_contact is None) == (want.first_contact is None)
+        if want.first_contact is not None:
+            np.testing.assert_array_equal(got.first_contact, want.first_contact)
+            contacts += 1
+        assert got.side_load == pytest.approx(want.side_load, rel=1e-12, abs=1e-12)
+        pressed += want.side_load > 0
+    assert contacts >= 1 and pressed >= 1  # the segments saw a contact and a press
+    empty = execution.read_contact(len(p_d), 10, 1.0)
+    assert empty.force == 0.0 and empty.segment_peak is None and empty.side_load is None
+    with pytest.raises(ValueError, match="record=True"):
+        task.sim.begin(p_d[0]).read_contact(0, 10, 1.0)

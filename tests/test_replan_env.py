@@ -76,7 +76,7 @@ def test_decisions_extend_the_kmp_and_pin_the_executed_stiffness():
         a[3] = 1.0 if k % 2 == 0 else -1.0  # alternate: stiffen, soften along z
         _, _, terminated, _, info = env.step(a)
         knots.append(info["knots"])
-        traces = env.outcome().traces
+        traces = env.attempt().traces
         i = round(info["time"] / env.dt) - env.period_steps
         if "via_point" in info and i > 0 and not terminated:
             boundaries.append((before, traces.stiffness[i]))
@@ -88,7 +88,7 @@ def test_decisions_extend_the_kmp_and_pin_the_executed_stiffness():
         # The first step after a decision continues the stiffness executed before it.
         assert np.abs(first - before).max() <= 0.05 * np.abs(before).max()
     # A stiffening decision raised the z stiffness well above the prior's 200 N/m.
-    assert max(np.asarray(env.outcome().traces.stiffness)[:, 2, 2]) > 400
+    assert max(np.asarray(env.attempt().traces.stiffness)[:, 2, 2]) > 400
 
 
 def test_rewards_are_the_sum_of_the_terms_and_sum_like_the_one_shot_env(env):

@@ -15,10 +15,10 @@ from kmpgym.envs import TILTED_KWARGS
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.envs.push_button_replan import OBSERVATION_DIM_TILTED, PushButtonReplanSPDEnv
 from kmpgym.errors import InvalidContextError
-from kmpgym.pushbutton.demos import PRESS_DEPTH
-from kmpgym.pushbutton.prior import ViaPoint
-from kmpgym.pushbutton.task import Perception, PushButtonTask, tilted_axis
 from kmpgym.sim.scene import ConeGuide, TaskContext, rotation_from_z
+from kmpgym.task.attempts import Perception, PushButtonTask, tilted_axis
+from kmpgym.task.demonstrations import PRESS_DEPTH
+from kmpgym.task.prior import ViaPoint
 
 ONE_SHOT = "kmpgym/PushButtonTiltedViaSPD-v0"
 CLOSED_LOOP = "kmpgym/PushButtonTiltedReplanSPD-v0"
@@ -152,7 +152,7 @@ def test_per_axis_gains_execute_diagonal_stiffness():
         if "via_point" in info:
             v = np.asarray(info["via_point"]["stiffness"])
             np.testing.assert_allclose(v, np.diag(np.diag(v)), atol=1e-9)
-    traces = env.outcome().traces
+    traces = env.attempt().traces
     off = traces.stiffness - np.einsum("sij,ij->sij", traces.stiffness, np.eye(3))
     assert np.abs(off).max() == 0.0
     one_shot = PushButtonViaSPDEnv(**{**TILTED_KWARGS, "action": "diagonal"})
@@ -171,7 +171,7 @@ def test_contacts_with_the_guide_press_the_button_in_both_runners():
     for runner in ("native", "python"):
         task = PushButtonTask(context=context, runner=runner, guide=guide)
         task.set_context(context, Perception(np.asarray(context.button_pos), n))
-        outcomes.append(task.execute(constant(k), record=True))
+        outcomes.append(task.attempt(constant(k), record=True).state)
     native, python = outcomes
     assert native.pressed and python.pressed
     assert native.peak_force == pytest.approx(python.peak_force, rel=0.05)
@@ -195,10 +195,10 @@ def test_the_orientation_of_the_stiffness_decides_the_side_load():
     # World-axis gains as close to the aligned matrix as a diagonal gets: its diagonal.
     per_axis = task.attempt(constant(np.diag(np.diag(r @ np.diag([80.0, 80.0, along]) @ r.T))))
     assert aligned.success and aligned.side_load < 2.0
-    assert aligned.outcome.pressed and isotropic.outcome.pressed
+    assert aligned.state.pressed and isotropic.state.pressed
     assert not isotropic.success and isotropic.side_load > 4.0
     assert not per_axis.success
-    assert per_axis.side_load > 3.0 or not per_axis.outcome.pressed
+    assert per_axis.side_load > 3.0 or not per_axis.state.pressed
 
 
 def test_vertical_family_is_unchanged_by_the_new_arguments():

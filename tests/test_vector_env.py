@@ -187,7 +187,7 @@ def test_async_vector_env_does_not_hang_after_the_core_used_its_thread_pool() ->
         """
         import gymnasium as gym
         import kmpgym
-        from kmpgym.pushbutton import PushButtonTask
+        from kmpgym.task import PushButtonTask
         PushButtonTask()  # dense KMP algebra in the parent: the thread pool exists
         env = gym.make_vec("kmpgym:kmpgym/PushButtonViaSPD-v0", num_envs=2,
                            vectorization_mode="async")

@@ -9,11 +9,11 @@ kmpgym/PushButtonReplanSPD-v0:
   learning_rate: 0.001
   buffer_size: 200000
   learning_starts: 2000
-  batch_size: 128        # with the 128-wide critics: ~2.5 ms per update on one core
+  batch_size: 128        # with the 128-wide critics: a short update on one core
   gamma: 0.95            # a decision's effect on the press shows within a few decisions
   train_freq: 2          # calls of the 2 envs: 4 decisions
-  gradient_steps: 4      # one update per decision, 4 per compiled call (~20 % less overhead)
-  n_steps: 3             # 3-step returns: 95 % by 30-40k decisions instead of 40-60k
+  gradient_steps: 4      # one update per decision, 4 per compiled call (less overhead)
+  n_steps: 3             # 3-step returns: fewer decisions to learn (README, closed loop)
   policy_delay: 3
   ent_coef: auto
   policy_kwargs:

@@ -466,6 +466,14 @@ class ExecutionState:
     @property
     def steps(self) -> int:
         """Control steps executed."""
+    @staticmethod
+    def failed(reason: str) -> ExecutionState:
+        """An execution that could not run at all (``reason`` in ``failure``, nothing pressed)."""
+    def with_failure(self, reason: str) -> ExecutionState:
+        """This state with the execution failed for ``reason`` (not pressed, the rest kept)."""
+    def as_dict(self) -> dict[str, bool | float | str | None]:
+        """The fields without ``steps``."""
+    def __eq__(self, value: object, /) -> bool: ...
 
 @final
 class NativeEpisode:
@@ -484,8 +492,16 @@ class NativeEpisode:
     ) -> NativeEpisode: ...
     def run(self, p_d: _Array, v_d: _Array, stiffness: _Array) -> int:
         """Runs one segment ([S, 3], [S, 3], [S, 3, 3]); returns the steps executed."""
-    def outcome(self) -> ExecutionState:
+    def state(self) -> ExecutionState:
         """The state of the execution so far."""
+    def read_contact(
+        self,
+        since: int,
+        filter_steps: int,
+        threshold: float,
+        side: tuple[tuple[float, float, float], float, int] | None = None,
+    ) -> tuple[float, list[float], float | None, list[float] | None, float | None] | None:
+        """The sensed contact from the recorded rows (``None`` unless ``record``)."""
     def traces(self, since: int = 0) -> dict[str, _F64] | None:
         """Recorded traces from control step ``since`` on (``None`` unless ``record``)."""
     @property

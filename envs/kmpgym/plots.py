@@ -7,12 +7,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym.sim.episode import Outcome
+if TYPE_CHECKING:
+    from kmpgym.task.attempts import Attempt
 
 F64 = NDArray[np.float64]
 
@@ -67,7 +68,7 @@ def add_scale_bar(ax: Any, length: float, label: str, loc: str = "lower right") 
 
 
 def plot_push_button(
-    outcomes: Mapping[str, Outcome],
+    attempts: Mapping[str, Attempt],
     path: str | Path,
     title: str = "",
     via_points: Mapping[str, Sequence[Any]] | None = None,
@@ -79,10 +80,10 @@ def plot_push_button(
     """Figs. 9–10 style, one column per method (e.g. reproduction / baseline / agent):
     stiffness ellipsoids along the path (x–z plane, 1 cm = 500 N/m) with the via-points marked
     and labelled with their phase; the contact force against the force the button needs and
-    the force limit; the stiffness and the button travel over time. Outcomes need traces
+    the force limit; the stiffness and the button travel over time. Attempts need traces
     (``record=True``); ``via_points`` maps a method to its :class:`ViaPoint` list."""
     plt = pyplot()
-    names = list(outcomes)
+    names = list(attempts)
     via_points = via_points or {}
     fig, axes = plt.subplots(
         3,
@@ -92,13 +93,13 @@ def plot_push_button(
         gridspec_kw={"height_ratios": [1.7, 1, 1]},
     )
     for col, name in enumerate(names):
-        o = outcomes[name]
+        o = attempts[name]
         tr = o.traces
         if tr is None:
-            raise ValueError(f"outcome {name!r} has no traces: run it with record=True")
+            raise ValueError(f"attempt {name!r} has no traces: run it with record=True")
         color = COLORS.get(name, "tab:blue")
         duration = float(tr.t[-1])
-        status = "pressed" if o.pressed else "not pressed"
+        status = "pressed" if o.state.pressed else "not pressed"
         # Row 1: the path and the stiffness ellipses to scale.
         ax = axes[0, col]
         ax.plot(tr.p_d[:, 0], tr.p_d[:, 2], color="0.65", lw=1, label="desired path p_d")
@@ -129,7 +130,7 @@ def plot_push_button(
             xlabel="x (m)",
             ylabel="z (m)",
             aspect="equal",
-            title=f"{name}: {status}, held {o.hold_time:.2f} s",
+            title=f"{name}: {status}, held {o.state.hold_time:.2f} s",
         )
         add_scale_bar(ax, 500 * STIFFNESS_SCALE, "500 N/m")
         ax.legend(fontsize=7, loc="upper right")
@@ -161,7 +162,7 @@ def plot_push_button(
             xlabel="t (s)",
             ylabel="force (N)",
             xlim=(0, duration),
-            title=f"peak {o.peak_force:.1f} N",
+            title=f"peak {o.state.peak_force:.1f} N",
         )
         ax.legend(fontsize=7, loc="upper left")
         # Row 3: stiffness entries and the button travel over time.

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from kmpgym import spd
 from kmpgym.envs.checks import check_stiffness_range
-from kmpgym.pushbutton.task import STIFFNESS_RANGE, diagonal_part
+from kmpgym.task.attempts import STIFFNESS_RANGE, diagonal_part
 
 F64 = NDArray[np.float64]
 

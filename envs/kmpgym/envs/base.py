@@ -1,6 +1,6 @@
 """What the push-button environments share: the reward weights, the button family and the
 stiffness action (:mod:`~kmpgym.envs.families`, :mod:`~kmpgym.envs.actions`), metadata,
-rendering, the single-caller guard and the info keys of an outcome."""
+rendering, the single-caller guard and the info keys of an execution state."""
 
 from __future__ import annotations
 
@@ -13,12 +13,12 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from kmpgym._spdkmp import ExecutionState
 from kmpgym.envs.actions import StiffnessAction, as_action
-from kmpgym.envs.checks import SingleCaller
+from kmpgym.envs.checks import SingleCaller, check_reset_options
 from kmpgym.envs.families import ButtonFamily, ContextDistribution, as_family, as_guide
-from kmpgym.pushbutton.task import Perception, PushButtonTask, episode_context
-from kmpgym.sim.episode import Outcome
 from kmpgym.sim.scene import TaskContext
+from kmpgym.task.attempts import Perception, PushButtonTask, episode_context
 
 __all__ = [
     "ButtonFamily",
@@ -173,16 +173,39 @@ class PushButtonEnvBase(gym.Env[F32, F32]):
             self.task.project = functools.partial(self.action.project, rotation=rotation)
         return context, perception
 
-    def outcome_info(self, outcome: Outcome) -> dict[str, Any]:
+    def state_info(self, state: ExecutionState) -> dict[str, Any]:
         """The ``info`` entries both envs report for an execution (so far)."""
         return {
-            "peak_force": outcome.peak_force,
-            "travel": outcome.max_travel,
-            "hold_time": outcome.hold_time,
-            "pressed": outcome.pressed,
-            "failure": outcome.failure,
+            "peak_force": state.peak_force,
+            "travel": state.max_travel,
+            "hold_time": state.hold_time,
+            "pressed": state.pressed,
+            "failure": state.failure,
             "required_force": self.context.required_force,
         }
+
+    # -- Gymnasium API ---------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[F32, dict[str, Any]]:
+        """Seeds ``self.np_random`` (Gymnasium's rule) and starts an episode; ``options``:
+        ``None`` or ``{"context": TaskContext}``. One thread at a time."""
+        options = check_reset_options(options)
+        with self._single_caller("reset"):
+            super().reset(seed=seed)
+            return self._reset(options)
+
+    def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        """One decision (see the env's Action Space). One thread at a time."""
+        with self._single_caller("step"):
+            return self._step(action)
+
+    def _reset(self, options: dict[str, Any] | None) -> tuple[F32, dict[str, Any]]:
+        raise NotImplementedError
+
+    def _step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        raise NotImplementedError
 
     # -- rendering -------------------------------------------------------------------------
 

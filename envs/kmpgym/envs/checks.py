@@ -56,7 +56,7 @@ def check_reset_options(options: Any) -> dict[str, Any] | None:
     return dict(options)
 
 
-def check_finite(positive: dict[str, float], nonnegative: dict[str, float] | None = None) -> None:
+def check_positive(positive: dict[str, float], nonnegative: dict[str, float] | None = None) -> None:
     """Constructor checks: a ``ValueError`` naming the first value of ``positive`` that is not
     finite and > 0, or of ``nonnegative`` that is not finite and >= 0."""
     for name, value in positive.items():

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from kmpgym.envs.checks import check_ranges
-from kmpgym.pushbutton.task import (
+from kmpgym.sim.scene import ConeGuide, TaskContext
+from kmpgym.task.attempts import (
     FORCE_RANGE,
     POSITION_RANGE,
     PRIOR_FRAMES,
@@ -21,7 +22,6 @@ from kmpgym.pushbutton.task import (
     check_tilt_range,
     sample_context,
 )
-from kmpgym.sim.scene import ConeGuide, TaskContext
 
 
 @dataclass(frozen=True)
@@ -156,7 +156,7 @@ class ButtonFamily:
         return self.tilt_range[1] > 0.0 or self.axis_noise > 0.0
 
     def task_kwargs(self) -> dict[str, Any]:
-        """The :class:`~kmpgym.pushbutton.task.PushButtonTask` arguments of the family."""
+        """The :class:`~kmpgym.task.attempts.PushButtonTask` arguments of the family."""
         return {
             "safety_force_limit": self.safety_force_limit,
             "force_margin": self.force_margin,

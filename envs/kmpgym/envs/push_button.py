@@ -8,15 +8,15 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from kmpgym._spdkmp import ExecutionState
 from kmpgym.envs.actions import StiffnessAction
 from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
-from kmpgym.envs.checks import action_array, check_reset_options
+from kmpgym.envs.checks import action_array
 from kmpgym.envs.families import ButtonFamily
 from kmpgym.errors import KmpgymError
-from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
-from kmpgym.pushbutton.task import Attempt, Perception
-from kmpgym.sim.episode import Outcome
 from kmpgym.sim.scene import TaskContext
+from kmpgym.task.attempts import Attempt, Perception
+from kmpgym.task.prior import PushButtonPrior, ViaPoint
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -146,7 +146,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
     | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"rgb_array_list"`` |
     | ``prior`` | None | a ``PushButtonPrior`` (default: learned from the shipped demos) |
-    | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, 4–5× slower) |
+    | ``runner`` | ``"native"`` | ``"python"``: the NumPy reference (same numbers, slower) |
 
     ``StiffnessAction`` fields: ``structure`` (``full``/``diagonal``), ``frame``
     (``world``/``task``), ``tangent_scale`` c, ``max_log_ratio`` ρ, ``stiffness_range`` (N/m,
@@ -216,7 +216,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         self.action_space = spaces.Box(-1.0, 1.0, (self.via_width * n_via,), dtype=np.float32)
         obs_dim = 3 + (3 if self.observes_axis else 0) + (1 if self.observe_force else 0)
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
-        self._last_outcome: Outcome | None = None
+        self._last_attempt: Attempt | None = None
         self._frames: list[NDArray[np.uint8]] = []
 
     # -- helpers ---------------------------------------------------------------------------
@@ -270,7 +270,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
                 terms["reward_side_load"] = -self.side_load_weight
             return terms
         # Bounded, so that early exploration (which slams the cap) does not swamp the rest.
-        progress, over = self.task.press_scores(attempt.outcome)
+        progress, over = self.task.press_scores(attempt.state)
         terms = {
             "reward_success": self.success_bonus * float(attempt.success),
             "reward_progress": self.progress_weight * progress,
@@ -284,29 +284,23 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
 
     # -- Gymnasium API ---------------------------------------------------------------------
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[F32, dict[str, Any]]:
-        options = check_reset_options(options)
-        with self._single_caller("reset"):
-            super().reset(seed=seed)
-            self.context, self._perception = self.draw_episode(options)
-            self._last_outcome = None
-            self._frames = []
-            return self.observe(self.context), {"required_force": self.context.required_force}
+    def _reset(self, options: dict[str, Any] | None) -> tuple[F32, dict[str, Any]]:
+        self.context, self._perception = self.draw_episode(options)
+        self._last_attempt = None
+        self._frames = []
+        return self.observe(self.context), {"required_force": self.context.required_force}
 
-    def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
-        with self._single_caller("step"):
-            a = action_array(action, self.action_space)  # wrong size or complex: raised
-            try:
-                points = self.via_points(a)
-            except (ValueError, KmpgymError) as e:  # NaN, or a via-point the core refuses
-                return self.finish(self.failed_attempt(f"action: {e}"), [])
-            return self.step_via_points(points)
+    def _step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
+        a = action_array(action, self.action_space)  # wrong size or complex: raised
+        try:
+            points = self.via_points(a)
+        except (ValueError, KmpgymError) as e:  # NaN, or a via-point the core refuses
+            return self.finish(self.failed_attempt(f"action: {e}"), [])
+        return self.step_via_points(points)
 
     def failed_attempt(self, reason: str) -> Attempt:
         """An attempt that could not be executed (scored with the worst reward)."""
-        return Attempt(Outcome.failed(reason), False, 0.0, None)
+        return Attempt(ExecutionState.failed(reason), False, 0.0, None)
 
     def step_via_points(
         self, points: list[ViaPoint]
@@ -327,13 +321,12 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         """The step's return value for an attempt: observation, reward, info."""
         terms = self.reward_terms(attempt)
         reward = float(sum(terms.values()))
-        outcome = attempt.outcome
-        self._last_outcome = outcome
+        self._last_attempt = attempt
         self._frames = []  # rendered lazily: make_vec_env sets a render mode on every env
         mean = attempt.mean_stiffness
         info: dict[str, Any] = {
             "is_success": attempt.success,
-            **self.outcome_info(outcome),
+            **self.state_info(attempt.state),
             "mean_stiffness": float("nan") if mean is None else mean,
             "via_points": [{"phase": v.phase, "stiffness": v.stiffness.tolist()} for v in points],
             "stiffness_saturated": attempt.stiffness_saturated,
@@ -344,7 +337,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         return self.observe(self.context), reward, True, False, info
 
     def _recent_frames(self) -> list[NDArray[np.uint8]]:
-        traces = None if self._last_outcome is None else self._last_outcome.traces
+        traces = None if self._last_attempt is None else self._last_attempt.traces
         if not self._frames and traces is not None:
             from kmpgym.render import render_frames
 

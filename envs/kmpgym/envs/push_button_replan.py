@@ -3,7 +3,6 @@ from what the robot senses, while the press runs."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
@@ -15,14 +14,15 @@ from numpy.typing import NDArray
 
 from kmpgym.envs.actions import StiffnessAction
 from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
-from kmpgym.envs.checks import action_array, check_finite, check_reset_options
+from kmpgym.envs.checks import action_array, check_positive
 from kmpgym.envs.families import ButtonFamily
+from kmpgym.envs.sensing import ContactSensing
 from kmpgym.errors import KmpgymError
-from kmpgym.pushbutton.demos import DURATION, PHASE_TIMES
-from kmpgym.pushbutton.prior import PushButtonPrior
-from kmpgym.pushbutton.task import Perception
-from kmpgym.sim.episode import Execution, Outcome, desired_velocity
+from kmpgym.sim.episode import Execution, desired_velocity
 from kmpgym.sim.scene import TaskContext
+from kmpgym.task.attempts import Attempt, Perception
+from kmpgym.task.demonstrations import DURATION, PHASE_TIMES
+from kmpgym.task.prior import PushButtonPrior
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -30,11 +30,6 @@ F32 = NDArray[np.float32]
 OBSERVATION_DIM = 19
 OBSERVATION_DIM_TILTED = 25
 """With a tilted or axis-noisy family: the perceived axis and the measured force vector too."""
-CONTACT_FORCE_THRESHOLD = 1.0
-"""Measured force (N) from which the robot counts the peg as in contact (onset of the press
-depth)."""
-FORCE_FILTER_STEPS = 10
-"""The force sensor reading is the mean over the last 10 control steps (20 ms)."""
 MIN_DECISION_STEPS = 10
 """Fewest control steps (20 ms) between two decisions: shorter periods only multiply the
 knots and the memory of an episode."""
@@ -223,7 +218,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         prior: PushButtonPrior | None = None,
         runner: str = "native",
     ) -> None:
-        check_finite(
+        check_positive(
             {
                 "decision_period": decision_period,
                 "pin_covariance": pin_covariance,
@@ -308,11 +303,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._v_d = np.zeros((0, 3))
         self._k_now = np.eye(3) * NOMINAL_STIFFNESS
         self._potential = {"progress": 0.0, "force": 0.0, "side_load": 0.0, "contact": 0.0}
-        self._onset: F64 | None = None
-        self._peak_measured = 0.0
-        self._sensor_mean = 0.0
-        self._sensor_vector = np.zeros(3)
-        self._side_load: float | None = None
+        self._sensing = ContactSensing()
         self._stiffness_sum = 0.0
         self._effort_paid = 0.0
         self._saturated = 0
@@ -346,7 +337,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     def contact_onset(self) -> F64 | None:
         """The tcp position where the measured force first exceeded
         ``CONTACT_FORCE_THRESHOLD`` (``None`` before the sensed contact)."""
-        return None if self._onset is None else np.array(self._onset)
+        onset = self._sensing.onset
+        return None if onset is None else np.array(onset)
 
     @property
     def force_limit(self) -> float:
@@ -369,7 +361,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._plan = self._plan[stop - start :]
         self._k_now = rows[-1].copy()
         self._step_index = stop
-        self._sense(start)
+        self._sensing.update(self._execution, start, self.task)
 
     def _extend_plan(self, rows: int) -> None:
         """Predicts the plan (saturated to the range) up to ``rows`` steps ahead of now. Only
@@ -388,30 +380,6 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._plan = np.concatenate([self._plan, more]) if len(self._plan) else more
         self._saturated += saturated
 
-    def _sense(self, since: int) -> None:
-        """Updates the force sensor and the contact onset from the segment just run."""
-        assert self._execution is not None
-        # One read of the recorded rows: the whole execution when the side load is judged on
-        # it, else the segment alone.
-        judged = self.task.judges_side_load
-        rows = self._execution.recorded_since(0 if judged else since)
-        offset = since if judged else 0
-        vectors = rows["contact_force"][offset:]
-        force = np.linalg.norm(vectors, axis=1)
-        self._sensor_mean = float(force[-FORCE_FILTER_STEPS:].mean()) if len(force) else 0.0
-        self._sensor_vector = (
-            vectors[-FORCE_FILTER_STEPS:].mean(axis=0) if len(force) else np.zeros(3)
-        )
-        if len(force):
-            self._peak_measured = max(self._peak_measured, float(force.max()))
-        if self._onset is None:
-            hit = np.flatnonzero(force > CONTACT_FORCE_THRESHOLD)
-            if len(hit):
-                self._onset = np.asarray(rows["p"][offset + hit[0]], float)
-        if judged:
-            # The judge's side load (true axis) of the whole execution so far.
-            self._side_load = self.task.side_load_of(rows["contact_force"], rows["travel"])
-
     def observe(self) -> F32:
         """The sensed observation (see Observation Space)."""
         sim = self.task.sim
@@ -421,12 +389,13 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         mujoco.mj_jacSite(sim.model, data, self._jacp, None, self._tcp)
         v = self._jacp @ data.qvel
         perceived = self._perception.position - TaskContext().button_pos
-        force = self._sensor_mean
+        sensed = self._sensing
+        force = sensed.force
         if self.force_noise:
             force += float(self.np_random.normal(0.0, self.force_noise))
         # Depth along the perceived axis (vertical for the v0 family: the descent in z).
         axis = self._perception.axis
-        depth = 0.0 if self._onset is None else float((self._onset - p) @ axis)
+        depth = 0.0 if sensed.onset is None else float((sensed.onset - p) @ axis)
         # The executed stiffness (and below the force vector) in the action's frame.
         r = self._frame
         k = self.action.observed(self._k_now, r)
@@ -439,12 +408,12 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             [2.0 * self.time / DURATION - 1.0],
             (self.task.desired_path[i] - p) / 0.03,
             v / 0.2,
-            [force / 40.0, self._peak_measured / 40.0, depth / 0.015],
+            [force / 40.0, sensed.peak / 40.0, depth / 0.015],
             np.log(diag / NOMINAL_STIFFNESS) / np.log(15.0),
             corr,
         ]
         if self.observes_axis:
-            vector = self._sensor_vector
+            vector = sensed.force_vector
             if self.force_noise:
                 vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
             parts += [axis, r.T @ np.asarray(vector) / 40.0]
@@ -496,15 +465,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     # -- Gymnasium API ---------------------------------------------------------------------
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[F32, dict[str, Any]]:
-        options = check_reset_options(options)
-        with self._single_caller("reset"):
-            return self._reset(seed, options)
-
-    def _reset(self, seed: int | None, options: Any) -> tuple[F32, dict[str, Any]]:
-        super().reset(seed=seed)
+    def _reset(self, options: dict[str, Any] | None) -> tuple[F32, dict[str, Any]]:
         self.context, perception = self.draw_episode(options)
         self._reset_episode_state()
         self._perception = perception
@@ -517,10 +478,6 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._run_until(self.first_step)
         self._last_segment = (0, self.first_step)
         return self.observe(), {"required_force": self.context.required_force}
-
-    def step(self, action: F32) -> tuple[F32, float, bool, bool, dict[str, Any]]:
-        with self._single_caller("step"):
-            return self._step(action)
 
     def _step(
         self, action: F32 | NDArray[np.float64]
@@ -545,22 +502,21 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             except KmpgymError as e:  # e.g. a MuJoCo error: the episode ends as a failure
                 failure = f"execution: {e}"
         self._decisions += 1
-        outcome = self._execution.summary()
-        progress, over = self.task.press_scores(outcome)
+        state = self._execution.state()
+        progress, over = self.task.press_scores(state)
         if failure is not None:
-            outcome = dataclasses.replace(outcome, pressed=False, failure=failure)
+            state = state.with_failure(failure)
             over = 1.0  # an action that cannot be executed ends with the worst force term
-        terminated = self._step_index >= self.steps or outcome.failure is not None
+        terminated = self._step_index >= self.steps or state.failure is not None
         # The first decision also pays for the steps before it.
         segment_effort = self._stiffness_sum - self._effort_paid
         self._effort_paid = self._stiffness_sum
-        side = self.task.side_load_score(self._side_load)
+        side = self.task.side_load_score(self._sensing.side_load)
         if failure is not None:
             side = 1.0
+        side_load = self._sensing.side_load
         success = bool(
-            terminated
-            and outcome.failure is None
-            and self.task.is_success(outcome, self._side_load)
+            terminated and state.failure is None and self.task.is_success(state, side_load)
         )
         terms = {
             "reward_success": self.success_bonus * float(success),
@@ -574,7 +530,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             )
         # How close the peak contact force came to the required force (privileged: the
         # reward may know the spring, the observation does not).
-        contact = min(1.0, outcome.peak_force / self.context.required_force)
+        contact = min(1.0, state.peak_force / self.context.required_force)
         if not math.isfinite(contact):  # a failed execution: no change of the potential
             contact = self._potential["contact"]
         if self.contact_weight > 0:
@@ -592,15 +548,15 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             "time": self.time,
             "decision": self._decisions,
             "stiffness": self._k_now.tolist(),
-            "measured_force": self._sensor_mean,
-            **self.outcome_info(outcome),
+            "measured_force": self._sensing.force,
+            **self.state_info(state),
             "force_limit": self.force_limit,
             "knots": self.skill.n_added,
         }
         if via is not None:  # absent, not None, where no via-point was placed (one schema)
             info["via_point"] = via
         if self.task.judges_side_load:
-            info["side_load"] = self._side_load
+            info["side_load"] = self._sensing.side_load
         if terminated:
             info["is_success"] = success
             info["mean_stiffness"] = self._stiffness_sum / max(self._step_index, 1)
@@ -613,9 +569,20 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     # -- rendering -------------------------------------------------------------------------
 
-    def outcome(self) -> Outcome | None:
-        """The outcome of the execution so far (with its traces)."""
-        return None if self._execution is None else self._execution.outcome()
+    def attempt(self) -> Attempt | None:
+        """The execution so far, scored as if the episode ended now (with its traces;
+        ``None`` before the first ``reset``)."""
+        if self._execution is None:
+            return None
+        state = self._execution.state()
+        return Attempt(
+            state,
+            self.task.is_success(state, self._sensing.side_load),
+            self._saturated / self.steps,
+            self._stiffness_sum / max(self._step_index, 1),
+            self._sensing.side_load,
+            self._execution.traces(),
+        )
 
     def _recent_frames(self) -> list[NDArray[np.uint8]]:
         """The frames of the segment the last step executed."""
@@ -623,7 +590,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             return self._frames
         from kmpgym.render import render_frames
 
-        traces = self._execution.outcome().traces
+        traces = self._execution.traces()
         start, _ = self._last_segment
         if traces is not None:
             self._frames = render_frames(

@@ -17,8 +17,8 @@ from numpy.typing import NDArray
 from kmpgym.envs.checks import SingleCaller
 from kmpgym.envs.push_button import PushButtonViaSPDEnv
 from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
-from kmpgym.pushbutton.prior import PushButtonPrior
 from kmpgym.sim.scene import TaskContext
+from kmpgym.task.prior import PushButtonPrior
 
 F32 = NDArray[np.float32]
 StepResult = tuple[F32, float, bool, bool, "dict[str, Any] | None", "dict[str, Any]"]

@@ -1,11 +1,13 @@
-"""Executes a push-button attempt: desired path p_d(t) and stiffness K(t) → outcome."""
+"""Executes a push-button attempt: desired path p_d(t) and stiffness K(t) → the execution's
+state (:class:`~kmpgym._spdkmp.ExecutionState`, the same type from both runners) and, when
+recorded, its :class:`Traces`."""
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -15,6 +17,7 @@ from numpy.typing import NDArray
 
 from kmpgym._spdkmp import (
     ControllerGains,
+    ExecutionState,
     NativeEpisode,
     PressRule,
     run_native_batch,
@@ -22,6 +25,7 @@ from kmpgym._spdkmp import (
 )
 from kmpgym.errors import ConcurrentUseError, InvalidParameterError
 from kmpgym.sim.panda import HOME_QPOS, JOINT_NAMES
+from kmpgym.sim.sensing import ContactReading, SideLoadRule, read_contact_rows
 
 if TYPE_CHECKING:
     from kmpgym.sim.reference import CartesianImpedanceController, PythonExecution
@@ -80,37 +84,6 @@ class Traces:
     """Joint torques sent to actuator1..7 per step (N·m)."""
 
 
-@dataclass
-class Outcome:
-    """Result of one execution.
-
-    ``hold_time`` is the longest continuous time the travel stayed past the threshold;
-    ``pressed`` is ``hold_time >= context.hold_time``. ``failure`` says why an execution was
-    cut short (NaN state, unstable simulation), and is ``None`` otherwise.
-    """
-
-    pressed: bool
-    max_travel: float
-    hold_time: float
-    peak_force: float
-    failure: str | None = None
-    traces: Traces | None = field(default=None, repr=False)
-
-    @classmethod
-    def failed(cls, reason: str) -> Outcome:
-        """An execution that could not run at all (``reason`` in ``failure``)."""
-        return cls(False, 0.0, 0.0, 0.0, failure=reason)
-
-    def as_dict(self) -> dict[str, object]:
-        return {
-            "pressed": self.pressed,
-            "max_travel": self.max_travel,
-            "hold_time": self.hold_time,
-            "peak_force": self.peak_force,
-            "failure": self.failure,
-        }
-
-
 def check_stiffness_profile(stiffness: F64) -> None:
     """Raises :class:`NotSpdError` / :class:`NotSymmetricError` (``index`` = the step) unless
     every K(t) is symmetric positive definite: the core's ``spd.check_spd``, one rule for
@@ -156,8 +129,9 @@ class Execution:
     """One execution in progress, run segment by segment from the current state.
 
     ``run`` executes the next control steps of the desired path and stiffness (one row per
-    step; a closed-loop caller may change the profile between segments); ``outcome`` is the
-    result so far. Both runners give the same numbers (``tests/test_native_runner.py``).
+    step; a closed-loop caller may change the profile between segments); ``state`` and
+    ``traces`` are the result so far. Both runners give the same numbers
+    (``tests/test_native_runner.py``).
     """
 
     def __init__(self, sim: PushButtonSim, record: bool) -> None:
@@ -210,48 +184,64 @@ class Execution:
         assert tr is not None
         return tr
 
-    def summary(self) -> Outcome:
-        """The outcome so far without its traces: what a closed-loop caller reads after every
-        segment (no copy of the recorded rows)."""
-        state = self._impl.outcome()
-        return Outcome(
-            state.pressed, state.max_travel, state.hold_time, state.peak_force, state.failure
-        )
-
-    def outcome(self) -> Outcome:
-        """The outcome so far (with the traces when recording)."""
-        state = self._impl.outcome()
-        traces = None
-        if self._record:
-            tr = self._impl.traces()
-            assert tr is not None
-            p_d = np.concatenate(self._p_d) if self._p_d else np.zeros((0, 3))
-            k = np.concatenate(self._stiffness) if self._stiffness else np.zeros((0, 3, 3))
-            n = len(p_d)
-
-            def pad(a: F64) -> F64:  # rows after a failure stay zero, as before
-                out = np.zeros((n, *a.shape[1:]))
-                out[: len(a)] = a
-                return out
-
-            traces = Traces(
-                t=(np.arange(n) + 1) * self.sim.dt,
-                p=pad(tr["p"]),
-                p_d=p_d,
-                stiffness=k,
-                force=pad(tr["force"]),
-                contact_force=pad(tr["contact_force"]),
-                travel=pad(tr["travel"]),
-                qpos=pad(tr["qpos"]),
-                torque=pad(tr["torque"]),
+    def read_contact(
+        self,
+        since: int,
+        filter_steps: int,
+        threshold: float,
+        side: SideLoadRule | None = None,
+    ) -> ContactReading:
+        """The contact as a closed-loop robot senses it after the segment that began at
+        control step ``since`` (see :mod:`kmpgym.sim.sensing`; ``record`` must be set)."""
+        if not self._record:
+            raise ValueError("read_contact needs an execution begun with record=True")
+        if isinstance(self._impl, NativeEpisode):
+            got = self._impl.read_contact(
+                max(since, 0), filter_steps, threshold, None if side is None else side.as_native()
             )
-        return Outcome(
-            bool(state.pressed),
-            float(state.max_travel),
-            float(state.hold_time),
-            float(state.peak_force),
-            state.failure,
-            traces,
+            assert got is not None
+            force, vector, peak, first, load = got
+            return ContactReading(
+                force,
+                np.asarray(vector, float),
+                peak,
+                None if first is None else np.asarray(first, float),
+                load,
+            )
+        rows = self._impl.traces()
+        assert rows is not None
+        return read_contact_rows(rows, max(since, 0), filter_steps, threshold, side)
+
+    def state(self) -> ExecutionState:
+        """The state so far (no copy of the recorded rows): what a closed-loop caller reads
+        after every segment."""
+        return self._impl.state()
+
+    def traces(self) -> Traces | None:
+        """The recorded time series so far (``None`` unless recording)."""
+        if not self._record:
+            return None
+        tr = self._impl.traces()
+        assert tr is not None
+        p_d = np.concatenate(self._p_d) if self._p_d else np.zeros((0, 3))
+        k = np.concatenate(self._stiffness) if self._stiffness else np.zeros((0, 3, 3))
+        n = len(p_d)
+
+        def pad(a: F64) -> F64:  # rows after a failure stay zero, as before
+            out = np.zeros((n, *a.shape[1:]))
+            out[: len(a)] = a
+            return out
+
+        return Traces(
+            t=(np.arange(n) + 1) * self.sim.dt,
+            p=pad(tr["p"]),
+            p_d=p_d,
+            stiffness=k,
+            force=pad(tr["force"]),
+            contact_force=pad(tr["contact_force"]),
+            travel=pad(tr["travel"]),
+            qpos=pad(tr["qpos"]),
+            torque=pad(tr["torque"]),
         )
 
 
@@ -378,23 +368,24 @@ class PushButtonSim:
 
     def run(
         self, p_d: F64, stiffness: F64, record: bool = False, spd_checked: bool = False
-    ) -> Outcome:
+    ) -> tuple[ExecutionState, Traces | None]:
         """Tracks ``p_d`` ([S, 3], one row per control step) with stiffness ``stiffness``
-        ([S, 3, 3]); ``record`` keeps the traces. ``spd_checked`` skips the SPD check of a
-        profile that is SPD by construction (saturated by the core)."""
+        ([S, 3, 3]); the execution's state and, with ``record``, its traces.
+        ``spd_checked`` skips the SPD check of a profile that is SPD by construction
+        (saturated by the core)."""
         p_d, stiffness, failed = self.check_inputs(p_d, stiffness, spd_checked)
         if failed is not None:
-            return failed
+            return failed, None
         with self.one_thread("PushButtonSim.run"):
             execution = self.begin(p_d[0], record)
             execution.run(p_d, desired_velocity(p_d, self.dt), stiffness, spd_checked=True)
-            return execution.outcome()
+            return execution.state(), execution.traces()
 
     @staticmethod
     def check_inputs(
         p_d: F64, stiffness: F64, spd_checked: bool = False
-    ) -> tuple[F64, F64, Outcome | None]:
-        """Shapes (a ``ValueError`` if wrong), finiteness (a failed :class:`Outcome`) and
+    ) -> tuple[F64, F64, ExecutionState | None]:
+        """Shapes (a ``ValueError`` if wrong), finiteness (a failed state) and
         the SPD check of a whole profile."""
         p_d = np.asarray(p_d, float)
         stiffness = np.asarray(stiffness, float)
@@ -405,7 +396,7 @@ class PushButtonSim:
                 f"got {p_d.shape} and {stiffness.shape}"
             )
         if not np.all(np.isfinite(stiffness)) or not np.all(np.isfinite(p_d)):
-            failed = Outcome.failed("non-finite desired path or stiffness")
+            failed = ExecutionState.failed("non-finite desired path or stiffness")
             return p_d, stiffness, failed
         if not spd_checked:
             check_stiffness_profile(stiffness)
@@ -419,15 +410,16 @@ def run_batch(
     record: bool = False,
     threads: int | None = None,
     spd_checked: bool = False,
-) -> list[Outcome]:
-    """Runs one whole execution per simulation; native simulations run in parallel threads
-    with the GIL released (``threads``: default, the CPU count), Python ones one by one."""
-    outcomes: list[Outcome | None] = [None] * len(sims)
+) -> list[tuple[ExecutionState, Traces | None]]:
+    """Runs one whole execution per simulation (its state and, with ``record``, traces);
+    native simulations run in parallel threads with the GIL released (``threads``: default,
+    the CPU count), Python ones one by one."""
+    outcomes: list[tuple[ExecutionState, Traces | None] | None] = [None] * len(sims)
     native: list[tuple[int, Execution, F64, F64, F64]] = []
     for i, (sim, p_d, k) in enumerate(zip(sims, paths, profiles, strict=True)):
         p_d, k, failed = sim.check_inputs(p_d, k, spd_checked)
         if failed is not None:
-            outcomes[i] = failed
+            outcomes[i] = (failed, None)
             continue
         if sim.runner != "native":
             outcomes[i] = sim.run(p_d, k, record=record, spd_checked=True)
@@ -444,5 +436,5 @@ def run_batch(
             threads,
         )
         for i, e, *_ in native:
-            outcomes[i] = e.outcome()
+            outcomes[i] = (e.state(), e.traces())
     return [o for o in outcomes if o is not None]

@@ -3,7 +3,9 @@
 use std::path::Path;
 
 use mjsim::batch::Segment;
-use mjsim::{ControllerParams, Episode, Library, PressRule, SimError, SimHandle};
+use mjsim::{
+    read_contact, ControllerParams, Episode, Library, PressRule, SideLoadRule, SimError, SimHandle,
+};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -182,6 +184,7 @@ impl PyPressRule {
 
 /// The state of an execution so far: named fields, the same for both runners.
 #[pyclass(name = "ExecutionState", module = "kmpgym._spdkmp", frozen, get_all)]
+#[derive(Clone, PartialEq)]
 pub struct PyExecutionState {
     /// Whether the travel stayed past the threshold for the hold time (and nothing failed).
     pressed: bool,
@@ -219,6 +222,37 @@ impl PyExecutionState {
             failure,
             steps,
         }
+    }
+
+    /// An execution that could not run at all (`reason` in `failure`, nothing pressed).
+    #[staticmethod]
+    fn failed(reason: String) -> Self {
+        Self::new(false, 0.0, 0.0, 0.0, Some(reason), 0)
+    }
+
+    /// This state with the execution failed for `reason` (not pressed; travel, hold time,
+    /// peak force and steps as they were): what a caller reports when it has to stop one.
+    fn with_failure(&self, reason: String) -> Self {
+        Self {
+            pressed: false,
+            failure: Some(reason),
+            ..self.clone()
+        }
+    }
+
+    /// The fields without `steps` (the `info` entries and the JSON rows of the agents).
+    fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("pressed", self.pressed)?;
+        d.set_item("max_travel", self.max_travel)?;
+        d.set_item("hold_time", self.hold_time)?;
+        d.set_item("peak_force", self.peak_force)?;
+        d.set_item("failure", self.failure.clone())?;
+        Ok(d)
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self == other
     }
 
     fn __repr__(&self) -> String {
@@ -338,7 +372,7 @@ impl PyNativeEpisode {
     }
 
     /// The state of the execution so far.
-    fn outcome(&self) -> PyExecutionState {
+    fn state(&self) -> PyExecutionState {
         let o = self.episode().outcome();
         PyExecutionState {
             pressed: o.pressed,
@@ -348,6 +382,55 @@ impl PyNativeEpisode {
             failure: o.failure,
             steps: o.steps,
         }
+    }
+
+    /// The contact as a closed-loop robot senses it after a segment, from the recorded rows
+    /// (no copy of them; ``None`` unless ``record``): ``(force, force_vector, segment_peak,
+    /// first_contact, side_load)`` — the mean force norm and vector over the last
+    /// ``filter_steps`` rows from step ``since`` on, the largest norm of those rows (``None``
+    /// if there are none), the tcp position of the first of them above ``threshold`` N, and
+    /// with ``side = (axis, press_threshold, window)`` the side load of the whole execution
+    /// (see ``kmpgym.sim.sensing``).
+    #[pyo3(signature = (since, filter_steps, threshold, side = None))]
+    #[allow(clippy::type_complexity)]
+    fn read_contact(
+        &self,
+        since: usize,
+        filter_steps: usize,
+        threshold: f64,
+        side: Option<([f64; 3], f64, usize)>,
+    ) -> PyResult<Option<(f64, [f64; 3], Option<f64>, Option<[f64; 3]>, Option<f64>)>> {
+        if filter_steps == 0 {
+            return Err(sim_to_py(SimError::parameter(
+                "filter_steps",
+                "must be >= 1 (the rows the force sensor averages)",
+            )));
+        }
+        if let Some((axis, press_threshold, window)) = side {
+            let norm = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !((norm - 1.0).abs() < 1e-6 && press_threshold.is_finite() && window >= 1) {
+                return Err(sim_to_py(SimError::parameter(
+                    "side",
+                    "must be (a unit axis, a finite press threshold, a window >= 1 row)",
+                )));
+            }
+        }
+        let Some(tr) = self.episode().traces() else {
+            return Ok(None);
+        };
+        let rule = side.map(|(axis, press_threshold, window)| SideLoadRule {
+            axis,
+            press_threshold,
+            window,
+        });
+        let r = read_contact(tr, since, filter_steps, threshold, rule.as_ref());
+        Ok(Some((
+            r.force,
+            r.force_vector,
+            r.segment_peak,
+            r.first_contact,
+            r.side_load,
+        )))
     }
 
     /// Recorded traces as a dict of arrays (``None`` unless ``record``), from control step

@@ -28,6 +28,7 @@ pub mod episode;
 pub mod error;
 pub mod ik;
 pub mod library;
+pub mod sensing;
 pub mod sim;
 
 pub use batch::run_parallel;
@@ -35,4 +36,5 @@ pub use controller::{ControllerParams, ImpedanceController};
 pub use episode::{Episode, Outcome, PressRule, Traces};
 pub use error::{Result, SimError};
 pub use library::Library;
+pub use sensing::{read_contact, ContactReading, SideLoadRule};
 pub use sim::{PandaLayout, SimHandle};

@@ -231,8 +231,8 @@ class PythonExecution:
                 self._travel.append(travel)
         return done
 
-    def outcome(self) -> ExecutionState:
-        """As ``NativeEpisode.outcome``: the state so far, by name."""
+    def state(self) -> ExecutionState:
+        """As ``NativeEpisode.state``: the state so far, by name."""
         pressed = self.failure is None and self.hold_best >= self.rule.hold_time - 1e-9
         return ExecutionState(
             pressed, self.travel_max, self.hold_best, self.peak, self.failure, self.step

@@ -13,6 +13,7 @@ use nalgebra::DMatrix;
 use std::sync::{Arc, OnceLock};
 
 use super::kernel::{exp_nonpositive, row, squared_distance};
+use super::parallel::par_for;
 use super::reference::RefPoints;
 use crate::error::{Error, Result};
 
@@ -337,36 +338,6 @@ pub(super) fn solve_alpha(
     DMatrix::from_fn(total, n, |i, c| rhs[(i * n + c, 0)])
 }
 
-/// The process that first asked for parallelism. faer runs on rayon's global pool, whose
-/// worker threads do not survive `fork`: a forked child (Gymnasium's async vector env,
-/// multiprocessing) that touched the inherited pool would wait forever on threads that do not
-/// exist. So a child runs the dense algebra sequentially (no global state to re-create).
-pub(super) static PARALLEL_PID: OnceLock<u32> = OnceLock::new();
-
-/// Systems smaller than this are solved on one thread: for them (e.g. extending a 1200-row
-/// factor by a few via-points, the RL hot path) waking the pool costs more than it saves.
-pub(super) const PARALLEL_MIN_ROWS: usize = 2048;
-
-/// The parallelism for faer calls; every faer entry point of this module asks here first
-/// (faer's own defaults, e.g. inside `llt`, read the global setting this adjusts).
-pub(super) fn par() -> Par {
-    let me = std::process::id();
-    if *PARALLEL_PID.get_or_init(|| me) != me {
-        faer::set_global_parallelism(Par::Seq);
-    }
-    faer::get_global_parallelism()
-}
-
-/// [`par`] for a system of `rows` rows.
-pub(super) fn par_for(rows: usize) -> Par {
-    let p = par();
-    if rows < PARALLEL_MIN_ROWS {
-        Par::Seq
-    } else {
-        p
-    }
-}
-
 impl Factor {
     pub(super) fn new(
         kmat: &DMatrix<f64>,
@@ -606,14 +577,5 @@ impl Factor {
             }
         }
         solve_upper_triangular_in_place(self.prior.factor.transpose(), top.rb_mut(), par);
-    }
-}
-
-/// Threads of faer's dense algebra for systems of ≥ [`PARALLEL_MIN_ROWS`] rows (1 in a forked
-/// child).
-pub(crate) fn parallel_threads() -> usize {
-    match par() {
-        Par::Seq => 1,
-        Par::Rayon(n) => n.get(),
     }
 }

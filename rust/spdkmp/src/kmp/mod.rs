@@ -26,10 +26,12 @@
 //!
 //! Layout: `params` (the hyperparameters and their builder), `reference` (points), `kernel`
 //! (the kernel and the prediction product), `factor` (the system's factor, its extension and
-//! the α solves), this module ([`Kmp`]: fit, insert, predict).
+//! the α solves), `parallel` (faer's thread count), this module ([`Kmp`]: fit, insert,
+//! predict).
 
 mod factor;
 mod kernel;
+mod parallel;
 mod params;
 mod reference;
 #[cfg(test)]
@@ -43,9 +45,9 @@ use nalgebra::DMatrix;
 
 use crate::error::{check_finite, check_result, Error, Result};
 use crate::numerics::without_subnormals;
-pub(crate) use factor::parallel_threads;
 use factor::*;
 use kernel::*;
+pub(crate) use parallel::parallel_threads;
 use params::check_system_size;
 pub use params::{InsertMode, KernelScale, KernelVariance, KmpParams, MAX_SYSTEM_ROWS};
 pub use reference::RefPoints;

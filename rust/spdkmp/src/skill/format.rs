@@ -2,11 +2,13 @@
 //! learning parameters, the resolved kernel, the GMM, the reference and inserted points, and
 //! the SPD mapping. Matrices are lists of rows.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::*;
-use crate::error::{Error, Result};
+use crate::error::{check_finite, Error, Result};
+use crate::gmm::Gmm;
+use crate::kmp::RefPoints;
 
 #[derive(Debug, Serialize, Deserialize)]
 pub(super) struct ResolvedKernel {

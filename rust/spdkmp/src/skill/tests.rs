@@ -1,6 +1,9 @@
 //! Unit tests of the skills and their file format.
 
+use nalgebra::{DMatrix, DVector};
+
 use super::*;
+use crate::spd;
 
 fn rot(theta: f64) -> DMatrix<f64> {
     DMatrix::from_row_slice(2, 2, &[theta.cos(), -theta.sin(), theta.sin(), theta.cos()])

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kmpgym.pushbutton.prior import ViaPoint
-from kmpgym.pushbutton.task import SAFETY_FORCE_LIMIT, PushButtonTask, is_success
-from kmpgym.sim.episode import Outcome
+from kmpgym.task.attempts import SAFETY_FORCE_LIMIT, Attempt, PushButtonTask, is_success
+from kmpgym.task.prior import ViaPoint
 
 __all__ = [
     "BASELINE_VIA_POINTS",
@@ -30,11 +29,11 @@ BASELINE_VIA_POINTS = (
 )
 
 
-def run_reproduction(task: PushButtonTask, record: bool = False) -> Outcome:
-    """The prior as learned: no via-points."""
-    return task.execute((), record=record)
+def run_reproduction(task: PushButtonTask, record: bool = False) -> Attempt:
+    """The prior as learned: no via-points (the scored attempt)."""
+    return task.attempt((), record=record)
 
 
-def run_baseline(task: PushButtonTask, record: bool = False) -> Outcome:
-    """The prior adapted to the two hand-set via-SPD points."""
-    return task.execute(BASELINE_VIA_POINTS, record=record)
+def run_baseline(task: PushButtonTask, record: bool = False) -> Attempt:
+    """The prior adapted to the two hand-set via-SPD points (the scored attempt)."""
+    return task.attempt(BASELINE_VIA_POINTS, record=record)

@@ -1,6 +1,6 @@
 """Learn a stiffness skill from built-in synthetic demonstrations, adapt it, print distances.
 
-    python -m kmpgym.demo [--mapping riemannian|cholesky] [--seed 0]
+    python -m kmpgym.quickstart [--mapping riemannian|cholesky] [--seed 0]
 
 Five noisy demonstrations of a 2×2 stiffness R(θ) diag(500, 100) R(θ)ᵀ rotating from θ = 0
 to π/2 over t ∈ [0, 1]; GMM (5 components) → GMR → KMP; then a via-point at t = 0.5 and a

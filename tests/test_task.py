@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import kmpgym
-from kmpgym.pushbutton import (
+from kmpgym.sim.episode import PushButtonSim
+from kmpgym.sim.scene import TaskContext, build_model
+from kmpgym.task import (
     SAFETY_FORCE_LIMIT,
     PushButtonTask,
     ViaPoint,
@@ -17,8 +19,6 @@ from kmpgym.pushbutton import (
     sample_context,
     save_demos,
 )
-from kmpgym.sim.episode import PushButtonSim
-from kmpgym.sim.scene import TaskContext, build_model
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def hold(sim: PushButtonSim, target, k: float, seconds: float):
     steps = int(seconds / sim.dt)
     p = np.repeat(np.asarray(target, float)[None], steps, axis=0)
     stiffness = np.repeat(np.eye(3)[None] * k, steps, axis=0)
-    return sim.run(p, stiffness, record=True)
+    return sim.run(p, stiffness, record=True)  # (state, traces)
 
 
 def test_scene_compiles_with_the_documented_parts():
@@ -44,9 +44,8 @@ def test_scene_compiles_with_the_documented_parts():
 def test_idle_scene_is_stable_and_the_controller_holds_a_pose():
     sim = PushButtonSim(TaskContext())
     target = [0.40, 0.0, 0.40]
-    out = hold(sim, target, k=500.0, seconds=2.0)
-    assert out.failure is None
-    tr = out.traces
+    out, tr = hold(sim, target, k=500.0, seconds=2.0)
+    assert out.failure is None and tr is not None
     assert np.all(np.isfinite(tr.qpos))
     # Under gravity, with compensation, the tcp stays within 2 mm of the target...
     assert np.linalg.norm(tr.p[-1] - target) < 2e-3
@@ -58,8 +57,8 @@ def test_idle_scene_is_stable_and_the_controller_holds_a_pose():
 
 def test_reproduction_fails_and_baseline_succeeds_on_the_nominal_context(task):
     task.set_context(TaskContext())
-    repro = run_reproduction(task)
-    base = run_baseline(task)
+    repro = run_reproduction(task).state
+    base = run_baseline(task).state
     ctx = task.context
     assert not repro.pressed and repro.failure is None
     assert repro.max_travel < 0.5 * ctx.press_threshold
@@ -71,11 +70,11 @@ def test_reproduction_fails_and_baseline_succeeds_on_the_nominal_context(task):
 
 def test_executions_are_deterministic(task):
     task.set_context(TaskContext())
-    a = run_baseline(task).as_dict()
+    a = run_baseline(task).state.as_dict()
     task.set_context(sample_context(np.random.default_rng(3)))
     run_baseline(task)
     task.set_context(TaskContext())
-    assert run_baseline(task).as_dict() == a
+    assert run_baseline(task).state.as_dict() == a
 
 
 def test_the_path_follows_a_moved_button(task):
@@ -144,11 +143,12 @@ def test_bad_stiffness_profiles(task):
         task.sim.run(task.desired_path, asym)
     nan = np.repeat(np.eye(3)[None] * 200, steps, axis=0)
     nan[100, 2, 2] = np.nan
-    out = task.sim.run(task.desired_path, nan)
+    out, traces = task.sim.run(task.desired_path, nan)
+    assert traces is None
     assert not out.pressed and "non-finite" in out.failure
     with pytest.raises(kmpgym.NotSpdError):
         task.prior.stiffness_profile(task.desired_path, [ViaPoint(0.5, -np.eye(3))])
-    failed = task.execute([ViaPoint(0.5, -np.eye(3))])
+    failed = task.attempt([ViaPoint(0.5, -np.eye(3))]).state
     assert not failed.pressed and "stiffness profile" in failed.failure
 
 
@@ -156,7 +156,22 @@ def test_an_unstable_simulation_ends_as_failed():
     sim = PushButtonSim(TaskContext())
     # A 50 ms step with a huge stiffness towards a far target makes the integrator diverge.
     sim.model.opt.timestep = sim.dt = 0.05
-    out = hold(sim, [0.6, 0.2, 0.2], k=1e5, seconds=5.0)
+    out, _ = hold(sim, [0.6, 0.2, 0.2], k=1e5, seconds=5.0)
     assert not out.pressed
     assert out.failure is not None and "unstable" in out.failure
     assert np.isfinite(out.max_travel) and out.max_travel < 0.024
+
+
+def test_old_package_name_still_imports_with_a_deprecation_warning():
+    import importlib
+    import sys
+
+    import kmpgym.task.attempts
+    import kmpgym.task.hand_set
+
+    sys.modules.pop("kmpgym.pushbutton", None)
+    with pytest.warns(DeprecationWarning, match="renamed kmpgym.task"):
+        old = importlib.import_module("kmpgym.pushbutton")
+    assert importlib.import_module("kmpgym.pushbutton.task") is kmpgym.task.attempts
+    assert importlib.import_module("kmpgym.pushbutton.baseline") is kmpgym.task.hand_set
+    assert old.PushButtonTask is kmpgym.task.attempts.PushButtonTask

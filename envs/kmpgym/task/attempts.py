@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from kmpgym._spdkmp import ControllerGains
-from kmpgym.pushbutton.prior import PushButtonPrior, ViaPoint
-from kmpgym.sim.episode import Outcome, PushButtonSim, run_batch
+from kmpgym._spdkmp import ControllerGains, ExecutionState
+from kmpgym.sim.episode import PushButtonSim, Traces, run_batch
 from kmpgym.sim.scene import MAX_TILT_DEG, ConeGuide, TaskContext, rotation_from_z
+from kmpgym.sim.sensing import SideLoadRule, side_load
+from kmpgym.task.prior import PushButtonPrior, ViaPoint
 
 F64 = NDArray[np.float64]
 
@@ -138,16 +139,14 @@ def side_load_of(contact_force: F64, travel: F64, axis: F64, threshold: float, d
     """The largest force (N) across ``axis`` on the cap while it is pressed past
     ``threshold``, averaged over ``SIDE_LOAD_WINDOW`` (0 when never pressed), from the
     recorded rows: contact force on the cap [S, 3] (N, world) and travel [S] (m)."""
-    n = np.asarray(axis, float)
-    f = np.asarray(contact_force, float)
-    pressed = np.asarray(travel) > threshold
-    if not pressed.any():
-        return 0.0
-    lateral = f - np.outer(f @ n, n)
-    width = max(1, round(SIDE_LOAD_WINDOW / dt))
-    kernel = np.ones(width) / width
-    smooth = np.stack([np.convolve(lateral[:, k], kernel, "same") for k in range(3)], axis=1)
-    return float(np.linalg.norm(smooth[pressed], axis=1).max())
+    return side_load(contact_force, travel, side_load_rule(axis, threshold, dt))
+
+
+def side_load_rule(axis: F64, threshold: float, dt: float) -> SideLoadRule:
+    """The side-load rule across ``axis`` past ``threshold`` (m): a ``SIDE_LOAD_WINDOW``
+    average at control step ``dt``."""
+    n = tuple(float(v) for v in np.asarray(axis, float))
+    return SideLoadRule((n[0], n[1], n[2]), threshold, max(1, round(SIDE_LOAD_WINDOW / dt)))
 
 
 def diagonal_part(profile: F64) -> F64:
@@ -156,27 +155,30 @@ def diagonal_part(profile: F64) -> F64:
     return np.einsum("sij,ij->sij", profile, np.eye(profile.shape[-1]))
 
 
-def is_success(outcome: Outcome, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
+def is_success(state: ExecutionState, force_limit: float = SAFETY_FORCE_LIMIT) -> bool:
     """Pressed (threshold held for the hold time) with the peak force within the limit."""
-    return bool(outcome.pressed and outcome.peak_force <= force_limit)
+    return bool(state.pressed and state.peak_force <= force_limit)
 
 
 @dataclass(frozen=True)
 class Attempt:
-    """One scored execution of the task.
+    """One scored execution of the task: the execution's ``state`` (the simulation layer's
+    result) judged in its context.
 
     ``stiffness_saturated`` is the fraction of steps whose K(t) needed saturating to the
     task's ``stiffness_range``; ``mean_stiffness`` is mean_t tr K(t) / 3 (N/m) of the executed
-    profile, ``None`` when no profile could be built (``outcome.failure`` says why).
+    profile, ``None`` when no profile could be built (``state.failure`` says why).
     """
 
-    outcome: Outcome
+    state: ExecutionState
     success: bool
     stiffness_saturated: float
     mean_stiffness: float | None
     side_load: float | None = None
     """N across the true axis while pressed (:func:`side_load_of`); ``None`` where the task
     has no ``lateral_force_limit``."""
+    traces: Traces | None = field(default=None, repr=False, compare=False)
+    """The recorded time series (``record=True``, or a task that judges the side load)."""
 
 
 class PushButtonTask:
@@ -351,12 +353,21 @@ class PushButtonTask:
         """Whether executions must be recorded to be judged (the side-load rule)."""
         return self.judges_side_load
 
-    def side_load(self, outcome: Outcome) -> float | None:
-        """:meth:`side_load_of` an outcome's traces, ``None`` without a lateral limit or
+    def side_load(self, traces: Traces | None) -> float | None:
+        """:meth:`side_load_of` an execution's traces, ``None`` without a lateral limit or
         traces."""
-        if not self.judges_side_load or outcome.traces is None:
+        if not self.judges_side_load or traces is None:
             return None
-        return self.side_load_of(outcome.traces.contact_force, outcome.traces.travel)
+        return self.side_load_of(traces.contact_force, traces.travel)
+
+    @property
+    def side_load_rule(self) -> SideLoadRule | None:
+        """The context's side-load rule (its true axis and press threshold), ``None`` where
+        the task does not judge the side load."""
+        if not self.judges_side_load:
+            return None
+        c = self.context
+        return side_load_rule(np.asarray(c.axis), c.press_threshold, self.sim.dt)
 
     def side_load_of(self, contact_force: F64, travel: F64) -> float:
         """:func:`side_load_of` across the current context's true axis, past its threshold."""
@@ -365,16 +376,14 @@ class PushButtonTask:
             contact_force, travel, np.asarray(c.axis), c.press_threshold, self.sim.dt
         )
 
-    def is_success(self, outcome: Outcome, load: float | None = None) -> bool:
+    def is_success(self, state: ExecutionState, load: float | None = None) -> bool:
         """Pressed within the force limit and, with a ``lateral_force_limit``, without a side
-        load beyond it (``load`` if the caller measured it, else from the outcome's traces;
-        an outcome without either cannot be judged and fails)."""
-        if not is_success(outcome, self.force_limit):
+        load beyond it (``load``, the side load the caller measured: a state without one
+        cannot be judged and fails)."""
+        if not is_success(state, self.force_limit):
             return False
         if self.lateral_force_limit is None:  # not judges_side_load (spelled out for mypy)
             return True
-        if load is None:
-            load = self.side_load(outcome)
         return load is not None and load <= self.lateral_force_limit
 
     def side_load_score(self, load: float | None) -> float:
@@ -385,44 +394,47 @@ class PushButtonTask:
             return 0.0
         return min(1.0, max(0.0, load - limit) / limit)
 
-    def press_scores(self, outcome: Outcome) -> tuple[float, float]:
-        """``(progress, over)`` of an outcome in the current context, both in [0, 1]: progress
-        = min(1, max travel / threshold) · min(1, hold / hold time), over = min(1, max(0, peak
-        − force limit) / force limit). The envs' progress and force reward terms scale them."""
+    def press_scores(self, state: ExecutionState) -> tuple[float, float]:
+        """``(progress, over)`` of an execution state in the current context, both in [0, 1]:
+        progress = min(1, max travel / threshold) · min(1, hold / hold time), over = min(1,
+        max(0, peak − force limit) / force limit). The envs' progress and force reward terms
+        scale them."""
         ctx = self.context
-        progress = min(1.0, outcome.max_travel / ctx.press_threshold) * min(
-            1.0, outcome.hold_time / max(ctx.hold_time, 1e-9)
+        progress = min(1.0, state.max_travel / ctx.press_threshold) * min(
+            1.0, state.hold_time / max(ctx.hold_time, 1e-9)
         )
         limit = self.force_limit
-        over = min(1.0, max(0.0, outcome.peak_force - limit) / limit)
+        over = min(1.0, max(0.0, state.peak_force - limit) / limit)
         return max(progress, 0.0), over
 
-    def _score(self, outcome: Outcome, profile: F64 | None, saturated: float) -> Attempt:
+    def _score(
+        self,
+        state: ExecutionState,
+        traces: Traces | None,
+        profile: F64 | None,
+        saturated: float,
+    ) -> Attempt:
         mean = None if profile is None else float(np.trace(profile, axis1=1, axis2=2).mean() / 3)
-        load = self.side_load(outcome)
-        return Attempt(outcome, self.is_success(outcome, load), saturated, mean, load)
+        load = self.side_load(traces)
+        return Attempt(state, self.is_success(state, load), saturated, mean, load, traces)
 
     def profile_or_failure(self, via_points: Sequence[ViaPoint]) -> tuple[F64, float] | Attempt:
         """:meth:`executed_profile`, or the failed :class:`Attempt` when none can be built."""
         try:
             return self.executed_profile(via_points)
         except ValueError as e:  # kmpgym errors are ValueErrors: report, don't crash
-            return self._score(Outcome.failed(f"stiffness profile: {e}"), None, 0.0)
+            return self._score(ExecutionState.failed(f"stiffness profile: {e}"), None, None, 0.0)
 
     def attempt(self, via_points: Sequence[ViaPoint] = (), record: bool = False) -> Attempt:
         """The whole execution: profile, saturation, run, success rule. Never raises on a bad
-        profile: that is a failed :class:`Attempt` with the reason in ``outcome.failure``."""
+        profile: that is a failed :class:`Attempt` with the reason in ``state.failure``."""
         got = self.profile_or_failure(via_points)
         if isinstance(got, Attempt):
             return got
         profile, saturated = got
         record = record or self.records
-        outcome = self.sim.run(self._path, profile, record=record, spd_checked=True)
-        return self._score(outcome, profile, saturated)
-
-    def execute(self, via_points: Sequence[ViaPoint] = (), record: bool = False) -> Outcome:
-        """The :class:`Outcome` of :meth:`attempt`."""
-        return self.attempt(via_points, record).outcome
+        state, traces = self.sim.run(self._path, profile, record=record, spd_checked=True)
+        return self._score(state, traces, profile, saturated)
 
     @staticmethod
     def attempt_many(
@@ -441,7 +453,7 @@ class PushButtonTask:
                 results[i] = got
             else:
                 pending.append((i, *got))
-        outcomes = run_batch(
+        executed = run_batch(
             [tasks[i].sim for i, _, _ in pending],
             [tasks[i].desired_path for i, _, _ in pending],
             [k for _, k, _ in pending],
@@ -449,6 +461,6 @@ class PushButtonTask:
             threads=threads,
             spd_checked=True,
         )
-        for (i, k, saturated), outcome in zip(pending, outcomes, strict=True):
-            results[i] = tasks[i]._score(outcome, k, saturated)
+        for (i, k, saturated), (state, traces) in zip(pending, executed, strict=True):
+            results[i] = tasks[i]._score(state, traces, k, saturated)
         return [r for r in results if r is not None]

@@ -16,13 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kmpgym import SpdSkill, TrajectorySkill
-from kmpgym.pushbutton.demos import (
+from kmpgym.sim.scene import TIMESTEP, TaskContext, rotation_from_z
+from kmpgym.task.demonstrations import (
     DURATION,
     PHASE_TIMES,
     Demonstrations,
     load_demos,
 )
-from kmpgym.sim.scene import TIMESTEP, TaskContext, rotation_from_z
 
 F64 = NDArray[np.float64]
 
