@@ -14,7 +14,7 @@ from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
 from kmpgym.envs.checks import action_array
 from kmpgym.envs.families import ButtonFamily
 from kmpgym.errors import KmpgymError
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import NOMINAL_BUTTON_POS, TaskContext
 from kmpgym.task.attempts import Attempt, Perception
 from kmpgym.task.prior import PushButtonPrior, ViaPoint
 
@@ -226,7 +226,7 @@ class PushButtonViaSPDEnv(PushButtonEnvBase):
         the button position; without the force when it is not observed)."""
         error = self._perception.position - np.asarray(self.context.button_pos)
         seat = np.asarray(context.button_pos) + error
-        offset = (seat - TaskContext().button_pos) / self.position_range
+        offset = (seat - NOMINAL_BUTTON_POS) / self.position_range
         parts: list[Any] = [offset]
         if self.observes_axis:
             parts.append(self._perception.axis)

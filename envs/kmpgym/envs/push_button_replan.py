@@ -19,7 +19,7 @@ from kmpgym.envs.families import ButtonFamily
 from kmpgym.envs.sensing import ContactSensing
 from kmpgym.errors import KmpgymError
 from kmpgym.sim.episode import Execution, desired_velocity
-from kmpgym.sim.scene import TaskContext
+from kmpgym.sim.scene import NOMINAL_BUTTON_POS, TaskContext
 from kmpgym.task.attempts import Attempt, Perception
 from kmpgym.task.demonstrations import DURATION, PHASE_TIMES
 from kmpgym.task.prior import PushButtonPrior
@@ -35,6 +35,8 @@ MIN_DECISION_STEPS = 10
 knots and the memory of an episode."""
 NOMINAL_STIFFNESS = 200.0
 """N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
+LOG_STIFFNESS_SCALE = float(np.log(15.0))
+"""The observed ln(K_ii / 200 N/m) is divided by ln 15 (±1 at 200·15^±1 N/m)."""
 CLOSED_LOOP_ACTION = StiffnessAction(tangent_scale=1.0, max_log_ratio=1.0, anchor="executed")
 """The closed-loop env's default action: full SPD in world axes at the executed stiffness,
 c = 1, ρ = 1 (a bounded change per decision)."""
@@ -303,7 +305,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._v_d = np.zeros((0, 3))
         self._k_now = np.eye(3) * NOMINAL_STIFFNESS
         self._potential = {"progress": 0.0, "force": 0.0, "side_load": 0.0, "contact": 0.0}
-        self._sensing = ContactSensing()
+        self._sensing = ContactSensing(self.task.side_load_rule)
         self._stiffness_sum = 0.0
         self._effort_paid = 0.0
         self._saturated = 0
@@ -361,7 +363,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._plan = self._plan[stop - start :]
         self._k_now = rows[-1].copy()
         self._step_index = stop
-        self._sensing.update(self._execution, start, self.task)
+        self._sensing.update(self._execution, start)
 
     def _extend_plan(self, rows: int) -> None:
         """Predicts the plan (saturated to the range) up to ``rows`` steps ahead of now. Only
@@ -388,7 +390,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         p = data.site_xpos[self._tcp].copy()
         mujoco.mj_jacSite(sim.model, data, self._jacp, None, self._tcp)
         v = self._jacp @ data.qvel
-        perceived = self._perception.position - TaskContext().button_pos
+        perceived = self._perception.position - NOMINAL_BUTTON_POS
         sensed = self._sensing
         force = sensed.force
         if self.force_noise:
@@ -409,7 +411,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             (self.task.desired_path[i] - p) / 0.03,
             v / 0.2,
             [force / 40.0, sensed.peak / 40.0, depth / 0.015],
-            np.log(diag / NOMINAL_STIFFNESS) / np.log(15.0),
+            np.log(diag / NOMINAL_STIFFNESS) / LOG_STIFFNESS_SCALE,
             corr,
         ]
         if self.observes_axis:
@@ -418,8 +420,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
             parts += [axis, r.T @ np.asarray(vector) / 40.0]
         obs = np.concatenate(parts)
-        obs = np.nan_to_num(obs, nan=0.0, posinf=1.0, neginf=-1.0)
-        return np.clip(obs, -1.0, 1.0).astype(np.float32)
+        obs[np.isnan(obs)] = 0.0  # ±inf is clipped to ±1 below
+        return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)
 
     def via_point(self, action: F32 | NDArray[np.float64]) -> tuple[int, F64]:
         """Decodes an action: the step index of the via-point and its stiffness (SPD by

@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kmpgym.sim.episode import Execution
-from kmpgym.task.attempts import PushButtonTask
+from kmpgym.sim.sensing import SideLoadRule
 
 F64 = NDArray[np.float64]
 
@@ -24,23 +24,25 @@ class ContactSensing:
     ``force`` and ``force_vector`` are the mean contact force (norm and vector, N, world
     axes) over the last :data:`FORCE_FILTER_STEPS` control steps; ``peak`` the largest force
     so far; ``onset`` the tcp position where the force first exceeded
-    :data:`CONTACT_FORCE_THRESHOLD` (``None`` before); ``side_load`` the task's judged side
-    load of the whole execution so far (``None`` where the task does not judge one).
+    :data:`CONTACT_FORCE_THRESHOLD` (``None`` before); ``side_load`` the side load of the
+    whole execution so far by ``side_load_rule`` (the task's, for its context; ``None``
+    without a rule).
     Sensor noise is the observation's concern, not added here.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, side_load_rule: SideLoadRule | None = None) -> None:
+        self.rule = side_load_rule
         self.force = 0.0
         self.force_vector = np.zeros(3)
         self.peak = 0.0
         self.onset: F64 | None = None
         self.side_load: float | None = None
 
-    def update(self, execution: Execution, since: int, task: PushButtonTask) -> None:
-        """Reads the segment that began at control step ``since`` (and, where the task judges
-        it, the side load of the whole execution) without copying the recorded rows."""
+    def update(self, execution: Execution, since: int) -> None:
+        """Reads the segment that began at control step ``since`` (and, with a side-load
+        rule, the side load of the whole execution) without copying the recorded rows."""
         reading = execution.read_contact(
-            since, FORCE_FILTER_STEPS, CONTACT_FORCE_THRESHOLD, task.side_load_rule
+            since, FORCE_FILTER_STEPS, CONTACT_FORCE_THRESHOLD, self.rule
         )
         self.force = reading.force
         self.force_vector = reading.force_vector

@@ -213,6 +213,11 @@ class TaskContext:
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
 
+NOMINAL_BUTTON_POS = np.asarray(TaskContext().button_pos)
+"""The nominal button position (m, base frame): perceived offsets are observed from it."""
+NOMINAL_BUTTON_POS.flags.writeable = False
+
+
 def scene_xml(context: TaskContext, guide: ConeGuide | None = None) -> str:
     """MJCF of the whole scene for ``context`` (the cap with ``guide``'s recess if given)."""
     pos, quat, pedestal_top = button_placement(context, guide)
