@@ -197,9 +197,10 @@ def tune(
 
 def main(argv: list[str] | None = None) -> None:
     from agents.common import require_env_kwargs, require_kmpgym_env
+    from kmpgym.envs import TILTED_REPLAN_SPD_ID
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="kmpgym/PushButtonTiltedReplanSPD-v1")
+    parser.add_argument("--env", default=TILTED_REPLAN_SPD_ID)
     parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     parser.add_argument("--train-contexts", type=int, default=60)
     parser.add_argument("--contexts", type=int, default=400)

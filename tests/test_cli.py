@@ -9,7 +9,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from isolated import one_line_refusal, run_command
+from isolated import one_line_refusal, run_command, run_python
 
 
 @pytest.mark.parametrize(
@@ -149,3 +149,21 @@ def test_evaluate_reads_the_runs_env_and_refuses_another(tmp_path: Path) -> None
     out = run_command("agents.evaluate", "--env", "kmpgym/PushButtonViaSPD-v0", "--model",
                       str(run / "model.zip"))  # fmt: skip
     one_line_refusal(out, "was trained on kmpgym/PushButtonTiltedReplanSPD-v1")
+
+
+def test_episode_digests_are_the_same_for_the_same_build_and_name_what_differs(tmp_path: Path):
+    """``scripts/episode_digests.py``, the bitwise check of a refactor: one build against
+    itself is the same everywhere; a changed digest is named and fails the comparison."""
+    script = str(Path(__file__).parents[1] / "scripts" / "episode_digests.py")
+    first, second = tmp_path / "a.json", tmp_path / "b.json"
+    out = run_python(script, str(first), "--episodes", "1")
+    assert out.returncode == 0, out.stderr[-2000:]
+    out = run_python(script, str(second), "--episodes", "1", "--compare", str(first))
+    assert out.returncode == 0, out.stderr[-2000:]
+    digests = json.loads(first.read_text())
+    assert out.stdout.count("bitwise the same") == len(digests) >= 9
+    digests["kmpgym/PushButtonReplanSPD-v0"][0] = "0" * 64
+    first.write_text(json.dumps(digests))
+    out = run_python(script, str(second), "--episodes", "1", "--compare", str(first))
+    assert out.returncode == 1
+    assert "kmpgym/PushButtonReplanSPD-v0: episodes [0] differ" in out.stdout
