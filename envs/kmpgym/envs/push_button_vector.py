@@ -5,8 +5,9 @@ threads with the GIL released, in one process."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +23,7 @@ from kmpgym.task.prior import PushButtonPrior
 
 F32 = NDArray[np.float32]
 StepResult = tuple[F32, float, bool, bool, "dict[str, Any] | None", "dict[str, Any]"]
+T = TypeVar("T")
 
 
 class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
@@ -29,9 +31,9 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
     simulation and model, sharing one learned prior (predictions and the closed-loop env's
     own skill copies never change it).
 
-    ``step`` runs every env's step on ``threads`` worker threads (default: one per env): the
-    via-point decode, the KMP work and the native execution release the GIL, so the episodes
-    run in parallel in one process. Rewards, ``info`` and seeding (``seed + i`` for env
+    ``step`` runs every env's step on ``threads`` workers (default: one per env; the caller's
+    thread is one of them, the others a thread pool): the KMP work and the native execution
+    release the GIL, so the episodes run in parallel in one process. Rewards, ``info`` and seeding (``seed + i`` for env
     ``i``) are those of the single envs, batched as Gymnasium's vector API prescribes
     (``info[key]`` with the mask ``info["_" + key]``). A worker-per-env pipeline beat
     executing all episodes in one native batch call: the decode, KMP and reset of one env then
@@ -82,9 +84,11 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self._single_caller = SingleCaller()
         obs_shape = (self.num_envs, *(first.observation_space.shape or ()))
         self._obs: F32 = np.zeros(obs_shape, dtype=np.float32)
-        workers = min(threads or len(self.envs), self.num_envs)
-        # One worker steps in the caller's thread: a pool of one only adds a hand-off.
-        self._pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+        self._workers = min(threads or len(self.envs), self.num_envs)
+        # The caller's thread steps one worker's share itself: it would only wait otherwise,
+        # and a pool of n - 1 threads saves a hand-off per call.
+        helpers = self._workers - 1
+        self._pool = ThreadPoolExecutor(max_workers=helpers) if helpers else None
 
     def _check_open(self) -> None:
         if self._closed:
@@ -199,8 +203,7 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             except Exception as e:  # re-raised below, once every worker is done
                 return e
 
-        indices = range(self.num_envs)
-        results = list(self._pool.map(work, indices) if self._pool else map(work, indices))
+        results = self._each_env(work)
         failed = [(i, r) for i, r in enumerate(results) if isinstance(r, BaseException)]
         if failed:
             self._lost[:] = True
@@ -223,6 +226,20 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
             infos = self._add_info(infos, info, i)
         self._needs_reset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _each_env(self, work: Callable[[int], T]) -> list[T]:
+        """``work(i)`` for every env, in the envs' order: worker ``w`` takes envs ``w, w +
+        workers, ...``, worker 0 in the caller's thread, the others on the pool."""
+        shares = [range(w, self.num_envs, self._workers) for w in range(self._workers)]
+
+        def run(share: range) -> list[tuple[int, T]]:
+            return [(i, work(i)) for i in share]
+
+        pending = [self._pool.submit(run, share) for share in shares[1:]] if self._pool else []
+        pairs = run(shares[0])
+        for future in pending:
+            pairs += future.result()
+        return [r for _, r in sorted(pairs, key=lambda pair: pair[0])]
 
     def _step_one(self, i: int, action: F32, reset_only: bool) -> StepResult:
         """Worker for env ``i``: one step of the single env (its native work releases the
