@@ -33,11 +33,11 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
 
     ``step`` runs every env's step on ``threads`` workers (default: one per env; the caller's
     thread is one of them, the others a thread pool): the KMP work and the native execution
-    release the GIL, so the episodes run in parallel in one process. Rewards, ``info`` and seeding (``seed + i`` for env
-    ``i``) are those of the single envs, batched as Gymnasium's vector API prescribes
-    (``info[key]`` with the mask ``info["_" + key]``). A worker-per-env pipeline beat
-    executing all episodes in one native batch call: the decode, KMP and reset of one env then
-    overlap another's physics.
+    release the GIL, so the episodes run in parallel in one process. Rewards, ``info`` and
+    seeding (``seed + i`` for env ``i``) are those of the single envs, batched as
+    Gymnasium's vector API prescribes (``info[key]`` with the mask ``info["_" + key]``). A
+    worker-per-env pipeline beat executing all episodes in one native batch call: the
+    decode, KMP and reset of one env then overlap another's physics.
 
     ``autoreset_mode`` is ``SAME_STEP`` by default: where an episode ended, the returned
     observation is already the next episode's, the finished one's is in ``info["final_obs"]``
