@@ -6,8 +6,9 @@ Rows (one thread; medians):
 
 * inserting one decision's two points (pin + via) into the stiffness KMP after k decisions,
   by block extension of the stored factor (``SpdSkill.adapt``) of a fresh skill (forward
-  substitution) and of a warm one (the stored L⁻¹, see ``rust/spdkmp/src/kmp.rs``), against
-  predicting with all 2(k+1) points re-extended from the prior's factor;
+  substitution) and of a warm one (the stored L⁻¹, see ``rust/spdkmp/src/kmp/factor.rs``),
+  the warm skill's prediction of the 125 steps after the via-point, against predicting with
+  all 2(k+1) points re-extended from the prior's factor;
 * one whole closed-loop episode (11 decisions: KMP, prediction of the next segment, segment
   execution, sensing) against one one-shot v0 episode;
 * one decision against the bare physics of its segment (the native runner executing the same
@@ -78,30 +79,43 @@ def main() -> None:
     for _ in range(40):
         warm.adapt(p_d[[700, 725]], np.stack([base, base * 1.05]), covs)
         warm.clear_adaptation()
-    print("| decision k | block extension, fresh skill | warm skill (L⁻¹) | all from the prior |")
-    print("|---|---|---|---|")
+    print(
+        "| decision k | block extension, fresh skill | warm skill (L⁻¹) "
+        "| prediction of the next 125 steps (warm) | all from the prior |"
+    )
+    print("|---|---|---|---|---|")
     for k in (1, 5, 10, 20):  # 11 decisions per episode; 20 = a finer decision period
         steps = [700 + 25 * i for i in range(2 * k + 2)]
         stiff = np.stack([base * (1 + 0.05 * i) for i in range(len(steps))])
 
-        def incremental(source, steps: list[int] = steps, stiff: np.ndarray = stiff) -> float:
+        def incremental(
+            source, steps: list[int] = steps, stiff: np.ndarray = stiff
+        ) -> tuple[float, float]:
+            """The last decision's extension, and the prediction of the segment after it."""
             skill = source.copy()
             for i in range(0, len(steps) - 2, 2):
                 skill.adapt(p_d[steps[i : i + 2]], stiff[i : i + 2], covs)
             t0 = time.perf_counter()
             skill.adapt(p_d[steps[-2:]], stiff[-2:], covs)
-            return time.perf_counter() - t0
+            t1 = time.perf_counter()
+            skill.predict(p_d[steps[-1] : steps[-1] + 125])
+            return t1 - t0, time.perf_counter() - t1
 
         fresh_source = SpdSkill.from_json(prior.stiffness.to_json())
-        fresh = statistics.median(incremental(fresh_source) for _ in range(5))
-        warmed = statistics.median(incremental(warm) for _ in range(5))
+        fresh = statistics.median(incremental(fresh_source)[0] for _ in range(5))
+        warm_runs = [incremental(warm) for _ in range(5)]
+        warmed = statistics.median(t for t, _ in warm_runs)
+        predicted = statistics.median(t for _, t in warm_runs)
         all_covs = np.concatenate([covs] * (k + 1))
         t_all = median_time(
             lambda steps=steps, stiff=stiff, all_covs=all_covs: prior.stiffness.predict_adapted(
                 p_d[steps], stiff, p_d[:1], covariances=all_covs
             )
         )
-        print(f"| {k} | {1e3 * fresh:.2f} ms | {1e3 * warmed:.2f} ms | {1e3 * t_all:.2f} ms |")
+        print(
+            f"| {k} | {1e3 * fresh:.2f} ms | {1e3 * warmed:.2f} ms | {1e3 * predicted:.3f} ms "
+            f"| {1e3 * t_all:.2f} ms |"
+        )
 
     replan = gym.make(args.env).unwrapped
     one_shot = gym.make(ENV_ID).unwrapped

@@ -12,19 +12,108 @@ use faer::{Accum, Mat, Par};
 use nalgebra::DMatrix;
 use std::sync::{Arc, OnceLock};
 
-use super::kernel::{exp_nonpositive, row, squared_distance};
+use super::kernel::{exp_nonpositive, row, squared_distance, OUT_OF_REACH_EXPONENT};
 use super::parallel::par_for;
 use super::reference::RefPoints;
 use crate::error::{Error, Result};
 
-/// The prior's factor $L$ ($LL^\top = K + \lambda\Sigma$ over the prior points) and,
-/// formed on the first extension, $L^{-1}$ with the estimate of its error (both lower
-/// triangular, `[nN, nN]`). Shared (`Arc`) by every adapted copy of a KMP, so that a copy
-/// costs only its extension.
+/// The prior's factor $L$ ($LL^\top = K + \lambda\Sigma$ over the prior points), its band
+/// ([`Band`]) and, formed on the first extension, $L^{-1}$ with the estimate of its error
+/// (both lower triangular, `[nN, nN]`). Shared (`Arc`) by every adapted copy of a KMP, so
+/// that a copy costs only its extension.
 #[derive(Debug)]
 pub(super) struct PriorSystem {
     pub(super) factor: Mat<f64>,
+    pub(super) band: Option<Band>,
     pub(super) lower_inverse: OnceLock<LowerInverse>,
+}
+
+/// Entries of a column of $L$ below this fraction of the column's largest are left out of
+/// the banded solve. Dropping them solves with an $\tilde L$ with
+/// $\|\tilde L - L\| \le nN \cdot 10^{-20}\|L\|$, so α moves by at most
+/// $\kappa(L)\, nN \cdot 10^{-20}$ relative: far below the solves' own rounding.
+pub(super) const BAND_TOLERANCE: f64 = 1e-20;
+
+/// The banded solve is used where it reads at most this fraction of the dense triangle's
+/// entries (a prior along a path with the kernel's short reach reads ~40 %; inputs in no
+/// order, or a long kernel, leave no band and keep faer's blocked solve).
+pub(super) const BAND_MAX_FILL: f64 = 0.5;
+
+/// The numerical band of a lower factor: the end (exclusive) of each column's entries above
+/// [`BAND_TOLERANCE`] of its largest. The kernel's short reach makes $K + \lambda\Sigma$,
+/// and so $L$, numerically banded along a demonstrated path.
+#[derive(Debug)]
+pub(super) struct Band {
+    pub(super) ends: Vec<usize>,
+}
+
+impl Band {
+    /// The band of `factor`, or `None` where it would read more than [`BAND_MAX_FILL`] of
+    /// the triangle.
+    pub(super) fn of(factor: &Mat<f64>) -> Option<Self> {
+        let n = factor.nrows();
+        let mut ends = Vec::with_capacity(n);
+        let mut read = 0usize;
+        for j in 0..n {
+            let col = &column(factor, j)[j..];
+            let largest = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let last = col
+                .iter()
+                .rposition(|v| v.abs() > BAND_TOLERANCE * largest)
+                .unwrap_or(0);
+            ends.push(j + last + 1);
+            read += last + 1;
+        }
+        let triangle = n * (n + 1) / 2;
+        ((read as f64) <= BAND_MAX_FILL * triangle as f64).then_some(Self { ends })
+    }
+}
+
+/// The contiguous column `j` of a faer matrix.
+fn column(m: &Mat<f64>, j: usize) -> &[f64] {
+    m.col(j)
+        .try_as_col_major()
+        .expect("faer columns are contiguous")
+        .as_slice()
+}
+
+/// $L^\top x = y$ in place over the band of $L$: from the last row up,
+/// $x_j = (y_j - \sum_{j < i < e_j} L_{ij} x_i) / L_{jj}$, each sum a dot product of
+/// contiguous slices, compiled for AVX2 through `pulp` where the CPU has it.
+struct BandedUpperSolve<'a> {
+    factor: &'a Mat<f64>,
+    ends: &'a [usize],
+    x: &'a mut [f64],
+}
+
+impl pulp::WithSimd for BandedUpperSolve<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        for j in (0..self.ends.len()).rev() {
+            let col = column(self.factor, j);
+            let end = self.ends[j];
+            let (head, tail) = self.x.split_at_mut(j + 1);
+            let sum = dot(&col[j + 1..end], &tail[..end - j - 1]);
+            head[j] = (head[j] - sum) / col[j];
+        }
+    }
+}
+
+/// $a \cdot b$ with eight running sums (they vectorise and hide the adds' latency).
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 /// $\hat L^{-1}$ and $\epsilon \ge \|\hat L^{-1}L - I\|$ estimated on fixed probe vectors: a
@@ -53,8 +142,38 @@ pub(super) const SPARSE_MAX_ROWS: usize = 2048;
 impl PriorSystem {
     pub(super) fn new(factor: Mat<f64>) -> Self {
         Self {
+            band: Band::of(&factor),
             factor,
             lower_inverse: OnceLock::new(),
+        }
+    }
+
+    /// $L^\top X = Y$ in place (`rhs` `[nN, cols]`): over the band where $L$ has one
+    /// ([`Band`]), else faer's blocked solve.
+    pub(super) fn solve_upper_in_place(&self, mut rhs: faer::MatMut<'_, f64>, par: Par) {
+        #[cfg(test)]
+        let band = self
+            .band
+            .as_ref()
+            .filter(|_| !super::tests::FORCE_DENSE_SOLVE.with(|f| f.get()));
+        #[cfg(not(test))]
+        let band = self.band.as_ref();
+        let Some(band) = band else {
+            solve_upper_triangular_in_place(self.factor.transpose(), rhs, par);
+            return;
+        };
+        for c in 0..rhs.ncols() {
+            let x = rhs
+                .rb_mut()
+                .col_mut(c)
+                .try_as_col_major_mut()
+                .expect("faer columns are contiguous")
+                .as_slice_mut();
+            pulp::Arch::new().dispatch(BandedUpperSolve {
+                factor: &self.factor,
+                ends: &band.ends,
+                x,
+            });
         }
     }
 
@@ -116,12 +235,6 @@ pub(super) struct Factor {
     pub(super) ext: Option<(XBlocks, Mat<f64>)>,
 }
 
-/// Kernel exponents below this leave their entry out of the cross block $B$ when it is
-/// multiplied by $L^{-1}$ ($e^{-46} \approx 10^{-20}$ of $\sigma_f^2$: far below the rounding
-/// of the solves, tested against the dense substitution at $10^{-12}$ relative). With the
-/// kernel's short reach most prior points then drop out of a via-point's column.
-pub(super) const CROSS_KERNEL_EXPONENT_CUTOFF: f64 = -46.0;
-
 /// The cross block $B = k(\xi_{\text{prior}}, \tilde\xi) \otimes I_n$ kept sparse: for each
 /// inserted point the kernel values ($\sigma_f^2$ included) of the prior points within reach.
 #[derive(Debug, Clone)]
@@ -147,7 +260,7 @@ impl SparseCross {
                 // The same kernel (and rounding) as `kernel_matrix`.
                 let exponent = -r * squared_distance(pi, &pv);
                 f[i] = sigma_f2 * exp_nonpositive(exponent);
-                if exponent >= CROSS_KERNEL_EXPONENT_CUTOFF {
+                if exponent >= OUT_OF_REACH_EXPONENT {
                     w[i] = f[i];
                     active[i] = true;
                 }
@@ -576,6 +689,6 @@ impl Factor {
                 offset += x.ncols();
             }
         }
-        solve_upper_triangular_in_place(self.prior.factor.transpose(), top.rb_mut(), par);
+        self.prior.solve_upper_in_place(top.rb_mut(), par);
     }
 }

@@ -10,6 +10,14 @@ use nalgebra::DMatrix;
 /// subnormal numbers, which made the kernel product 3× slower.
 pub(super) const KERNEL_EXPONENT_FLOOR: f64 = -300.0;
 
+/// Kernel exponents below this put a point out of reach: its entry is left out of the cross
+/// block $B$ when it is multiplied by $L^{-1}$, and out of a block of predictions whose
+/// queries are all that far ($e^{-46} \approx 10^{-20}$ of $\sigma_f^2$: far below the
+/// rounding of the solves, tested against the dense products at $10^{-12}$ relative). With
+/// the kernel's short reach most prior points then drop out of a via-point's column and of a
+/// segment's predictions.
+pub(super) const OUT_OF_REACH_EXPONENT: f64 = -46.0;
+
 /// $e^x$ for $x \le 0$ to about 1 ulp, without branches, so that loops over it vectorise
 /// (the scalar libm call dominated KMP predictions). Cody–Waite reduction
 /// $x = k\ln 2 + t$, $|t| \le \ln 2/2$, a degree-13 Taylor polynomial (truncation error
@@ -92,6 +100,8 @@ pub(super) struct KernelBlock<'a> {
     coords: &'a [Vec<f64>],
     rows: usize,
     inputs: &'a [Vec<f64>],
+    /// The inputs (indices into `inputs`) of the block's columns, in order.
+    columns: &'a [usize],
     k: &'a mut Mat<f64>,
 }
 
@@ -100,7 +110,8 @@ impl pulp::WithSimd for KernelBlock<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        for (j, xj) in self.inputs.iter().enumerate() {
+        for (j, &input) in self.columns.iter().enumerate() {
+            let xj = &self.inputs[input];
             let col = self
                 .k
                 .col_mut(j)
@@ -125,8 +136,10 @@ impl pulp::WithSimd for KernelBlock<'_> {
 pub(super) const QUERY_BLOCK: usize = 256;
 
 /// $k(Q, X)\,\alpha$ for queries `[Q, b]`, inputs `[N, b]`, weights `[N, n]`. Per block of
-/// queries the kernel block is built one reference point (column) at a time over plain
-/// slices, which vectorises, then multiplied by faer's matmul.
+/// queries only the inputs within reach of the block's bounding box enter (an input whose
+/// exponent is below [`OUT_OF_REACH_EXPONENT`] at the box's nearest point is that far from
+/// every query); their kernel block is built one input (column) at a time over plain slices,
+/// which vectorises, then multiplied by faer's matmul.
 pub(super) fn kernel_times(
     sigma_f2: f64,
     r: f64,
@@ -140,12 +153,13 @@ pub(super) fn kernel_times(
         inputs.nrows(),
         alpha.ncols(),
     );
-    let a = Mat::<f64>::from_fn(total, n, |i, c| sigma_f2 * alpha[(i, c)]);
     let x: Vec<Vec<f64>> = (0..total).map(|j| row(inputs, j)).collect();
     let mut out = DMatrix::zeros(q, n);
     let mut k = Mat::<f64>::zeros(QUERY_BLOCK.min(q), total);
+    let mut a = Mat::<f64>::zeros(total, n);
     let mut block_out = Mat::<f64>::zeros(QUERY_BLOCK.min(q), n);
     let mut coords = vec![vec![0.0; QUERY_BLOCK]; b];
+    let mut reached: Vec<usize> = Vec::with_capacity(total);
     for start in (0..q).step_by(QUERY_BLOCK) {
         let rows = QUERY_BLOCK.min(q - start);
         for (c, qc) in coords.iter_mut().enumerate() {
@@ -153,18 +167,49 @@ pub(super) fn kernel_times(
                 *v = queries[(start + i, c)];
             }
         }
+        let bounds: Vec<(f64, f64)> = coords
+            .iter()
+            .map(|qc| {
+                let qc = &qc[..rows];
+                let lo = qc.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = qc.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                (lo, hi)
+            })
+            .collect();
+        reached.clear();
+        for (j, xj) in x.iter().enumerate() {
+            let gap2: f64 = xj
+                .iter()
+                .zip(&bounds)
+                .map(|(&v, &(lo, hi))| {
+                    let g = (lo - v).max(v - hi).max(0.0);
+                    g * g
+                })
+                .sum();
+            if -r * gap2 >= OUT_OF_REACH_EXPONENT {
+                for c in 0..n {
+                    a[(reached.len(), c)] = sigma_f2 * alpha[(j, c)];
+                }
+                reached.push(j);
+            }
+        }
+        let m = reached.len();
+        if m == 0 {
+            continue; // every input out of reach: the block's predictions are 0
+        }
         pulp::Arch::new().dispatch(KernelBlock {
             r,
             coords: &coords,
             rows,
             inputs: &x,
+            columns: &reached,
             k: &mut k,
         });
         matmul(
             block_out.as_mut().subrows_mut(0, rows),
             Accum::Replace,
-            k.as_ref().subrows(0, rows),
-            a.as_ref(),
+            k.as_ref().subrows(0, rows).subcols(0, m),
+            a.as_ref().subrows(0, m),
             1.0,
             Par::Seq,
         );

@@ -9,6 +9,8 @@ thread_local! {
     pub(super) static FORCE_SUBSTITUTION: Cell<bool> = const { Cell::new(false) };
     /// How many extensions on this thread took the sparse product.
     pub(super) static SPARSE_PRODUCTS: Cell<usize> = const { Cell::new(0) };
+    /// Makes `PriorSystem::solve_upper_in_place` use faer's dense solve on this thread.
+    pub(super) static FORCE_DENSE_SOLVE: Cell<bool> = const { Cell::new(false) };
 }
 
 /// A push-button-like prior: 200 points along a 3-D path (approach, then a dwell at the
@@ -349,4 +351,77 @@ fn rejects_bad_parameters() {
         Kmp::fit(KmpParams::new(), bad),
         Err(Error::NonFinite { .. })
     ));
+}
+
+#[test]
+fn the_banded_solve_agrees_with_the_dense_one() {
+    let (prior, params) = path_prior();
+    let mut kmp = Kmp::fit(params, prior.clone()).unwrap();
+    let system = &kmp.mean_factor.prior;
+    let band = system
+        .band
+        .as_ref()
+        .expect("a path prior with a 5 mm kernel is banded");
+    let n = system.factor.nrows();
+    let read: usize = band.ends.iter().enumerate().map(|(j, e)| e - j).sum();
+    assert!(
+        read < n * (n + 1) / 4,
+        "the band reads {read} entries of {n} rows"
+    );
+    let q = DMatrix::from_fn(60, 3, |i, c| prior.inputs[(3 * i, c)] + 5e-4);
+    let mut banded = vec![];
+    let mut dense = vec![];
+    for d in 0..6 {
+        kmp.add_points(decision(&prior, d)).unwrap();
+        banded.push((kmp.alpha.clone(), kmp.predict_mean(&q).unwrap()));
+        FORCE_DENSE_SOLVE.with(|f| f.set(true));
+        let mut copy = Kmp::fit(params, prior.clone()).unwrap();
+        for e in 0..=d {
+            copy.add_points(decision(&prior, e)).unwrap();
+        }
+        FORCE_DENSE_SOLVE.with(|f| f.set(false));
+        dense.push((copy.alpha.clone(), copy.predict_mean(&q).unwrap()));
+    }
+    for (d, ((ab, mb), (ad, md))) in banded.iter().zip(&dense).enumerate() {
+        let alpha = (ab - ad).amax() / ad.amax();
+        let mean = (mb - md).amax() / md.amax();
+        assert!(alpha <= 1e-12, "decision {d}: α differs by {alpha:e}");
+        assert!(mean <= 1e-12, "decision {d}: the mean differs by {mean:e}");
+    }
+}
+
+#[test]
+fn a_prior_without_order_keeps_the_dense_solve() {
+    // Inputs in no order along the rows: no band to exploit.
+    let (mut prior, params) = path_prior();
+    let t = prior.len();
+    let shuffled: Vec<usize> = (0..t).map(|i| (i * 77) % t).collect();
+    prior.inputs = DMatrix::from_fn(t, 3, |i, c| prior.inputs[(shuffled[i], c)]);
+    let kmp = Kmp::fit(params, prior).unwrap();
+    assert!(kmp.mean_factor.prior.band.is_none());
+}
+
+#[test]
+fn predictions_leave_out_only_inputs_out_of_reach() {
+    let (prior, params) = path_prior();
+    let mut kmp = Kmp::fit(params, prior.clone()).unwrap();
+    kmp.add_points(decision(&prior, 3)).unwrap();
+    let inputs = vstack(&kmp.prior.inputs, &kmp.added.inputs);
+    // Queries along a stretch of the path, off it by up to 2 cm, and one block far away.
+    let near = DMatrix::from_fn(300, 3, |i, c| {
+        prior.inputs[((i / 3) % prior.len(), c)]
+            + 0.02 * ((i % 3) as f64 - 1.0) * [1.0, 0.5, 0.2][c]
+    });
+    let far = DMatrix::from_fn(10, 3, |i, c| [1.0, -1.0, 2.0][c] + 1e-3 * i as f64);
+    for queries in [near, far] {
+        let fast = kernel_times(kmp.sigma_f2, kmp.r, &queries, &inputs, &kmp.alpha);
+        let kq = kernel_matrix(kmp.sigma_f2, kmp.r, &queries, &inputs);
+        let dense = &kq * &kmp.alpha;
+        let scale = kmp.alpha.amax() * kmp.sigma_f2;
+        let diff = (&fast - &dense).amax();
+        assert!(
+            diff <= 1e-13 * scale,
+            "differs by {diff:e} (scale {scale:e})"
+        );
+    }
 }
