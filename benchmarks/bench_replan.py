@@ -11,10 +11,10 @@ Rows (one thread; medians):
   all 2(k+1) points re-extended from the prior's factor;
 * one whole closed-loop episode (11 decisions: KMP, prediction of the next segment, segment
   execution, sensing) against one one-shot v0 episode;
-* one decision against the bare physics of its segment (the native runner executing the same
-  number of control steps at a fixed stiffness: controller and MuJoCo only), and the
-  decision's parts (decode, KMP adaptation, prediction of the next segment, native execution,
-  sensing, observation, the rest: reward, ``info``, Python glue);
+* one decision against the physics it executed (its segments replayed alone from the same
+  start, after each episode: the same inputs, contacts and steps; controller and MuJoCo
+  only), and the decision's parts (decode, KMP adaptation, prediction of the next segment,
+  native execution, sensing, observation, the rest: reward, ``info``, Python glue);
 * decisions/s of the closed-loop vector entry point with 1 and 2 envs (one worker thread per
   env) and of SB3's ``DummyVecEnv`` with 2, next to the machine's 2-worker parallel limit
   measured in the same run (``benchmarks/parallel.py``).
@@ -143,10 +143,26 @@ def main() -> None:
     vector_rates(rng, args.episodes, args.env)
 
 
-def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
-    """One decision's wall time against its segment's bare physics (same steps, fixed K)."""
-    from kmpgym.sim.episode import desired_velocity
+class RecordedExecution:
+    """An execution that keeps a copy of each segment's inputs as it runs them, so that the
+    same physics can be replayed alone."""
 
+    def __init__(self, inner, segments: list) -> None:
+        self._inner, self._segments = inner, segments
+
+    def run(self, p_d, v_d, stiffness, **kwargs):
+        self._segments[-1].append((np.array(p_d), np.array(v_d), np.array(stiffness), kwargs))
+        return self._inner.run(p_d, v_d, stiffness, **kwargs)
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+
+def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
+    """One decision's wall time against the physics it executed: after each episode, its
+    executions are replayed alone from the same start (the same inputs, so the same contacts
+    and steps), and each decision is paired with its own segments' replay. Measured episode
+    by episode, so that a machine whose speed drifts slows both sides alike."""
     parts = ("via_point", "replan", "_extend_plan", "_run_until", "observe")
     spent = dict.fromkeys((*parts, "sensing"), 0.0)
 
@@ -164,8 +180,22 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
         setattr(env, name, timed(name, getattr(env, name)))
     sensing_update = type(env._sensing).update
     type(env._sensing).update = timed("sensing", sensing_update)
+    sim = env.task.sim
+    begin = sim.begin
+    starts: list = []
+    segments: list[list] = []  # per reset, then per decision: the inputs each one ran
+
+    def recorded_begin(start, record: bool = False):
+        starts.append((np.array(start), record))
+        segments.append([])
+        return RecordedExecution(begin(start, record), segments)
+
+    sim.begin = recorded_begin
     decisions: list[float] = []
+    physics: list[float] = []
     for _ in range(episodes):
+        starts.clear()
+        segments.clear()
         env.reset(seed=int(rng.integers(1 << 30)))
         for name in spent:
             spent[name] = 0.0
@@ -173,33 +203,40 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
         last: list[float] = []
         while not done:
             a = rng.uniform(-1, 1, 7).astype(np.float32)
+            segments.append([])
             t0 = time.perf_counter()
             _, _, done, _, _ = env.step(a)
             last.append(time.perf_counter() - t0)
-        decisions += last
         share = dict(spent)
+        # Replay: the reset's segments, then each decision's, timed per decision.
+        start, record = starts[0]
+        replay = begin(start, record)
+        for p_d, v_d, k, kwargs in segments[0]:
+            replay.run(p_d, v_d, k, **kwargs)
+        for t_decision, runs in zip(last, segments[1:], strict=True):
+            t0 = time.perf_counter()
+            for p_d, v_d, k, kwargs in runs:
+                replay.run(p_d, v_d, k, **kwargs)
+            if runs:  # a decision after the episode ended early runs nothing
+                physics.append(time.perf_counter() - t0)
+                decisions.append(t_decision)
+        if replay.state() != env._execution.state():
+            raise RuntimeError("the replayed physics differs from the episode's: not comparable")
+    del sim.begin  # the class's method again
     for name in parts:
         delattr(env, name)
     type(env._sensing).update = sensing_update
-    p_d = env.task.desired_path
-    v_d = desired_velocity(p_d, env.dt)
-    k = np.repeat(np.eye(3)[None] * 500.0, env.period_steps, axis=0)
-    segments: list[float] = []
-    for _ in range(episodes):
-        run = env.task.sim.begin(p_d[0], record=True)
-        run.run(p_d[: env.first_step], v_d[: env.first_step], np.repeat(k[:1], env.first_step, 0))
-        for start in range(env.first_step, env.steps - env.period_steps, env.period_steps):
-            stop = start + env.period_steps
-            t0 = time.perf_counter()
-            run.run(p_d[start:stop], v_d[start:stop], k)
-            segments.append(time.perf_counter() - t0)
-    t_dec, t_seg = statistics.median(decisions), statistics.median(segments)
+    ratios = [d / p for d, p in zip(decisions, physics, strict=True)]
+    t_dec, t_phys = statistics.median(decisions), statistics.median(physics)
     print()
-    print("| one decision | its segment's bare physics | ratio | target |")
+    print(
+        "| one decision (median) | the physics it executed, replayed alone (median) "
+        "| ratio, decision by decision (median) | target |"
+    )
     print("|---|---|---|---|")
     print(
-        f"| {1e3 * t_dec:.2f} ms | {1e3 * t_seg:.2f} ms ({env.period_steps} steps) | "
-        f"{t_dec / t_seg:.2f}× | ≤ 1.3× |"
+        f"| {1e3 * t_dec:.2f} ms | {1e3 * t_phys:.2f} ms ({env.period_steps} steps a segment, "
+        f"{len(decisions)} decisions) | {statistics.median(ratios):.2f}× | ≤ 1.3× |"
     )
     # The last episode's decisions by part (the first decision's reset-time segment excluded).
     n = len(last)
