@@ -8,7 +8,9 @@ Rows (one thread per process unless stated; medians of repeated runs):
   2000-step stiffness profile + native execution + reward), against a physics-only replay of
   the same episode's recorded torques through MuJoCo's native open-loop ``rollout``;
 * the stiffness profile alone (2 via-points, 2000 queries);
-* the native vector env with 2 threads against one env, and SB3's ``SubprocVecEnv``;
+* the native vector env with 2 threads against one env, and SB3's ``SubprocVecEnv``; the
+  env's own loop two at a time (free threads, threads in lock-step, processes: see
+  ``benchmarks/parallel.py``), all next to the machine's 2-worker limit of the same run;
 * SB3 SAC and PPO training with the default vector env (timesteps/s incl. gradient updates).
 """
 
@@ -117,9 +119,10 @@ def main() -> None:
     rs = rate(sub, 2)
     sub.close()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from parallel import parallel_limit
+    from parallel import env_loop_scaling, parallel_limit
 
     limit = parallel_limit()
+    loops = env_loop_scaling(ENV_ID, decisions=max(10, args.episodes))
     rows.append(
         (
             "vector env, 2 threads, episodes/s vs one env",
@@ -130,6 +133,17 @@ def main() -> None:
             "≥ 90 % of the limit, without subprocesses",
         )
     )
+    one = loops["one"]
+    for name in ("free threads", "threads in lock-step", "processes"):
+        rows.append(
+            (
+                f"the env's own loop (no vector env), 2 envs: {name}",
+                "-",
+                f"{loops[name] / one:.2f}× ({loops[name]:.1f}/s vs {one:.1f}/s); "
+                f"{100 * loops[name] / one / limit:.0f} % of the limit",
+                "-",
+            )
+        )
 
     if not args.no_train:
         from agents.train import train

@@ -17,7 +17,9 @@ Rows (one thread; medians):
   native execution, sensing, observation, the rest: reward, ``info``, Python glue);
 * decisions/s of the closed-loop vector entry point with 1 and 2 envs (one worker thread per
   env) and of SB3's ``DummyVecEnv`` with 2, next to the machine's 2-worker parallel limit
-  measured in the same run (``benchmarks/parallel.py``).
+  measured in the same run (``benchmarks/parallel.py``), and the env's own loop without a
+  vector env: two envs on free threads, on threads in lock-step (a barrier after every step)
+  and in two processes; it separates what the GIL costs from what the lock-step costs.
 """
 
 from __future__ import annotations
@@ -264,7 +266,7 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from parallel import parallel_limit
+    from parallel import env_loop_scaling, parallel_limit, wake_latency
 
     def rate(venv, n_envs: int, calls: int) -> float:
         venv.reset()
@@ -285,6 +287,8 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     rates["dummy"] = rate(dummy, 2, calls)
     dummy.close()
     limit = parallel_limit()
+    loops = env_loop_scaling(env_id)
+    wake = wake_latency()
     ratio = rates[2] / rates[1]
     print()
     print("| closed loop | decisions/s | vs one env | share of the 2-worker limit |")
@@ -296,7 +300,20 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
         "of the throughput (target ≥ 90 %) |"
     )
     print(f"| DummyVecEnv, 2 envs | {rates['dummy']:.0f} | {rates['dummy'] / rates[1]:.2f}× | - |")
+    one = loops["one"]
+    for name in ("free threads", "threads in lock-step", "processes"):
+        print(
+            f"| the env's own loop (no vector env), 2 envs: {name} | {loops[name]:.0f} | "
+            f"{loops[name] / one:.2f}× (vs its one env, {one:.0f}/s) | "
+            f"{100 * loops[name] / one / limit:.0f} % |"
+        )
     print(f"| machine limit (2 processes of a fixed loop vs 1) | - | {limit:.2f}× | 100 % |")
+    print()
+    print(
+        f"Waking a waiting thread takes {1e6 * wake:.0f} µs here (an Event ping-pong); a "
+        "lock-step vector env pays it twice a step, and its envs' step-time differences "
+        "(resets, skipped replans) as idle time."
+    )
 
 
 if __name__ == "__main__":
