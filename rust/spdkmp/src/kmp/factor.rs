@@ -70,11 +70,19 @@ impl Band {
 }
 
 /// The contiguous column `j` of a faer matrix.
-fn column(m: &Mat<f64>, j: usize) -> &[f64] {
+pub(super) fn column(m: &Mat<f64>, j: usize) -> &[f64] {
     m.col(j)
         .try_as_col_major()
         .expect("faer columns are contiguous")
         .as_slice()
+}
+
+/// The contiguous column `j` of a mutable faer view.
+pub(super) fn column_mut(m: faer::MatMut<'_, f64>, j: usize) -> &mut [f64] {
+    m.col_mut(j)
+        .try_as_col_major_mut()
+        .expect("faer columns are contiguous")
+        .as_slice_mut()
 }
 
 /// $L^\top x = y$ in place over the band of $L$: from the last row up,
@@ -163,12 +171,7 @@ impl PriorSystem {
             return;
         };
         for c in 0..rhs.ncols() {
-            let x = rhs
-                .rb_mut()
-                .col_mut(c)
-                .try_as_col_major_mut()
-                .expect("faer columns are contiguous")
-                .as_slice_mut();
+            let x = column_mut(rhs.rb_mut(), c);
             pulp::Arch::new().dispatch(BandedUpperSolve {
                 factor: &self.factor,
                 ends: &band.ends,
@@ -313,23 +316,14 @@ impl pulp::WithSimd for LowerInverseTimesCross<'_> {
         for &i in &self.cross.active {
             for c in 0..self.n {
                 let j = i * self.n + c;
-                let src = &self
-                    .lower_inverse
-                    .col(j)
-                    .try_as_col_major()
-                    .expect("faer columns are contiguous")
-                    .as_slice()[j..rows];
+                let src = &column(self.lower_inverse, j)[j..rows];
                 for (v, w) in self.cross.weights.iter().enumerate() {
                     let wv = w[i];
                     if wv == 0.0 {
                         continue;
                     }
-                    let dst = self
-                        .x
-                        .col_mut(v * self.n + c)
-                        .try_as_col_major_mut()
-                        .expect("faer columns are contiguous");
-                    for (d, &s) in dst.as_slice_mut()[j..rows].iter_mut().zip(src) {
+                    let dst = column_mut(self.x.as_mut(), v * self.n + c);
+                    for (d, &s) in dst[j..rows].iter_mut().zip(src) {
                         *d += wv * s;
                     }
                 }

@@ -1,6 +1,7 @@
 //! The squared-exponential kernel: a branch-free $e^x$, kernel matrices, and the blocked,
 //! vectorised product $k(Q, X)\,\alpha$ of the predictions.
 
+use super::factor::column_mut;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
 use nalgebra::DMatrix;
@@ -112,12 +113,7 @@ impl pulp::WithSimd for KernelBlock<'_> {
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         for (j, &input) in self.columns.iter().enumerate() {
             let xj = &self.inputs[input];
-            let col = self
-                .k
-                .col_mut(j)
-                .try_as_col_major_mut()
-                .expect("faer columns are contiguous");
-            let col = &mut col.as_slice_mut()[..self.rows];
+            let col = &mut column_mut(self.k.as_mut(), j)[..self.rows];
             col.iter_mut().for_each(|v| *v = 0.0);
             for (qc, &xc) in self.coords.iter().zip(xj) {
                 for (acc, &qv) in col.iter_mut().zip(&qc[..self.rows]) {
