@@ -325,7 +325,11 @@ def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
     0.15 (0.19): the weakest seed clears both by 6 contexts and 0.23. CI runs seed 0.
     With the updates beside the env steps (agents.overlap, the default since #25), on the
     2-core AMD EPYC VM: seed 0: 18, 0.79; 1: 23, 0.96; 2: 14, 0.61; 3: 9, 0.37; 4: 20, 0.88
-    (the weakest clears both by 5 contexts and 0.17).
+    (the weakest clears both by 5 contexts and 0.17). After the banded α solve and the
+    reach-limited predictions (#25; results within 1e-12, trajectories not bitwise), on the
+    AMD EPYC VM (2026-12-17, 162-253 s of training each beside a CI run): seed 0: 21, 0.90;
+    1: 17, 0.74; 2: 15, 0.63; 3: 13, 0.54; 4: 23, 1.00; random and hold as above (the
+    weakest clears both by 9 contexts and 0.35).
     """
     log = tmp_path / "replan"
     quiet_train("crossq", GATE_DECISIONS, log, eval_freq=1_000_000, env_id=REPLAN_ID)
