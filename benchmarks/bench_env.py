@@ -119,7 +119,7 @@ def main() -> None:
     rs = rate(sub, 2)
     sub.close()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from parallel import env_loop_scaling, parallel_limit
+    from parallel import LOOP_ROWS, env_loop_scaling, parallel_limit
 
     limit = parallel_limit()
     loops = env_loop_scaling(ENV_ID, decisions=max(10, args.episodes))
@@ -134,7 +134,7 @@ def main() -> None:
         )
     )
     one = loops["one"]
-    for name in ("free threads", "threads in lock-step", "processes"):
+    for name in LOOP_ROWS:
         rows.append(
             (
                 f"the env's own loop (no vector env), 2 envs: {name}",

@@ -146,14 +146,16 @@ def main() -> None:
 
 
 class RecordedExecution:
-    """An execution that keeps a copy of each segment's inputs as it runs them, so that the
-    same physics can be replayed alone."""
+    """An execution that keeps each segment's inputs as it runs them, so that the same
+    physics can be replayed alone. It keeps references, not copies (no work added to the
+    timed decision): an input changed after its run would make the replay's final state
+    differ, which the replay checks."""
 
     def __init__(self, inner, segments: list) -> None:
         self._inner, self._segments = inner, segments
 
     def run(self, p_d, v_d, stiffness, **kwargs):
-        self._segments[-1].append((np.array(p_d), np.array(v_d), np.array(stiffness), kwargs))
+        self._segments[-1].append((p_d, v_d, stiffness, kwargs))
         return self._inner.run(p_d, v_d, stiffness, **kwargs)
 
     def __getattr__(self, name: str):
@@ -266,7 +268,7 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from parallel import env_loop_scaling, parallel_limit, wake_latency
+    from parallel import LOOP_ROWS, env_loop_scaling, parallel_limit, wake_latency
 
     def rate(venv, n_envs: int, calls: int) -> float:
         venv.reset()
@@ -301,7 +303,7 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     )
     print(f"| DummyVecEnv, 2 envs | {rates['dummy']:.0f} | {rates['dummy'] / rates[1]:.2f}× | - |")
     one = loops["one"]
-    for name in ("free threads", "threads in lock-step", "processes"):
+    for name in LOOP_ROWS:
         print(
             f"| the env's own loop (no vector env), 2 envs: {name} | {loops[name]:.0f} | "
             f"{loops[name] / one:.2f}× (vs its one env, {one:.0f}/s) | "
@@ -311,8 +313,8 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
     print()
     print(
         f"Waking a waiting thread takes {1e6 * wake:.0f} µs here (an Event ping-pong); a "
-        "lock-step vector env pays it twice a step, and its envs' step-time differences "
-        "(resets, skipped replans) as idle time."
+        "lock-step vector env pays it twice a step, and the slower env's step as the other's "
+        "idle time."
     )
 
 

@@ -111,29 +111,19 @@ def env_loop_scaling(env_id: str, decisions: int = 330) -> dict[str, float]:
     bookkeeping); and in two ``processes`` (no GIL, a common start). Two envs' rate is their
     decisions over the span from the first start to the last finish."""
     import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from functools import partial
 
     def rate(spans: list[tuple[float, float]]) -> float:
         return len(spans) * decisions / (max(e for _, e in spans) - min(b for b, _ in spans))
 
     rates = {"one": rate([_env_loop(env_id, decisions, 0)])}
-    for name, lock_step in (("free threads", False), ("threads in lock-step", True)):
-        start = threading.Barrier(2)
-        spans: list[tuple[float, float]] = []
-
-        def run(
-            i: int,
-            start: threading.Barrier = start,
-            lock_step: bool = lock_step,
-            spans: list[tuple[float, float]] = spans,
-        ) -> None:
-            spans.append(_env_loop(env_id, decisions, i, start, lock_step))
-
-        threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
-        rates[name] = rate(spans)
+    with ThreadPoolExecutor(2) as pool:
+        for name, lock_step in (("free threads", False), ("threads in lock-step", True)):
+            loop = partial(
+                _env_loop, env_id, decisions, start=threading.Barrier(2), lock_step=lock_step
+            )
+            rates[name] = rate(list(pool.map(loop, range(2))))
     ctx = mp.get_context("spawn")
     barrier, results = ctx.Barrier(2), ctx.Queue()
     workers = [
@@ -146,3 +136,7 @@ def env_loop_scaling(env_id: str, decisions: int = 330) -> dict[str, float]:
     for worker in workers:
         worker.join()
     return rates
+
+
+LOOP_ROWS = ("free threads", "threads in lock-step", "processes")
+"""The two-env rows of :func:`env_loop_scaling`, in the order the benchmarks print them."""

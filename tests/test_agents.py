@@ -314,9 +314,11 @@ GATE_DECISIONS = 16_000
 
 def test_closed_loop_training_learns_on_fixed_contexts(tmp_path):
     """The closed-loop learning gate: CrossQ (the default of kmpgym/PushButtonReplanSPD-v0,
-    YAML hyperparameters) for 16k decisions (~80 s alone on this project's 2-core machine;
-    the default 50k reach 98-99 % on held-out contexts), then the agent against random and
-    hold on 30 fixed contexts (seed 20241213).
+    YAML hyperparameters) for 16k decisions (~80 s alone on the 2-core Xeon VM, 180 s alone
+    on the AMD EPYC VM; the default 50k reach 98-99 % on held-out contexts), then the agent
+    against random and hold on 30 fixed contexts (seed 20241213). Fewer decisions would land
+    where learning takes off (the main job's evaluation: 8 % at 10k, 98 % at 20k) and lose
+    the margin below.
 
     Seeds passed on the 2-core AVX-512 Xeon (pressed of 30, mean reward), remeasured after
     the runner's new failure checks: seed 0: 16, 0.70; seed 1: 28, 1.19; seed 2: 10, 0.42;
