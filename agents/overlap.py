@@ -1,9 +1,10 @@
-"""CrossQ with its gradient updates beside the env steps: training's wall time approaches
-max(env, learner) instead of their sum.
+"""SBX's CrossQ and SAC with their gradient updates beside the env steps: training's wall time
+approaches max(env, learner) instead of their sum.
 
 SB3's off-policy loop alternates ``collect_rollouts`` (the envs step, ``train_freq`` calls)
 and ``train`` (``gradient_steps`` updates), so on a 2-core machine one core idles while the
-other steps the envs or runs the update. :class:`OverlappedCrossQ` changes one thing: ``train``
+other steps the envs or runs the update. :class:`OverlappedCrossQ` and :class:`OverlappedSAC`
+change one thing: ``train``
 samples its batch from the replay buffer at once (on the caller's thread, so the buffer's
 random stream stays in order) and then runs the compiled update on a worker thread; the
 updated parameters are committed when the *next* ``collect_rollouts`` returns. While the update
@@ -18,7 +19,7 @@ Ape-X, Horgan et al., ICLR 2018; IMPALA's actors, Espeholt et al., ICML 2018); h
 one iteration. The results stay exactly reproducible for a seed on one machine: the update is a
 pure function of inputs fixed before the worker starts, and the commit happens at a fixed
 point of the loop, whatever the threads' timing. ``overlap_updates=False`` gives SBX's CrossQ
-unchanged (the sequential mode).
+or SAC unchanged (the sequential mode).
 
 A checkpoint saved by a callback inside ``collect_rollouts`` holds the parameters committed
 so far; the update then in flight is not in it (a resumed run goes on from the saved state,
@@ -28,18 +29,26 @@ one iteration of updates short).
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
 import sbx
 from sbx.common.type_aliases import ReplayBufferSamplesNp
 
+# The mixin reads the SBX algorithm's attributes (replay buffer, policy states, logger): typed
+# as the algorithm it is mixed into.
+_Algorithm: Any = object
+if TYPE_CHECKING:
+    _Algorithm = Any
 
-class OverlappedCrossQ(sbx.CrossQ):
-    """:class:`sbx.CrossQ` whose updates run beside the next iteration's env steps (see the
-    module doc). Takes CrossQ's arguments and ``overlap_updates`` (default ``True``;
-    ``False``: SBX's sequential CrossQ)."""
+
+class OverlappedUpdates(_Algorithm):
+    """The overlap for an SBX off-policy algorithm (mixed in before it): its ``train``
+    samples at once and runs the compiled ``_train`` on a worker thread (see the module
+    doc). Takes the algorithm's arguments, ``overlap_updates`` (default ``True``; ``False``:
+    the algorithm's sequential loop) and ``demos``/``demo_fraction`` (RLPD-style batches).
+    A subclass names what its ``_train`` takes (:meth:`_update_inputs`)."""
 
     def __init__(
         self,
@@ -131,24 +140,17 @@ class OverlappedCrossQ(sbx.CrossQ):
             discounts,
         )
 
+    def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
+        """The arguments of the algorithm's compiled ``_train``, from the committed state."""
+        raise NotImplementedError
+
     def train(self, gradient_steps: int, batch_size: int) -> None:
         if not self.overlap_updates:
             super().train(gradient_steps, batch_size)
             return
         self._commit()  # at most one update in flight
         data = self._batch(gradient_steps, batch_size)
-        self._maybe_reset_params()
-        inputs = (
-            self.target_entropy,
-            gradient_steps,
-            data,
-            self.policy_delay,
-            (self._n_updates + 1) % self.policy_delay,
-            self.policy.qf_state,
-            self.policy.actor_state,
-            self.ent_coef_state,
-            self.key,
-        )
+        inputs = self._update_inputs(gradient_steps, data)
         result = self._pending_result
         result.clear()
 
@@ -196,6 +198,57 @@ class OverlappedCrossQ(sbx.CrossQ):
             return super().learn(*args, **kwargs)
         finally:
             self._commit()
+
+
+class OverlappedCrossQ(OverlappedUpdates, sbx.CrossQ):
+    """:class:`sbx.CrossQ` whose updates run beside the next iteration's env steps (see the
+    module doc); ``overlap_updates=False``: SBX's sequential CrossQ."""
+
+    def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
+        self._maybe_reset_params()
+        return (
+            self.target_entropy,
+            gradient_steps,
+            data,
+            self.policy_delay,
+            (self._n_updates + 1) % self.policy_delay,
+            self.policy.qf_state,
+            self.policy.actor_state,
+            self.ent_coef_state,
+            self.key,
+        )
+
+
+class OverlappedSAC(OverlappedUpdates, sbx.SAC):
+    """:class:`sbx.SAC` whose updates run beside the next iteration's env steps (see the
+    module doc); ``overlap_updates=False``: SBX's sequential SAC. The learning rates are
+    set on the committed optimiser states before each update starts, as SBX sets them."""
+
+    def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
+        self._update_learning_rate(
+            self.policy.actor_state.opt_state,
+            learning_rate=self.lr_schedule(self._current_progress_remaining),
+            name="learning_rate_actor",
+        )
+        self._update_learning_rate(
+            self.policy.qf_state.opt_state,
+            learning_rate=self.initial_qf_learning_rate
+            or self.lr_schedule(self._current_progress_remaining),
+            name="learning_rate_critic",
+        )
+        self._maybe_reset_params()
+        return (
+            self.tau,
+            self.target_entropy,
+            gradient_steps,
+            data,
+            self.policy_delay,
+            (self._n_updates + 1) % self.policy_delay,
+            self.policy.qf_state,
+            self.policy.actor_state,
+            self.ent_coef_state,
+            self.key,
+        )
 
 
 def demo_transitions(

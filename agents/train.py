@@ -52,6 +52,8 @@ from agents.persistence import (
 ALGOS = ("ppo", "sac", "crossq", "sbx_sac")
 """``ppo``/``sac``: Stable-Baselines3 (torch); ``crossq``/``sbx_sac``: SBX, SB3's JAX
 implementations with the same API and hyperparameter names (CrossQ: Bhatt et al., ICLR 2024)."""
+OVERLAPPED = ("crossq", "sbx_sac")
+"""The SBX learners whose updates run beside the env steps (:mod:`agents.overlap`)."""
 VEC_ENVS = ("native", "subproc", "dummy")
 MONITOR_KEYWORDS = ("is_success", "required_force")
 """``info`` entries the monitor CSVs record per episode (the context's force too: a resumed
@@ -59,13 +61,11 @@ run can be checked not to repeat earlier contexts)."""
 
 
 def algo_class(name: str) -> Any:
-    if name in ("crossq", "sbx_sac"):
+    if name in OVERLAPPED:
         _quiet_jax()
-        import sbx
+        from agents.overlap import OverlappedCrossQ, OverlappedSAC
 
-        from agents.overlap import OverlappedCrossQ
-
-        return {"crossq": OverlappedCrossQ, "sbx_sac": sbx.SAC}[name]
+        return {"crossq": OverlappedCrossQ, "sbx_sac": OverlappedSAC}[name]
     from stable_baselines3 import PPO, SAC
 
     return {"ppo": PPO, "sac": SAC}[name]
@@ -219,9 +219,9 @@ def train(
     ``on_checkpoint(steps)`` is called after each checkpoint and its evaluation are written
     (``agents.sweep`` hands them to Ray Tune from there).
 
-    CrossQ runs its updates beside the env steps (:class:`agents.overlap.OverlappedCrossQ`);
-    ``sequential_updates`` gives SBX's CrossQ loop unchanged (both are reproducible for a
-    seed on one machine).
+    CrossQ and SBX's SAC run their updates beside the env steps (:mod:`agents.overlap`);
+    ``sequential_updates`` gives SBX's loop unchanged (both are reproducible for a seed on one
+    machine).
     """
     import torch
     from stable_baselines3.common.callbacks import CallbackList
@@ -265,13 +265,19 @@ def train(
         "eval_episodes": eval_episodes,
     }
     if sequential_updates:
-        if algo != "crossq":
-            raise SystemExit(f"--sequential-updates is CrossQ's; {algo} updates sequentially")
+        if algo not in OVERLAPPED:
+            raise SystemExit(
+                f"--sequential-updates is for {' and '.join(OVERLAPPED)}; {algo} updates "
+                "sequentially"
+            )
         hp["overlap_updates"] = False
         identity["sequential_updates"] = True  # recorded only when set: older runs resume
     if demos is not None:
-        if algo != "crossq" or sequential_updates:
-            raise SystemExit("--demos mixes into CrossQ's overlapped updates: --algo crossq")
+        if algo not in OVERLAPPED or sequential_updates:
+            raise SystemExit(
+                "--demos mixes into the overlapped updates: --algo crossq or sbx_sac, without "
+                "--sequential-updates"
+            )
         if not Path(demos).is_file():
             raise SystemExit(f"--demos {demos}: no such file (agents.oracle_rollouts writes one)")
         if not 0.0 < demo_fraction < 1.0:
@@ -419,13 +425,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--sequential-updates",
         action="store_true",
-        help="CrossQ: SBX's loop, each update after the env steps (default: beside them)",
+        help="CrossQ, SBX SAC: SBX's loop, each update after the env steps (default: beside)",
     )
     parser.add_argument(
         "--demos",
         type=Path,
         default=None,
-        help="CrossQ: oracle rollouts (agents.oracle_rollouts) mixed into every batch",
+        help="CrossQ, SBX SAC: oracle rollouts (agents.oracle_rollouts) mixed into each batch",
     )
     parser.add_argument(
         "--demo-fraction", type=float, default=0.5, help="share of each batch from --demos"

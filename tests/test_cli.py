@@ -48,7 +48,7 @@ from isolated import one_line_refusal, run_command, run_python
         (["agents.structured_oracle", "--budget", "0"], "--budget must be >= 1"),
         (["agents.oracle_rollouts", "--env", "kmpgym/PushButtonTiltedViaSPD-v1"], "one-shot"),
         (["agents.oracle_rollouts", "--max-tries", "0"], "--max-tries must be >= 1"),
-        (["agents.train", "--demos", "/nonexistent.npz"], "CrossQ's overlapped updates"),
+        (["agents.train", "--algo", "sac", "--demos", "/x.npz"], "the overlapped updates"),
         (
             ["agents.train", "--env", "kmpgym/PushButtonTiltedReplanSPD-v1", "--demos", "/no.npz"],
             "no such file",

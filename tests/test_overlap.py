@@ -1,4 +1,5 @@
-"""OverlappedCrossQ: updates beside the env steps, reproducible, and SBX's CrossQ when off."""
+"""OverlappedCrossQ and OverlappedSAC: updates beside the env steps, reproducible, and SBX's
+CrossQ and SAC when off."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ pytest.importorskip("sbx")
 import jax
 
 from agents.common import REPLAN_ID
-from agents.overlap import OverlappedCrossQ
+from agents.overlap import OverlappedCrossQ, OverlappedSAC
 from agents.vec_env import NativeVecEnv
 
 HP = dict(
@@ -55,6 +56,36 @@ def test_without_overlap_it_is_sbx_crossq():
     ours = trained(OverlappedCrossQ, overlap_updates=False)
     theirs = trained(sbx.CrossQ)
     assert all(np.array_equal(x, y) for x, y in zip(ours, theirs, strict=True))
+
+
+def test_sac_overlaps_reproducibly_and_is_sbx_sac_when_off():
+    import sbx
+
+    # A learning-rate schedule: the overlapped loop must set it on the committed states as
+    # SBX does, so the sequential mode stays bitwise SBX's.
+    schedule = {"learning_rate": lambda progress: 1e-3 * progress}
+    a = trained(OverlappedSAC, **schedule)
+    b = trained(OverlappedSAC, **schedule)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    ours = trained(OverlappedSAC, overlap_updates=False, **schedule)
+    theirs = trained(sbx.SAC, **schedule)
+    assert all(np.array_equal(x, y) for x, y in zip(ours, theirs, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, ours, strict=True))
+
+
+def test_sac_updates_take_the_scheduled_learning_rate():
+    env = NativeVecEnv(REPLAN_ID, 2)
+    try:
+        model = OverlappedSAC(
+            "MlpPolicy", env, seed=0, learning_rate=lambda progress: 1e-3 * progress, **HP
+        )
+        model.learn(72)
+        for state in (model.policy.actor_state, model.policy.qf_state):
+            # The last update's: the schedule at the progress then (the end: 0), not 1e-3.
+            rate = float(state.opt_state.hyperparams["learning_rate"])
+            assert rate == pytest.approx(1e-3 * model._current_progress_remaining, abs=1e-12)
+    finally:
+        env.close()
 
 
 def test_an_update_that_fails_raises_on_the_training_thread(monkeypatch):

@@ -37,7 +37,7 @@ mod reference;
 #[cfg(test)]
 mod tests;
 
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
@@ -75,6 +75,41 @@ pub struct Kmp {
     alpha: DMatrix<f64>,
     /// α of the prior alone: clearing the inserted points needs no solve.
     prior_alpha: DMatrix<f64>,
+    /// The last extension [`Kmp::predict_mean_with`] formed (see [`ExtensionCache`]).
+    extension_cache: ExtensionCache,
+}
+
+/// The factor's extension by a set of points depends on their inputs and covariances, not on
+/// their means: a caller that adapts to the same inputs every time with other values (the
+/// push-button path, bent to each episode's button through the same 27 path times) needs only
+/// the α solve after the first call. The cached extension is the one the same computation
+/// forms anew, so results do not depend on whether it was cached; copies of a KMP share it
+/// (an `Arc`), and the lock is held only to read or replace it.
+#[derive(Debug, Default)]
+struct ExtensionCache(Mutex<Option<Arc<CachedExtension>>>);
+
+#[derive(Debug)]
+struct CachedExtension {
+    inputs: DMatrix<f64>,
+    covariances: Vec<DMatrix<f64>>,
+    sparse: bool,
+    factor: Factor,
+}
+
+impl ExtensionCache {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Arc<CachedExtension>>> {
+        // A panic while the lock was held cannot leave a half-written entry (it is replaced
+        // whole): the poisoned value is still valid.
+        self.0
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}
+
+impl Clone for ExtensionCache {
+    fn clone(&self) -> Self {
+        Self(Mutex::new(self.lock().clone()))
+    }
 }
 
 impl Kmp {
@@ -143,6 +178,7 @@ impl Kmp {
                 extended_columns: 0,
                 alpha: DMatrix::zeros(0, 0),
                 prior_alpha: DMatrix::zeros(0, 0),
+                extension_cache: ExtensionCache::default(),
                 prior: reference,
             };
             kmp.refactor_prior()?;
@@ -288,19 +324,42 @@ impl Kmp {
         Ok(())
     }
 
-    /// The mean factor and α with the inserted points `all` (in place of the current ones).
-    fn extended(&self, all: &RefPoints) -> Result<(Factor, DMatrix<f64>)> {
-        let (cross, added_k) = self.extension_blocks(all);
-        let mut f = self.mean_factor.prior_only();
-        f.extend(
-            &cross,
-            &added_k,
+    /// α with the inserted points `all` (in place of the current ones), from the mean
+    /// factor's extension by them: the cached one where it was formed for the same prior,
+    /// inputs and covariances (bitwise), else formed and cached.
+    fn extended_alpha(&self, all: &RefPoints) -> Result<DMatrix<f64>> {
+        let sparse = self.sparse_extension();
+        let cached = self.extension_cache.lock().clone();
+        let extension = match cached {
+            Some(c)
+                if Arc::ptr_eq(&c.factor.prior, &self.mean_factor.prior)
+                    && c.factor.lambda == self.mean_factor.lambda
+                    && c.sparse == sparse
+                    && c.inputs == all.inputs
+                    && c.covariances == all.covariances =>
+            {
+                c
+            }
+            _ => {
+                let (cross, added_k) = self.extension_blocks(all);
+                let mut factor = self.mean_factor.prior_only();
+                factor.extend(&cross, &added_k, all, self.output_dim(), sparse)?;
+                let c = Arc::new(CachedExtension {
+                    inputs: all.inputs.clone(),
+                    covariances: all.covariances.clone(),
+                    sparse,
+                    factor,
+                });
+                *self.extension_cache.lock() = Some(Arc::clone(&c));
+                c
+            }
+        };
+        Ok(solve_alpha(
+            &extension.factor,
+            &self.prior_z,
             all,
             self.output_dim(),
-            self.sparse_extension(),
-        )?;
-        let alpha = solve_alpha(&f, &self.prior_z, all, self.output_dim());
-        Ok((f, alpha))
+        ))
     }
 
     /// Mean prediction at `queries` with `points` inserted (appended after any inserted
@@ -327,7 +386,7 @@ impl Kmp {
             all.means = vstack(&all.means, &points.means);
             all.covariances.extend(points.covariances.iter().cloned());
             check_system_size(self.prior.len() + all.len(), self.output_dim())?;
-            let (_, alpha) = self.extended(&all)?;
+            let alpha = self.extended_alpha(&all)?;
             let inputs = vstack(&self.prior.inputs, &all.inputs);
             Ok(kernel_times(
                 self.sigma_f2,

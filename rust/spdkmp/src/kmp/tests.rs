@@ -198,6 +198,36 @@ fn via(x: f64, y: [f64; 2]) -> RefPoints {
 }
 
 #[test]
+fn a_cached_extension_gives_what_a_fresh_one_does() {
+    // The same inputs with other means (the path bent to another button) reuse the
+    // extension: bitwise what a KMP that never cached one computes. New inputs, another
+    // covariance or inserted points change the key and form the extension anew.
+    let fit = || Kmp::fit(KmpParams::paper(20.0), reference(60)).unwrap();
+    let q = DMatrix::from_fn(97, 1, |i, _| i as f64 / 96.0);
+    let mut kmp = fit();
+    let first = kmp.predict_mean_with(&via(0.37, [2.0, -1.0]), &q).unwrap();
+    let other_means = via(0.37, [1.0, 0.5]);
+    let cached = kmp.predict_mean_with(&other_means, &q).unwrap();
+    assert_eq!(cached, fit().predict_mean_with(&other_means, &q).unwrap());
+    assert_ne!(cached, first);
+    let mut wider = via(0.37, [1.0, 0.5]);
+    wider.covariances[0] *= 10.0;
+    let moved = via(0.41, [1.0, 0.5]);
+    for points in [&wider, &moved, &other_means] {
+        let got = kmp.predict_mean_with(points, &q).unwrap();
+        assert_eq!(got, fit().predict_mean_with(points, &q).unwrap());
+    }
+    kmp.add_points(via(0.8, [0.0, 2.0])).unwrap();
+    let mut fresh = fit();
+    fresh.add_points(via(0.8, [0.0, 2.0])).unwrap();
+    let after = kmp.predict_mean_with(&other_means, &q).unwrap();
+    assert_eq!(after, fresh.predict_mean_with(&other_means, &q).unwrap());
+    assert_ne!(after, cached, "the inserted point must enter the extension");
+    let copy = kmp.clone();
+    assert_eq!(copy.predict_mean_with(&other_means, &q).unwrap(), after);
+}
+
+#[test]
 fn fast_exponential_is_within_two_ulp_of_libm() {
     let mut worst: f64 = 0.0;
     for i in 0..200_000 {
