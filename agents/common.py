@@ -34,7 +34,7 @@ HELD_OUT_SEED = 20_261_213
 its periodic evaluations."""
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
 DEFAULT_ALGOS = {
-    envs.VIA_SPD_ID: "sac",
+    envs.VIA_SPD_ID: "sbx_sac",
     envs.FRAGILE_VIA_SPD_ID: "sac",
     envs.REPLAN_SPD_ID: "crossq",
     envs.TILTED_VIA_SPD_V0_ID: "crossq",
@@ -45,8 +45,9 @@ DEFAULT_ALGOS = {
     envs.NOISY_AXIS_REPLAN_SPD_ID: "crossq",
 }
 """Each registered id's learner when ``--algo`` is not given: the one its README section
-measured (CrossQ for the closed loop and the tilted family, SAC for the paper's one-shot
-task)."""
+measured (CrossQ for the closed loop and the tilted family; for the paper's one-shot task SBX's
+SAC, the torch SAC's algorithm at a third of its update cost and 60 % of its budget; torch SAC
+for the fragile one-shot family)."""
 
 
 def default_algo(env_id: str) -> str:

@@ -11,8 +11,9 @@ seen in training or in the checkpoint selection), with the one-shot methods of t
 (hand-set baseline, bare reproduction, random) and the closed-loop "hold" policy (the prior's
 stiffness, never replanned) on the same contexts.
 
-``--task v0``: SAC (Stable-Baselines3) on the paper's one-shot task
-``kmpgym/PushButtonViaSPD-v0`` against the baseline, the reproduction and a random policy.
+``--task v0``: SAC (SBX, JAX; ``--algo sac`` for Stable-Baselines3's torch SAC) on the
+paper's one-shot task ``kmpgym/PushButtonViaSPD-v0`` against the baseline, the reproduction
+and a random policy.
 
 ``--resume`` continues an interrupted run from its last checkpoint.
 """
@@ -24,20 +25,21 @@ import json
 import time
 from pathlib import Path
 
-from agents.common import ENV_ID, EVAL_SEED, FRAGILE_ID, HELD_OUT_SEED, REPLAN_ID
+from agents.common import ENV_ID, EVAL_SEED, FRAGILE_ID, HELD_OUT_SEED, REPLAN_ID, default_algo
 from agents.evaluate import evaluate, markdown
 from agents.train import ALGOS, train
 
 TASKS = {"replan": REPLAN_ID, "v0": ENV_ID}
-DEFAULT_ALGOS = {"replan": "crossq", "v0": "sac"}
-"""Each task's default learner: the one its README section measures."""
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=tuple(TASKS), default="replan")
     parser.add_argument(
-        "--algo", choices=ALGOS, default=None, help="default: crossq (replan), sac (v0)"
+        "--algo",
+        choices=ALGOS,
+        default=None,
+        help="default: the id's learner (agents.common.DEFAULT_ALGOS): crossq, sbx_sac (v0)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="default: runs/main[-v0]")
@@ -54,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out or Path("runs/main" if args.task == "replan" else "runs/main-v0")
     t0 = time.perf_counter()
     summary = train(
-        args.algo or DEFAULT_ALGOS[args.task],
+        args.algo or default_algo(env_id),
         args.n_timesteps,
         args.seed,
         out / "train",

@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from agents.common import ENV_ID, FRAGILE_ID, REPLAN_ID, evaluation_contexts, wilson_interval
+from agents.common import (
+    ENV_ID,
+    FRAGILE_ID,
+    REPLAN_ID,
+    default_algo,
+    evaluation_contexts,
+    wilson_interval,
+)
 from agents.evaluate import evaluate
 from agents.persistence import checkpoints, latest_checkpoint
 from agents.train import train
@@ -255,9 +262,9 @@ def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
 
 @pytest.mark.expensive
 def test_the_default_budget_reaches_95_percent_on_held_out_contexts(tmp_path):
-    """The main job's training (SAC, default budget, ~1.2 min on 2 cores) against 200
-    held-out contexts: ``pytest -m expensive``."""
-    quiet_train("sac", None, tmp_path / "run", eval_episodes=30, eval_freq=None)
+    """The main job's training (the id's learner, SBX SAC, at its default budget; ~1.1 min
+    on 2 cores) against 200 held-out contexts: ``pytest -m expensive``."""
+    quiet_train(default_algo(ENV_ID), None, tmp_path / "run", eval_episodes=30, eval_freq=None)
     report = evaluate(tmp_path / "run" / "model.zip", {"agent"}, 200, 20_241_213, tmp_path / "e")
     assert report["methods"]["agent"]["success_rate"] >= 0.95
 

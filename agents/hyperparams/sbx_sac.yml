@@ -1,7 +1,23 @@
-# RL-Zoo-style hyperparameters, keyed by environment id: SAC in SBX (JAX), the torch SAC's
-# settings with one gradient step per decision and 3-step returns (CrossQ's rival in the
-# closed-loop study).
-# Closed-loop replanning: 11 decisions per episode (every 0.25 s from the approach on).
+# RL-Zoo-style hyperparameters, keyed by environment id: SAC in SBX (JAX).
+# The paper's one-shot task (its default learner): the torch SAC's settings
+# (agents/hyperparams/sac.yml), in JAX; 2400 decisions lost held-out success (README).
+kmpgym/PushButtonViaSPD-v0:
+  n_timesteps: 4000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 100000
+  learning_starts: 200
+  batch_size: 128
+  gamma: 0.0             # one decision per episode
+  tau: 0.02
+  train_freq: 1
+  gradient_steps: 8
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+# Closed-loop replanning (CrossQ's rival in the closed-loop study): the torch SAC's settings
+# with one gradient step per decision and 3-step returns; 11 decisions per episode.
 kmpgym/PushButtonReplanSPD-v0:
   n_timesteps: 50000
   n_envs: 2
