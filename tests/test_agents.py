@@ -11,6 +11,7 @@ import pytest
 from agents.common import (
     ENV_ID,
     FRAGILE_ID,
+    HELD_OUT_SEED,
     REPLAN_ID,
     default_algo,
     evaluation_contexts,
@@ -262,10 +263,12 @@ def test_trained_agent_beats_a_random_policy(tmp_path, reference_methods):
 
 @pytest.mark.expensive
 def test_the_default_budget_reaches_95_percent_on_held_out_contexts(tmp_path):
-    """The main job's training (the id's learner, SBX SAC, at its default budget; ~1.1 min
-    on 2 cores) against 200 held-out contexts: ``pytest -m expensive``."""
+    """The main job's training (the id's learner, SBX SAC, at its default budget; 2-2.5 min
+    on the 2-core AMD VM) against 200 held-out contexts (never seen in training or its
+    evaluations): ``pytest -m expensive``."""
     quiet_train(default_algo(ENV_ID), None, tmp_path / "run", eval_episodes=30, eval_freq=None)
-    report = evaluate(tmp_path / "run" / "model.zip", {"agent"}, 200, 20_241_213, tmp_path / "e")
+    model = tmp_path / "run" / "model.zip"
+    report = evaluate(model, {"agent"}, 200, HELD_OUT_SEED, tmp_path / "e")
     assert report["methods"]["agent"]["success_rate"] >= 0.95
 
 
