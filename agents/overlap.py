@@ -48,7 +48,7 @@ class OverlappedUpdates(_Algorithm):
     samples at once and runs the compiled ``_train`` on a worker thread (see the module
     doc). Takes the algorithm's arguments, ``overlap_updates`` (default ``True``; ``False``:
     the algorithm's sequential loop) and ``demos``/``demo_fraction`` (RLPD-style batches).
-    A subclass names what its ``_train`` takes (:meth:`_update_inputs`)."""
+    :meth:`_update_inputs` gives the arguments CrossQ's ``_train`` takes; SAC adds ``tau``."""
 
     def __init__(
         self,
@@ -141,8 +141,20 @@ class OverlappedUpdates(_Algorithm):
         )
 
     def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
-        """The arguments of the algorithm's compiled ``_train``, from the committed state."""
-        raise NotImplementedError
+        """The arguments of the algorithm's compiled ``_train``, from the committed state:
+        those CrossQ's and SAC's share (SAC's ``tau`` goes before them)."""
+        self._maybe_reset_params()
+        return (
+            self.target_entropy,
+            gradient_steps,
+            data,
+            self.policy_delay,
+            (self._n_updates + 1) % self.policy_delay,
+            self.policy.qf_state,
+            self.policy.actor_state,
+            self.ent_coef_state,
+            self.key,
+        )
 
     def train(self, gradient_steps: int, batch_size: int) -> None:
         if not self.overlap_updates:
@@ -204,20 +216,6 @@ class OverlappedCrossQ(OverlappedUpdates, sbx.CrossQ):
     """:class:`sbx.CrossQ` whose updates run beside the next iteration's env steps (see the
     module doc); ``overlap_updates=False``: SBX's sequential CrossQ."""
 
-    def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
-        self._maybe_reset_params()
-        return (
-            self.target_entropy,
-            gradient_steps,
-            data,
-            self.policy_delay,
-            (self._n_updates + 1) % self.policy_delay,
-            self.policy.qf_state,
-            self.policy.actor_state,
-            self.ent_coef_state,
-            self.key,
-        )
-
 
 class OverlappedSAC(OverlappedUpdates, sbx.SAC):
     """:class:`sbx.SAC` whose updates run beside the next iteration's env steps (see the
@@ -236,19 +234,7 @@ class OverlappedSAC(OverlappedUpdates, sbx.SAC):
             or self.lr_schedule(self._current_progress_remaining),
             name="learning_rate_critic",
         )
-        self._maybe_reset_params()
-        return (
-            self.tau,
-            self.target_entropy,
-            gradient_steps,
-            data,
-            self.policy_delay,
-            (self._n_updates + 1) % self.policy_delay,
-            self.policy.qf_state,
-            self.policy.actor_state,
-            self.ent_coef_state,
-            self.key,
-        )
+        return (self.tau, *super()._update_inputs(gradient_steps, data))
 
 
 def demo_transitions(
