@@ -116,7 +116,8 @@ def action_towards(env: Any, target: np.ndarray, offset: float = -1.0) -> np.nda
     """The closed-loop action whose via-point moves the executed stiffness K₀ towards
     ``target`` (3×3, world axes) as far as the action's bounds allow: the decode inverted,
     S = logm(K₀^-½ K* K₀^-½) in the action's frame over ``tangent_scale``, clipped to the box;
-    ``offset`` is the action's first entry (-1: the nearest via-point)."""
+    ``offset`` is the action's first entry (-1: the nearest via-point) where the env's
+    action chooses one (``chooses_offset``)."""
     e = env.unwrapped
     inv = np.linalg.inv(spd.sqrtm(e.executed_stiffness))
     s_world = spd.logm(inv @ target @ inv)
@@ -125,7 +126,8 @@ def action_towards(env: Any, target: np.ndarray, offset: float = -1.0) -> np.nda
     coords = np.asarray(spd.mandel(0.5 * (s + s.T)))
     if e.action.diagonal:
         coords = coords[:3]
-    a = np.concatenate([[offset], coords / e.action.tangent_scale])
+    first = [offset] if e.chooses_offset else []
+    a = np.concatenate([first, coords / e.action.tangent_scale])
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 

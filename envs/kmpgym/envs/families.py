@@ -22,6 +22,7 @@ from kmpgym.task.attempts import (
     check_tilt_range,
     sample_context,
 )
+from kmpgym.task.prior import STIFFNESS_INPUTS
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,9 @@ class ButtonFamily:
     | ``plan_to_perceived`` | the path goes to the perceived seat and axis, not the true ones |
     | ``prior_frame`` | ``"world"``: the stiffness skill queried at world positions, its K in |
     |  | world axes; ``"task"``: queried in the planned button frame, K transported R K Rᵀ |
+    | ``stiffness_input`` | ``"position"``: the paper's position-indexed stiffness skill; |
+    |  | ``"time"``: the skill over time, so the stiffness can change where the path stands |
+    |  | still (the press's end, the hold) |
     """
 
     position_range: float = POSITION_RANGE
@@ -102,6 +106,7 @@ class ButtonFamily:
     lateral_force_limit: float | None = None
     plan_to_perceived: bool = False
     prior_frame: str = "world"
+    stiffness_input: str = "position"
 
     def __post_init__(self) -> None:
         # One source of truth for the ranges: the context distribution checks them.
@@ -144,6 +149,10 @@ class ButtonFamily:
         object.__setattr__(self, "plan_to_perceived", bool(self.plan_to_perceived))
         if self.prior_frame not in PRIOR_FRAMES:
             raise ValueError(f"prior_frame must be one of {PRIOR_FRAMES}, got {self.prior_frame!r}")
+        if self.stiffness_input not in STIFFNESS_INPUTS:
+            raise ValueError(
+                f"stiffness_input must be one of {STIFFNESS_INPUTS}, got {self.stiffness_input!r}"
+            )
 
     @property
     def contexts(self) -> ContextDistribution:
@@ -163,6 +172,7 @@ class ButtonFamily:
             "guide": self.guide,
             "lateral_force_limit": self.lateral_force_limit,
             "prior_frame": self.prior_frame,
+            "stiffness_input": self.stiffness_input,
         }
 
     def replace(self, **changes: Any) -> ButtonFamily:
@@ -197,12 +207,20 @@ TILTED_NOISY_AXIS = TILTED_TASK_PRIOR.replace(axis_noise=10.0)
 the perceived axis is off by ~12° on average, so the compliant directions must come from
 elsewhere — a stiffness turned off the perceived axis, or the sensed side force."""
 
+TILTED_OVER_TIME = TILTED_TASK_PRIOR.replace(stiffness_input="time")
+""":data:`TILTED_TASK_PRIOR` with the stiffness skill over time: the closed loop's via-points
+set the stiffness of the press's end and the hold too (the path stands still there)."""
+TILTED_NOISY_AXIS_OVER_TIME = TILTED_NOISY_AXIS.replace(stiffness_input="time")
+""":data:`TILTED_NOISY_AXIS` with the stiffness skill over time."""
+
 FAMILIES: dict[str, ButtonFamily] = {
     "v0": V0,
     "fragile": FRAGILE,
     "tilted": TILTED,
     "tilted-task-prior": TILTED_TASK_PRIOR,
     "tilted-noisy-axis": TILTED_NOISY_AXIS,
+    "tilted-over-time": TILTED_OVER_TIME,
+    "tilted-noisy-axis-over-time": TILTED_NOISY_AXIS_OVER_TIME,
 }
 """The registered families by name (an env's ``family`` argument accepts these names)."""
 

@@ -16,7 +16,7 @@ from kmpgym.envs.actions import StiffnessAction
 from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
 from kmpgym.envs.checks import action_array, check_positive
 from kmpgym.envs.families import ButtonFamily
-from kmpgym.envs.sensing import ContactSensing
+from kmpgym.envs.sensing import FORCE_FILTER_STEPS, ContactSensing
 from kmpgym.errors import KmpgymError
 from kmpgym.sim.episode import Execution, desired_velocity
 from kmpgym.sim.scene import NOMINAL_BUTTON_POS, TaskContext
@@ -37,6 +37,10 @@ NOMINAL_STIFFNESS = 200.0
 """N/m: the demonstrated stiffness, the centre of the observed log-stiffness scale."""
 LOG_STIFFNESS_SCALE = float(np.log(15.0))
 """The observed ln(K_ii / 200 N/m) is divided by ln 15 (±1 at 200·15^±1 N/m)."""
+MAX_SEGMENT_SAMPLES = 25
+"""Most sensed instants per segment in the observation (``segment_samples``)."""
+SEGMENT_SAMPLE_WIDTH = 4
+"""Entries per sensed instant: the force vector (3) and the progress along the axis (1)."""
 CLOSED_LOOP_ACTION = StiffnessAction(tangent_scale=1.0, max_log_ratio=1.0, anchor="executed")
 """The closed-loop env's default action: full SPD in world axes at the executed stiffness,
 c = 1, ρ = 1 (a bounded change per decision)."""
@@ -68,6 +72,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | 0 | via-point ahead of now by Δ = lo + (hi − lo)(a + 1)/2 s (``offset_range``) |
     | 1..6 | tangent coordinates at the **executed** stiffness K₀: K = K₀^½ expm(S) K₀^½ |
 
+    With one ``offset_range`` value (low = high) the via-point always goes that far ahead and
+    the action is the tangent alone (``Box(-1, 1, (6,))``, ``chooses_offset`` false).
+
     S = unmandel(``tangent_scale`` · a) with eigenvalues clipped to ±``max_log_ratio``
     (defaults 1.0, 1.0): SPD by construction, a zero tangent holds the current stiffness,
     one decision scales the stiffness along an axis by at most e ≈ 2.7. With
@@ -91,6 +98,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | 12 | press depth: tcp descent since the measured contact onset (> 1 N) | / 15 mm |
     | 13..15 | log of the executed diagonal stiffness, ln(K_ii / 200 N/m) | / ln 15 |
     | 16..18 | executed stiffness correlations K_xy, K_xz, K_yz / √(K_ii K_jj) | |
+
+    With ``segment_samples`` = n > 0 the observation ends with what the sensors saw during
+    the segment just executed, at n evenly spaced instants (the last at the decision): the
+    force sensor's vector (20 ms mean + noise, in the action's frame, / 40 N) and the tcp's
+    progress along the perceived axis since the contact onset (/ 15 mm), 4n entries.
 
     The spring and the button travel are not observed. On a tilted or axis-noisy family
     (``kmpgym/PushButtonTiltedReplanSPD-v0``) the observation is ``Box(-1, 1, (25,))``: the
@@ -139,6 +151,17 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     every executed K(t) diagonal in that frame; ``"full-task"`` writes the 6 coordinates,
     and the observation reports K and the force vector, in the perceived button frame.
 
+    ## Stiffness over time
+
+    ``family="tilted-over-time"`` (or any family with ``stiffness_input="time"``) indexes the
+    stiffness skill by time instead of the path's position. With the position-indexed skill
+    an executed K(t) swings by tens of percent between a decision's pin and its via-point of
+    the same value (the prior's reference points pull it towards 200 N/m between them), and
+    where the path stands still (the press's end and the hold) no via-point can be placed, so
+    K relaxes towards the prior. Over time, with ``offset_range=(0.25, 0.25)`` (the via-point
+    at the next decision, as the next pin), K stays within ~8 % of a held target, the hold
+    included (``tests/test_over_time.py``).
+
     ## Arguments
 
     | argument | default | meaning |
@@ -151,6 +174,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     | ``min_spacing`` | 0.002 | m; no replan where the path moves less |
     | ``pin_covariance`` | 1e-8 | KMP covariance of the pin at the current stiffness |
     | ``force_noise`` | 0.5 | N; σ of the force sensor |
+    | ``segment_samples`` | 0 | sensed instants of the last segment in the observation (0–25) |
     | ``success_bonus`` … ``contact_weight`` | 1, 0.3, 1, 0.1, 1, 0 | ``RewardWeights`` |
     | ``mapping`` | ``"cholesky"`` | the prior's SPD → Euclidean map |
     | ``stiffness_length_scale`` | 0.005 | m; KMP length scale of the stiffness skill |
@@ -208,6 +232,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         min_spacing: float = 0.002,
         pin_covariance: float = 1e-8,
         force_noise: float = 0.5,
+        segment_samples: int = 0,
         success_bonus: float = 1.0,
         progress_weight: float = 0.3,
         force_penalty_weight: float = 1.0,
@@ -265,6 +290,19 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self.pin_covariance = float(pin_covariance)
         self.min_spacing = float(min_spacing)
         self.force_noise = float(force_noise)
+        if (
+            isinstance(segment_samples, bool)
+            or not isinstance(segment_samples, (int, np.integer))
+            or not 0 <= segment_samples <= MAX_SEGMENT_SAMPLES
+        ):
+            raise ValueError(
+                f"segment_samples must be an integer in [0, {MAX_SEGMENT_SAMPLES}], "
+                f"got {segment_samples!r}"
+            )
+        self.segment_samples = int(segment_samples)
+        self.chooses_offset = self.offset_range[1] > self.offset_range[0]
+        """Whether the action's first entry places the via-point (else it is always the
+        ``offset_range`` value ahead and the action is the tangent alone)."""
         self.task = self._make_task(
             prior
             or PushButtonPrior(mapping=mapping, stiffness_length_scale=stiffness_length_scale),
@@ -272,7 +310,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         )
         # The episode's own copy of the stiffness skill: decisions adapt it in place (block by
         # block) and reset clears them; the shared prior is never changed.
-        self.skill = self.task.prior.stiffness.copy()
+        self.skill = self.task.stiffness_skill.copy()
         self.dt = self.task.sim.dt
         self.steps = self.task.prior.steps
         self.period_steps = round(self.decision_period / self.dt)
@@ -288,8 +326,10 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 f"it: in [{self.dt:g}, {(self.steps - 2) * self.dt:g}] s, got {first_decision}"
             )
         self.n_decisions = math.ceil((self.steps - self.first_step) / self.period_steps)
-        self.action_space = spaces.Box(-1.0, 1.0, (1 + self.tangent_width,), dtype=np.float32)
+        width = int(self.chooses_offset) + self.tangent_width
+        self.action_space = spaces.Box(-1.0, 1.0, (width,), dtype=np.float32)
         obs_dim = OBSERVATION_DIM_TILTED if self.observes_axis else OBSERVATION_DIM
+        obs_dim += SEGMENT_SAMPLE_WIDTH * self.segment_samples
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self.context = TaskContext()
         self._tcp = self.task.sim.model.site("tcp").id
@@ -419,20 +459,46 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             if self.force_noise:
                 vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
             parts += [axis, r.T @ np.asarray(vector) / 40.0]
+        if self.segment_samples:
+            parts.append(self._segment_history(axis, r))
         obs = np.concatenate(parts)
         obs[np.isnan(obs)] = 0.0  # ±inf is clipped to ±1 below
         return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)
 
+    def _segment_history(self, axis: F64, frame: F64) -> F64:
+        """At ``segment_samples`` evenly spaced instants of the last segment (the last at
+        the decision): the force sensor's vector (20 ms mean + noise, in the action's frame,
+        / 40 N) and the tcp's progress along the perceived axis since the contact onset
+        (/ 15 mm). What a 500 Hz wrist sensor and the kinematics give between decisions."""
+        assert self._execution is not None
+        start, _ = self._last_segment
+        rows = self._execution.recorded_since(start)
+        force, p = rows["contact_force"], rows["p"]
+        onset = self._sensing.onset
+        n = self.segment_samples
+        out = np.zeros((n, SEGMENT_SAMPLE_WIDTH))
+        for j in range(n):
+            i = max(0, min(len(force) - 1, round((j + 1) * len(force) / n) - 1))
+            vector = force[max(0, i - FORCE_FILTER_STEPS + 1) : i + 1].mean(axis=0)
+            if self.force_noise:
+                vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
+            out[j, :3] = frame.T @ vector / 40.0
+            out[j, 3] = 0.0 if onset is None else float((onset - p[i]) @ axis) / 0.015
+        return out.ravel()
+
     def via_point(self, action: F32 | NDArray[np.float64]) -> tuple[int, F64]:
         """Decodes an action: the step index of the via-point and its stiffness (SPD by
-        construction); a ``ValueError`` for an action that is not 7 finite numbers (a
+        construction); a ``ValueError`` for an action that is not all finite (a
         :class:`ShapeError` for one of the wrong size)."""
         a = action_array(action, self.action_space)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {self.action_space.shape} finite numbers")
         a = np.clip(a, -1.0, 1.0)
         lo, hi = self.offset_range
-        offset = lo + 0.5 * (a[0] + 1.0) * (hi - lo)
+        if self.chooses_offset:
+            offset, tangent = lo + 0.5 * (a[0] + 1.0) * (hi - lo), a[1:]
+        else:
+            offset, tangent = lo, a
         ahead = min(max(1, round(offset / self.dt)), self.steps - self._step_index - 1)
         via = self._step_index + ahead
         if self.action.anchor == "executed":
@@ -442,18 +508,19 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         elif self.action.anchor == "nominal":
             base = self.action.nominal(self._perception.axis)
         else:  # the prior's K at the via-point's input (the episode's skill before replans)
-            prior = self.task.prior.stiffness.predict(self.task.stiffness_queries[[via]])
+            prior = self.task.stiffness_skill.predict(self.task.stiffness_queries[[via]])
             base = self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
-        return via, self.action.decode(base, a[1:], self._frame)
+        return via, self.action.decode(base, tangent, self._frame)
 
     def replan(self, via_step: int, via_stiffness: F64) -> bool:
         """Adds the pin (current stiffness at the current input) and the via-point to the
         skill (one block); the plan is then predicted segment by segment from the adapted
         skill. False (the plan kept) where the path is within ``min_spacing`` of standing
-        still."""
+        still (a position-indexed skill; one indexed by time has no such place)."""
         p_d = self.task.desired_path
         now = self._step_index - 1
-        if np.linalg.norm(p_d[via_step] - p_d[now]) < self.min_spacing:
+        by_position = self.task.stiffness_input == "position"
+        if by_position and np.linalg.norm(p_d[via_step] - p_d[now]) < self.min_spacing:
             # The path (the skill's input) barely moves: a stiffness there is one value, and
             # two tight points that disagree at almost one input would make the KMP ring.
             return False
@@ -563,10 +630,12 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             info["is_success"] = success
             info["mean_stiffness"] = self._stiffness_sum / max(self._step_index, 1)
             info["stiffness_saturated"] = self._saturated / self.steps
+        # The segment just executed (a failed episode is over too), before the observation
+        # reads its history.
+        self._last_segment = (start, self.steps if terminated else self._step_index)
         obs = self.observe()
         if terminated:
-            self._step_index = self.steps  # a failed episode is over too
-        self._last_segment = (start, self._step_index)
+            self._step_index = self.steps
         return obs, reward, terminated, False, info
 
     # -- rendering -------------------------------------------------------------------------

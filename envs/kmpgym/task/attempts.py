@@ -13,7 +13,7 @@ from kmpgym._spdkmp import ControllerGains, ExecutionState
 from kmpgym.sim.episode import PushButtonSim, Traces, run_batch
 from kmpgym.sim.scene import MAX_TILT_DEG, ConeGuide, TaskContext, rotation_from_z
 from kmpgym.sim.sensing import SideLoadRule, side_load
-from kmpgym.task.prior import PushButtonPrior, ViaPoint
+from kmpgym.task.prior import STIFFNESS_INPUTS, PushButtonPrior, ViaPoint
 
 F64 = NDArray[np.float64]
 
@@ -217,6 +217,10 @@ class PushButtonTask:
         In the task frame the skill sees the path as the demonstration saw it, and every K
         it returns is transported into world axes by the congruence R K Rᵀ (R: the shortest
         rotation of +z onto the planned axis), an isometry of the affine-invariant metric.
+    stiffness_input
+        ``"position"`` (the paper's: the skill queried along the path) or ``"time"``
+        (``STIFFNESS_INPUTS``: :attr:`PushButtonPrior.stiffness_over_time`, queried at each
+        control step's time; with ``prior_frame="task"`` its K is transported all the same).
 
     ``project`` (a callable on [S, 3, 3] profiles, the identity by default) is applied to
     every executed profile: an env sets it to its action's structure (per-axis gains).
@@ -234,7 +238,13 @@ class PushButtonTask:
         guide: ConeGuide | None = None,
         lateral_force_limit: float | None = None,
         prior_frame: str = "world",
+        stiffness_input: str = "position",
     ) -> None:
+        if stiffness_input not in STIFFNESS_INPUTS:
+            raise ValueError(
+                f"stiffness_input must be one of {STIFFNESS_INPUTS}, got {stiffness_input!r}"
+            )
+        self.stiffness_input = stiffness_input
         if lateral_force_limit is not None and not (
             np.isfinite(lateral_force_limit) and lateral_force_limit > 0
         ):
@@ -256,6 +266,8 @@ class PushButtonTask:
         self.stiffness_range = (float(stiffness_range[0]), float(stiffness_range[1]))
         self.safety_force_limit = float(safety_force_limit)
         self.prior = prior or PushButtonPrior()
+        self.stiffness_skill = self.prior.stiffness_skill(stiffness_input)
+        """The prior's skill this task queries (the shared one: never adapt it in place)."""
         self.context = context or TaskContext()
         self.sim = PushButtonSim(self.context, runner=runner, gains=gains, guide=guide)
         c = self.context
@@ -278,11 +290,13 @@ class PushButtonTask:
         if self.prior_frame == "world":
             self._prior_rotation: F64 | None = None
             self._queries = path
-            return
-        r = rotation_from_z(np.asarray(axis, float) / np.linalg.norm(axis))
-        self._prior_rotation = r
-        # Rᵀ(p − seat) + nominal seat, row-wise.
-        self._queries = (path - np.asarray(seat, float)) @ r + self.prior.nominal_button
+        else:
+            r = rotation_from_z(np.asarray(axis, float) / np.linalg.norm(axis))
+            self._prior_rotation = r
+            # Rᵀ(p − seat) + nominal seat, row-wise.
+            self._queries = (path - np.asarray(seat, float)) @ r + self.prior.nominal_button
+        if self.stiffness_input == "time":
+            self._queries = np.asarray(self.prior.time[:, None], dtype=np.float64)
 
     @property
     def desired_path(self) -> np.ndarray:
@@ -290,8 +304,9 @@ class PushButtonTask:
 
     @property
     def stiffness_queries(self) -> F64:
-        """The stiffness skill's input at every control step, [S, 3]: the path itself
-        (``prior_frame="world"``) or the path in the planned button frame."""
+        """The stiffness skill's input at every control step: the path itself, [S, 3]
+        (``prior_frame="world"``), the path in the planned button frame, or with
+        ``stiffness_input="time"`` the step's time, [S, 1]."""
         return self._queries
 
     def from_prior_frame(self, stiffness: F64) -> F64:
@@ -311,7 +326,7 @@ class PushButtonTask:
     def prior_stiffness_at(self, phases: Sequence[float] | F64) -> F64:
         """The prior's K (world axes) at ``phases`` of the path, [N, 3, 3]."""
         inputs = np.stack([self.prior.input_at(float(ph), self._queries) for ph in phases])
-        return self.from_prior_frame(self.prior.stiffness.predict(inputs))
+        return self.from_prior_frame(self.stiffness_skill.predict(inputs))
 
     def _prior_points(self, via_points: Sequence[ViaPoint]) -> tuple[ViaPoint, ...]:
         if self._prior_rotation is None:
@@ -323,14 +338,19 @@ class PushButtonTask:
 
     def stiffness_profile(self, via_points: Sequence[ViaPoint] = ()) -> F64:
         """The adapted profile as KMP predicts it (each K(t) checked SPD), [S, 3, 3]."""
-        profile = self.prior.stiffness_profile(self._queries, self._prior_points(via_points))
+        profile = self.prior.stiffness_profile(
+            self._queries, self._prior_points(via_points), self.stiffness_skill
+        )
         return self.from_prior_frame(profile)
 
     def executed_profile(self, via_points: Sequence[ViaPoint] = ()) -> tuple[F64, float]:
         """The profile that is executed, saturated to ``stiffness_range`` (and
         :attr:`project`-ed), and the fraction of steps that needed saturating."""
         profile, saturated = self.prior.saturated_stiffness_profile(
-            self._queries, self._prior_points(via_points), *self.stiffness_range
+            self._queries,
+            self._prior_points(via_points),
+            *self.stiffness_range,
+            skill=self.stiffness_skill,
         )
         profile = self.from_prior_frame(profile)
         return (profile if self.project is None else self.project(profile)), saturated

@@ -4,7 +4,10 @@
   moves the button, so that the path still reaches it;
 * a stiffness skill, tcp position → 3×3 stiffness (Cholesky mapping as in the paper, the
   Riemannian one selectable), queried at the desired position p_d(t) of every control step
-  and adapted with via-SPD points.
+  and adapted with via-SPD points;
+* the same stiffness learned over time instead (``stiffness_over_time``): where the path
+  stands still (the press's end and the hold) a position-indexed profile is one value, a
+  time-indexed one can still change, so a closed loop can set the hold's stiffness.
 """
 
 from __future__ import annotations
@@ -43,6 +46,12 @@ PATH_OUTPUT_NOISE = 1e-4
 STIFFNESS_LENGTH_SCALE = 0.025
 """Kernel length scale (m) of the stiffness skill over positions: a via-SPD point shapes the
 profile over a few centimetres of path, not just at its own input."""
+STIFFNESS_TIME_SCALE = 0.25
+"""Kernel length scale (s) of the stiffness skill over time: one decision period of the
+closed loop (0.25 s). A pin and a via-point one period apart are then followed within ~8 %
+between them (a 0.1 s scale sagged to the prior's 200 N/m in between, a 0.35 s one rang)."""
+STIFFNESS_INPUTS = ("position", "time")
+"""What the stiffness skill is indexed by: the desired position (the paper's) or time."""
 STIFFNESS_OUTPUT_NOISE = 30.0
 """Variance added to the stiffness GMR (Cholesky units, √(N/m)²): the demonstrated stiffness
 is constant, so GMR alone would leave the prior no freedom to follow a via-point."""
@@ -84,6 +93,8 @@ class PushButtonPrior:
     stiffness_length_scale
         Kernel length scale (m) of the stiffness skill over positions (default
         ``STIFFNESS_LENGTH_SCALE``); replanning during the press needs a shorter one.
+    stiffness_time_scale
+        Kernel length scale (s) of :attr:`stiffness_over_time` (``STIFFNESS_TIME_SCALE``).
     """
 
     def __init__(
@@ -94,11 +105,14 @@ class PushButtonPrior:
         seed: int = 0,
         timestep: float = TIMESTEP,
         stiffness_length_scale: float = STIFFNESS_LENGTH_SCALE,
+        stiffness_time_scale: float = STIFFNESS_TIME_SCALE,
     ) -> None:
-        if not (np.isfinite(stiffness_length_scale) and stiffness_length_scale > 0):
-            raise ValueError(
-                f"stiffness_length_scale must be positive and finite, got {stiffness_length_scale}"
-            )
+        for name, value in (
+            ("stiffness_length_scale", stiffness_length_scale),
+            ("stiffness_time_scale", stiffness_time_scale),
+        ):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
         self.demos = demos if demos is not None else load_demos()
         self.mapping = mapping
         self.timestep = timestep
@@ -122,6 +136,32 @@ class PushButtonPrior:
             output_noise=STIFFNESS_OUTPUT_NOISE,
         )
         self.nominal_button = np.asarray(self.demos.button_pos, float)
+        self._n_components, self._seed = n_components, seed
+        self.stiffness_time_scale = float(stiffness_time_scale)
+        self._over_time: SpdSkill | None = None
+
+    @property
+    def stiffness_over_time(self) -> SpdSkill:
+        """The stiffness skill over time, t → K (learned on first use, then kept): the same
+        demonstrations, GMM and output noise as :attr:`stiffness`, the input the time of each
+        sample instead of its position, queried at :attr:`time`."""
+        if self._over_time is None:
+            self._over_time = SpdSkill.learn(
+                self.demos.time[..., None],
+                self.demos.stiffness,
+                r=1.0 / (2.0 * self.stiffness_time_scale**2),
+                output_noise=STIFFNESS_OUTPUT_NOISE,
+                mapping=self.mapping,
+                n_components=self._n_components,
+                seed=self._seed,
+            )
+        return self._over_time
+
+    def stiffness_skill(self, indexed_by: str = "position") -> SpdSkill:
+        """:attr:`stiffness` (``"position"``) or :attr:`stiffness_over_time` (``"time"``)."""
+        if indexed_by not in STIFFNESS_INPUTS:
+            raise ValueError(f"indexed_by must be one of {STIFFNESS_INPUTS}, got {indexed_by!r}")
+        return self.stiffness if indexed_by == "position" else self.stiffness_over_time
 
     @property
     def steps(self) -> int:
@@ -159,7 +199,8 @@ class PushButtonPrior:
         )
 
     def input_at(self, phase: float, p_d: F64) -> F64:
-        """The stiffness skill's input (a position) at ``phase`` of the path ``p_d``."""
+        """The stiffness skill's input at ``phase`` of ``p_d`` (the path's positions, or
+        the times of a time-indexed skill)."""
         i = round(float(np.clip(phase, 0.0, 1.0)) * (len(p_d) - 1))
         return np.asarray(p_d[i])
 
@@ -171,23 +212,34 @@ class PushButtonPrior:
             "covariances": np.stack([np.eye(n) * v.covariance for v in via_points]),
         }
 
-    def stiffness_profile(self, p_d: F64, via_points: Sequence[ViaPoint] = ()) -> F64:
+    def stiffness_profile(
+        self, p_d: F64, via_points: Sequence[ViaPoint] = (), skill: SpdSkill | None = None
+    ) -> F64:
         """K(t) = stiffness skill at p_d(t), [S, 3, 3], adapted to ``via_points`` (each K(t)
-        checked SPD; the skill itself is not changed)."""
+        checked SPD; the skill itself is not changed). ``skill`` (default :attr:`stiffness`)
+        is queried at the rows of ``p_d``: positions, or times for
+        :attr:`stiffness_over_time`."""
+        skill = self.stiffness if skill is None else skill
         if not via_points:
-            return self.stiffness.predict(p_d)
+            return skill.predict(p_d)
         points = self._points(p_d, via_points)
-        return self.stiffness.predict_adapted(
+        return skill.predict_adapted(
             points["inputs"], points["spd"], p_d, covariances=points["covariances"]
         )
 
     def saturated_stiffness_profile(
-        self, p_d: F64, via_points: Sequence[ViaPoint], low: float, high: float
+        self,
+        p_d: F64,
+        via_points: Sequence[ViaPoint],
+        low: float,
+        high: float,
+        skill: SpdSkill | None = None,
     ) -> tuple[F64, float]:
         """The profile of :meth:`stiffness_profile` with the eigenvalues of every K(t)
         saturated to [low, high] N/m (SPD by construction: the saturation runs where the SPD
         check would, one eigen-decomposition per step); returns it and the fraction of steps
         that needed it."""
+        skill = self.stiffness if skill is None else skill
         points = self._points(p_d, via_points) if via_points else {}
-        profile, saturated = self.stiffness.predict_saturated(p_d, low, high, **points)
+        profile, saturated = skill.predict_saturated(p_d, low, high, **points)
         return profile, saturated / len(p_d)
