@@ -47,6 +47,7 @@ FAMILY_IDS = {
     "tilted": (envs.TILTED_VIA_SPD_ID, envs.TILTED_REPLAN_SPD_ID),
     "tilted-v0": (envs.TILTED_VIA_SPD_V0_ID, envs.TILTED_REPLAN_SPD_V0_ID),
     "noisy-axis": (envs.NOISY_AXIS_VIA_SPD_ID, envs.NOISY_AXIS_REPLAN_SPD_ID),
+    "tilted-v2": (envs.TILTED_VIA_SPD_ID, envs.TILTED_REPLAN_SPD_V2_ID),
 }
 """``--family`` → (one-shot id, closed-loop id) of the table."""
 ALONG, ACROSS = (1500.0, 900.0), 200.0

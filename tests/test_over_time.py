@@ -132,3 +132,19 @@ def test_over_time_families_leave_the_position_indexed_ones_alone():
     assert FAMILIES["tilted-noisy-axis-over-time"].axis_noise == 10.0
     for name in ("v0", "fragile", "tilted", "tilted-task-prior", "tilted-noisy-axis"):
         assert FAMILIES[name].stiffness_input == "position"
+
+
+def test_v2_is_v1_over_time_with_the_next_decision_via_point_history_and_residual():
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v2").unwrapped
+    assert env.family == FAMILIES["tilted-over-time"]
+    assert env.task.stiffness_input == "time"
+    assert env.offset_range == (0.25, 0.25) and not env.chooses_offset
+    assert env.segment_samples == 5
+    assert env.action_space.shape == (6,) and env.observation_space.shape == (45,)
+    assert env.action.anchor == "nominal" and env.action.nominal_stiffness == (80.0, 958.0)
+    # A zero action is the constant target turned onto the perceived axis.
+    env.reset(seed=2)
+    axis = np.asarray(env.perception.axis)
+    _, k = env.via_point(np.zeros(6, np.float32))
+    r = rotation_from_z(axis)
+    np.testing.assert_allclose(k, r @ np.diag([80.0, 80.0, 958.0]) @ r.T, rtol=1e-9)

@@ -16,6 +16,9 @@ TILTED_REPLAN_SPD_V0_ID = "kmpgym/PushButtonTiltedReplanSPD-v0"
 TILTED_VIA_SPD_ID = "kmpgym/PushButtonTiltedViaSPD-v1"
 TILTED_REPLAN_SPD_ID = "kmpgym/PushButtonTiltedReplanSPD-v1"
 """The tilted family with the prior transported into the perceived button frame (v1)."""
+TILTED_REPLAN_SPD_V2_ID = "kmpgym/PushButtonTiltedReplanSPD-v2"
+"""The tilted closed loop with the stiffness skill over time, the via-point at the next
+decision and the last segment's sensed history in the observation (v2)."""
 NOISY_AXIS_VIA_SPD_ID = "kmpgym/PushButtonNoisyAxisViaSPD-v1"
 NOISY_AXIS_REPLAN_SPD_ID = "kmpgym/PushButtonNoisyAxisReplanSPD-v1"
 """The tilted family with an axis perceived with 10° of noise."""
@@ -29,6 +32,7 @@ ENV_IDS = (
     TILTED_REPLAN_SPD_ID,
     NOISY_AXIS_VIA_SPD_ID,
     NOISY_AXIS_REPLAN_SPD_ID,
+    TILTED_REPLAN_SPD_V2_ID,
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -52,6 +56,25 @@ TILTED_REPLAN_V1_KWARGS: dict[str, Any] = {
 }
 """The closed loop on the v1 tilted family: a step of at most e^0.5 per tangent coordinate."""
 
+TILTED_REPLAN_V2_KWARGS: dict[str, Any] = {
+    **TILTED_REPLAN_V1_KWARGS,
+    "family": "tilted-over-time",
+    "offset_range": (0.25, 0.25),
+    "segment_samples": 5,
+    "action": {
+        "frame": "task",
+        "anchor": "nominal",
+        "nominal_stiffness": (80.0, 958.0),
+        "tangent_scale": 0.5,
+    },
+}
+"""The closed loop on the tilted family, v2: v1 with the stiffness skill over time (the
+executed K follows the via-points and can be set through the hold), each via-point at the
+next decision (the action is the tangent alone), the last segment's force vector and
+progress at 5 instants in the observation, and the action a residual about the blind constant
+target R diag(80, 80, 958) Rᵀ (``agents.feedback_rule --rule constant`` on this env's
+training contexts: a zero action is that constant)."""
+
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")
 _CLOSED_LOOP = ("kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv", "make_replan_vector_env")
 _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
@@ -70,6 +93,7 @@ _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
         _CLOSED_LOOP,
         {**TILTED_REPLAN_V1_KWARGS, "family": "tilted-noisy-axis"},
     ),
+    TILTED_REPLAN_SPD_V2_ID: (_CLOSED_LOOP, TILTED_REPLAN_V2_KWARGS),
 }
 """id → ((entry point, vector entry point in ``push_button_vector``), default kwargs)."""
 

@@ -211,6 +211,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     ## Version History
 
+    * v2 (``kmpgym/PushButtonTiltedReplanSPD-v2``): the stiffness skill over time
+      (``family="tilted-over-time"``), each via-point at the next decision
+      (``offset_range=(0.25, 0.25)``: a 6-D action), 5 sensed instants of the last segment in
+      the observation (45 entries) and the action a residual about R diag(80, 80, 958) Rᵀ
+      (``anchor="nominal"``, the blind constant tuned on training contexts), c = 0.5.
     * v1 (tilted only): the stiffness prior and the action in the perceived button frame.
     * v0: initial release; the plan is predicted one segment at a time and
       ``info["stiffness_saturated"]`` (was ``stiffness_clipped``; ``force_limit`` was
