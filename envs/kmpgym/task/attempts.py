@@ -285,18 +285,20 @@ class PushButtonTask:
             self._plan_to(path, perceived.position, perceived.axis)
 
     def _plan_to(self, path: F64, seat: Any, axis: Any) -> None:
-        """Keeps the path and the stiffness skill's inputs along it (``prior_frame``)."""
+        """Keeps the path, the rotation of ``prior_frame="task"`` and the stiffness skill's
+        inputs (``stiffness_input``)."""
         self._path = path
-        if self.prior_frame == "world":
-            self._prior_rotation: F64 | None = None
-            self._queries = path
-        else:
-            r = rotation_from_z(np.asarray(axis, float) / np.linalg.norm(axis))
-            self._prior_rotation = r
-            # Rᵀ(p − seat) + nominal seat, row-wise.
-            self._queries = (path - np.asarray(seat, float)) @ r + self.prior.nominal_button
+        self._prior_rotation: F64 | None = None
+        if self.prior_frame == "task":
+            self._prior_rotation = rotation_from_z(np.asarray(axis, float) / np.linalg.norm(axis))
         if self.stiffness_input == "time":
             self._queries = np.asarray(self.prior.time[:, None], dtype=np.float64)
+        elif self._prior_rotation is None:
+            self._queries = path
+        else:  # Rᵀ(p − seat) + nominal seat, row-wise
+            self._queries = (
+                path - np.asarray(seat, float)
+            ) @ self._prior_rotation + self.prior.nominal_button
 
     @property
     def desired_path(self) -> np.ndarray:
