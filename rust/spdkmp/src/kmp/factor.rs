@@ -45,6 +45,7 @@ pub(super) const BAND_MAX_FILL: f64 = 0.5;
 #[derive(Debug)]
 pub(super) struct Band {
     pub(super) ends: Vec<usize>,
+    pub(super) columns: PackedColumns,
 }
 
 impl Band {
@@ -65,7 +66,41 @@ impl Band {
             read += last + 1;
         }
         let triangle = n * (n + 1) / 2;
-        ((read as f64) <= BAND_MAX_FILL * triangle as f64).then_some(Self { ends })
+        ((read as f64) <= BAND_MAX_FILL * triangle as f64).then(|| Self {
+            columns: PackedColumns::new(factor, &ends),
+            ends,
+        })
+    }
+}
+
+/// The entries $j \le i < e_j$ of each column $j$ of a lower-triangular matrix, stored one
+/// column after another. The solves that read them stream through contiguous memory: the
+/// push-button prior's band is 2.4 MB packed, against column segments spread over the
+/// dense factor's 11.5 MB (one or two 4 KiB pages each), where the reads were bound by
+/// memory and its page walks rather than by arithmetic.
+#[derive(Debug)]
+pub(super) struct PackedColumns {
+    values: Vec<f64>,
+    starts: Vec<usize>,
+}
+
+impl PackedColumns {
+    /// Column `j` of `m` from its diagonal to `ends[j]` (exclusive), for every column.
+    pub(super) fn new(m: &Mat<f64>, ends: &[usize]) -> Self {
+        let mut starts = Vec::with_capacity(ends.len() + 1);
+        starts.push(0);
+        let mut values = Vec::with_capacity(ends.iter().enumerate().map(|(j, e)| e - j).sum());
+        for (j, &end) in ends.iter().enumerate() {
+            values.extend_from_slice(&column(m, j)[j..end]);
+            starts.push(values.len());
+        }
+        Self { values, starts }
+    }
+
+    /// Column `j` from its diagonal on: `[L_jj, L_{j+1,j}, …]`.
+    #[inline(always)]
+    pub(super) fn column(&self, j: usize) -> &[f64] {
+        &self.values[self.starts[j]..self.starts[j + 1]]
     }
 }
 
@@ -89,8 +124,7 @@ pub(super) fn column_mut(m: faer::MatMut<'_, f64>, j: usize) -> &mut [f64] {
 /// $x_j = (y_j - \sum_{j < i < e_j} L_{ij} x_i) / L_{jj}$, each sum a dot product of
 /// contiguous slices, compiled for AVX2 through `pulp` where the CPU has it.
 struct BandedUpperSolve<'a> {
-    factor: &'a Mat<f64>,
-    ends: &'a [usize],
+    band: &'a Band,
     x: &'a mut [f64],
 }
 
@@ -99,12 +133,11 @@ impl pulp::WithSimd for BandedUpperSolve<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        for j in (0..self.ends.len()).rev() {
-            let col = column(self.factor, j);
-            let end = self.ends[j];
+        for j in (0..self.band.ends.len()).rev() {
+            let col = self.band.columns.column(j);
             let (head, tail) = self.x.split_at_mut(j + 1);
-            let sum = dot(&col[j + 1..end], &tail[..end - j - 1]);
-            head[j] = (head[j] - sum) / col[j];
+            let sum = dot(&col[1..], &tail[..col.len() - 1]);
+            head[j] = (head[j] - sum) / col[0];
         }
     }
 }
@@ -128,7 +161,10 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// product $\hat L^{-1}B$ is $X + EX$ with $\|E\| \approx \epsilon$.
 #[derive(Debug)]
 pub(super) struct LowerInverse {
-    pub(super) matrix: Mat<f64>,
+    /// Its lower triangle, column by column ([`PackedColumns`]: 5.8 MB for the push-button
+    /// prior, half the dense matrix).
+    pub(super) columns: PackedColumns,
+    pub(super) rows: usize,
     pub(super) error: f64,
 }
 
@@ -172,11 +208,7 @@ impl PriorSystem {
         };
         for c in 0..rhs.ncols() {
             let x = column_mut(rhs.rb_mut(), c);
-            pulp::Arch::new().dispatch(BandedUpperSolve {
-                factor: &self.factor,
-                ends: &band.ends,
-                x,
-            });
+            pulp::Arch::new().dispatch(BandedUpperSolve { band, x });
         }
     }
 
@@ -217,7 +249,8 @@ impl PriorSystem {
                 .map(|k| e.col(k).norm_l2() / u.col(k).norm_l2())
                 .fold(0.0, f64::max);
             LowerInverse {
-                matrix: inv,
+                columns: PackedColumns::new(&inv, &vec![n; n]),
+                rows: n,
                 error: INVERSE_ERROR_MARGIN * error,
             }
         })
@@ -301,7 +334,7 @@ impl SparseCross {
 /// reaches it. Compiled for AVX2/FMA through `pulp` where the CPU has them (no operation
 /// fused or reordered).
 pub(super) struct LowerInverseTimesCross<'a> {
-    lower_inverse: &'a Mat<f64>,
+    lower_inverse: &'a LowerInverse,
     cross: &'a SparseCross,
     n: usize,
     x: &'a mut Mat<f64>,
@@ -312,11 +345,11 @@ impl pulp::WithSimd for LowerInverseTimesCross<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let rows = self.lower_inverse.nrows();
+        let rows = self.lower_inverse.rows;
         for &i in &self.cross.active {
             for c in 0..self.n {
                 let j = i * self.n + c;
-                let src = &column(self.lower_inverse, j)[j..rows];
+                let src = self.lower_inverse.columns.column(j);
                 for (v, w) in self.cross.weights.iter().enumerate() {
                     let wv = w[i];
                     if wv == 0.0 {
@@ -475,9 +508,9 @@ impl Factor {
     /// Returns $X$ and the estimated relative error of $L^{-1}$ it was formed with.
     pub(super) fn lower_inverse_times(&self, cross: &SparseCross, n: usize) -> (Mat<f64>, f64) {
         let lower_inverse = self.prior.lower_inverse();
-        let mut x = Mat::<f64>::zeros(lower_inverse.matrix.nrows(), cross.points() * n);
+        let mut x = Mat::<f64>::zeros(lower_inverse.rows, cross.points() * n);
         pulp::Arch::new().dispatch(LowerInverseTimesCross {
-            lower_inverse: &lower_inverse.matrix,
+            lower_inverse,
             cross,
             n,
             x: &mut x,
