@@ -1,6 +1,7 @@
 """Cost of a closed-loop decision in ``kmpgym/PushButtonReplanSPD-v0``.
 
     python benchmarks/bench_replan.py [--episodes 20] [--env kmpgym/PushButtonReplanSPD-v0]
+                                      [--training DECISIONS]
 
 Rows (one thread; medians):
 
@@ -19,7 +20,11 @@ Rows (one thread; medians):
   env) and of SB3's ``DummyVecEnv`` with 2, next to the machine's 2-worker parallel limit
   measured in the same run (``benchmarks/parallel.py``), and the env's own loop without a
   vector env: two envs on free threads, on threads in lock-step (a barrier after every step)
-  and in two processes; it separates what the GIL costs from what the lock-step costs.
+  and in two processes; it separates what the GIL costs from what the lock-step costs;
+* with ``--training N``, CrossQ's training loop over N decisions after ``learning_starts``
+  (``bench_training``: the env alone, the learner alone, SBX's sequential loop and the
+  overlapped one);
+* last, one summary table of the run's figures against #25's targets, with the CPU.
 """
 
 from __future__ import annotations
@@ -68,6 +73,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--env", default=REPLAN_ID, help="a closed-loop id (7-D actions)")
+    parser.add_argument(
+        "--training",
+        type=int,
+        default=0,
+        metavar="DECISIONS",
+        help="also time CrossQ's training loop over this many decisions (bench_training)",
+    )
     args = parser.parse_args()
     print(f"CPU: {cpu_name()}; closed loop: {args.env}")
     print()
@@ -141,8 +153,10 @@ def main() -> None:
     n = replan.n_decisions
     print(f"| closed loop, {n} decisions | {1e3 * t_cl:.1f} ms | {1e3 * t_cl / n:.2f} ms |")
     print(f"| one-shot v0, 1 decision | {1e3 * t_os:.1f} ms | {1e3 * t_os:.2f} ms |")
-    decision_vs_physics(replan, rng, args.episodes)
-    vector_rates(rng, args.episodes, args.env)
+    decision = decision_vs_physics(replan, rng, args.episodes)
+    vector = vector_rates(rng, args.episodes, args.env)
+    training = training_rates(args.env, args.training) if args.training else None
+    summary(args.env, decision, vector, training)
 
 
 class RecordedExecution:
@@ -162,7 +176,7 @@ class RecordedExecution:
         return getattr(self._inner, name)
 
 
-def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
+def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> dict[str, float]:
     """One decision's wall time against the physics it executed: after each episode, its
     executions are replayed alone from the same start (the same inputs, so the same contacts
     and steps), and each decision is paired with its own segments' replay. Measured episode
@@ -260,9 +274,16 @@ def decision_vs_physics(env, rng: np.random.Generator, episodes: int) -> None:
     print("|---|---|---|")
     for name, t in rows.items():
         print(f"| {name} | {1e3 * t / n:.3f} ms | {100 * t / total:.0f} % |")
+    return {
+        "physics": t_phys,
+        "decision": t_dec,
+        "ratio": statistics.median(ratios),
+        "decisions": len(decisions),
+        **{name: t / n for name, t in rows.items()},
+    }
 
 
-def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
+def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> dict[str, float]:
     """Decisions/s: vector entry point with 1 and 2 envs, DummyVecEnv with 2."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -316,6 +337,61 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> None:
         "lock-step vector env pays it twice a step, and the slower env's step as the other's "
         "idle time."
     )
+    return {"one env": rates[1], "two envs": rates[2], "limit": limit}
+
+
+def training_rates(env_id: str, decisions: int) -> dict[str, float]:
+    """Training decisions/s of CrossQ with the id's YAML (``bench_training``): SBX's
+    sequential loop and :class:`agents.overlap.OverlappedCrossQ`, with the env and the
+    learner alone."""
+    from agents.train import _quiet_jax
+
+    _quiet_jax()  # before bench_training imports JAX
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_training import env_alone, learner_alone, run
+
+    return {
+        "env alone": env_alone(env_id, decisions),
+        "learner alone": learner_alone(env_id, decisions),
+        "sequential": run(env_id, decisions, overlap=False)[0],
+        "overlapped": run(env_id, decisions, overlap=True)[0],
+    }
+
+
+def summary(env_id: str, decision: dict, vector: dict, training: dict | None) -> None:
+    """One table of the run's figures against #25's targets, with the CPU."""
+    print()
+    print(f"Summary ({cpu_name()}, {env_id}, {decision['decisions']:.0f} decisions timed):")
+    print()
+    print("| figure | this run | target |")
+    print("|---|---|---|")
+    print(f"| physics of one segment, replayed alone | {1e3 * decision['physics']:.2f} ms | - |")
+    print(
+        f"| one decision (ratio to its physics) | {1e3 * decision['decision']:.2f} ms "
+        f"({decision['ratio']:.2f}×) | ≤ 1.3× |"
+    )
+    for part in (
+        "decode (via_point)",
+        "KMP adaptation (replan)",
+        "prediction of the next segment",
+        "native execution",
+        "sensing",
+        "observation",
+        "the rest (reward, info, glue)",
+    ):
+        print(f"| &nbsp;&nbsp;{part} | {1e3 * decision[part]:.3f} ms | - |")
+    ratio = vector["two envs"] / vector["one env"]
+    print(
+        f"| vector env, 2 envs vs 1 (share of the limit {vector['limit']:.2f}×) | {ratio:.2f}× "
+        f"({100 * ratio / vector['limit']:.0f} %) | ≥ 90 % |"
+    )
+    if training is not None:
+        ceiling = min(training["env alone"], training["learner alone"])
+        for name in ("env alone", "learner alone", "sequential", "overlapped"):
+            unit = "updates/s" if name == "learner alone" else "decisions/s"
+            share = f" ({100 * training[name] / ceiling:.0f} % of max(env, learner))"
+            share = share if name in ("sequential", "overlapped") else ""
+            print(f"| training, {name} | {training[name]:.0f} {unit}{share} | - |")
 
 
 if __name__ == "__main__":
