@@ -180,7 +180,7 @@ pub(super) const INVERSE_ERROR_MARGIN: f64 = 10.0;
 /// substitution.
 pub(super) const SPARSE_PRODUCT_TOLERANCE: f64 = 1e-10;
 
-/// Priors with more rows than this never store $L^{-1}$ (32 MiB at this size).
+/// Priors with more rows than this never store $L^{-1}$ (its packed lower triangle is 16 MiB at this size).
 pub(super) const SPARSE_MAX_ROWS: usize = 2048;
 
 impl PriorSystem {
