@@ -387,11 +387,14 @@ def summary(env_id: str, decision: dict, vector: dict, training: dict | None) ->
     )
     if training is not None:
         ceiling = min(training["env alone"], training["learner alone"])
-        for name in ("env alone", "learner alone", "sequential", "overlapped"):
-            unit = "updates/s" if name == "learner alone" else "decisions/s"
-            share = f" ({100 * training[name] / ceiling:.0f} % of max(env, learner))"
-            share = share if name in ("sequential", "overlapped") else ""
-            print(f"| training, {name} | {training[name]:.0f} {unit}{share} | - |")
+        print(f"| training, env alone | {training['env alone']:.0f} decisions/s | - |")
+        print(f"| training, learner alone | {training['learner alone']:.0f} updates/s | - |")
+        for name in ("sequential", "overlapped"):
+            share = 100 * training[name] / ceiling
+            print(
+                f"| training, {name} | {training[name]:.0f} decisions/s "
+                f"({share:.0f} % of max(env, learner)) | - |"
+            )
 
 
 if __name__ == "__main__":

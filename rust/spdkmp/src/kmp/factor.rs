@@ -39,12 +39,11 @@ pub(super) const BAND_TOLERANCE: f64 = 1e-20;
 /// order, or a long kernel, leave no band and keep faer's blocked solve).
 pub(super) const BAND_MAX_FILL: f64 = 0.5;
 
-/// The numerical band of a lower factor: the end (exclusive) of each column's entries above
-/// [`BAND_TOLERANCE`] of its largest. The kernel's short reach makes $K + \lambda\Sigma$,
+/// The numerical band of a lower factor: each column's entries down to the last above
+/// [`BAND_TOLERANCE`] of its largest, packed ([`PackedColumns`]). The kernel's short reach makes $K + \lambda\Sigma$,
 /// and so $L$, numerically banded along a demonstrated path.
 #[derive(Debug)]
 pub(super) struct Band {
-    pub(super) ends: Vec<usize>,
     pub(super) columns: PackedColumns,
 }
 
@@ -68,7 +67,6 @@ impl Band {
         let triangle = n * (n + 1) / 2;
         ((read as f64) <= BAND_MAX_FILL * triangle as f64).then(|| Self {
             columns: PackedColumns::new(factor, &ends),
-            ends,
         })
     }
 }
@@ -102,6 +100,17 @@ impl PackedColumns {
     pub(super) fn column(&self, j: usize) -> &[f64] {
         &self.values[self.starts[j]..self.starts[j + 1]]
     }
+
+    /// The number of columns (and of rows: the matrix is square).
+    pub(super) fn ncols(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    /// The entries stored, over all columns.
+    #[cfg(test)]
+    pub(super) fn stored(&self) -> usize {
+        self.values.len()
+    }
 }
 
 /// The contiguous column `j` of a faer matrix.
@@ -133,7 +142,7 @@ impl pulp::WithSimd for BandedUpperSolve<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        for j in (0..self.band.ends.len()).rev() {
+        for j in (0..self.band.columns.ncols()).rev() {
             let col = self.band.columns.column(j);
             let (head, tail) = self.x.split_at_mut(j + 1);
             let sum = dot(&col[1..], &tail[..col.len() - 1]);
@@ -164,7 +173,6 @@ pub(super) struct LowerInverse {
     /// Its lower triangle, column by column ([`PackedColumns`]: 5.8 MB for the push-button
     /// prior, half the dense matrix).
     pub(super) columns: PackedColumns,
-    pub(super) rows: usize,
     pub(super) error: f64,
 }
 
@@ -180,7 +188,8 @@ pub(super) const INVERSE_ERROR_MARGIN: f64 = 10.0;
 /// substitution.
 pub(super) const SPARSE_PRODUCT_TOLERANCE: f64 = 1e-10;
 
-/// Priors with more rows than this never store $L^{-1}$ (its packed lower triangle is 16 MiB at this size).
+/// Priors with more rows than this never store $L^{-1}$ (its packed lower triangle: 16 MiB
+/// at this size).
 pub(super) const SPARSE_MAX_ROWS: usize = 2048;
 
 impl PriorSystem {
@@ -250,7 +259,6 @@ impl PriorSystem {
                 .fold(0.0, f64::max);
             LowerInverse {
                 columns: PackedColumns::new(&inv, &vec![n; n]),
-                rows: n,
                 error: INVERSE_ERROR_MARGIN * error,
             }
         })
@@ -345,7 +353,7 @@ impl pulp::WithSimd for LowerInverseTimesCross<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let rows = self.lower_inverse.rows;
+        let rows = self.lower_inverse.columns.ncols();
         for &i in &self.cross.active {
             for c in 0..self.n {
                 let j = i * self.n + c;
@@ -508,7 +516,7 @@ impl Factor {
     /// Returns $X$ and the estimated relative error of $L^{-1}$ it was formed with.
     pub(super) fn lower_inverse_times(&self, cross: &SparseCross, n: usize) -> (Mat<f64>, f64) {
         let lower_inverse = self.prior.lower_inverse();
-        let mut x = Mat::<f64>::zeros(lower_inverse.rows, cross.points() * n);
+        let mut x = Mat::<f64>::zeros(lower_inverse.columns.ncols(), cross.points() * n);
         pulp::Arch::new().dispatch(LowerInverseTimesCross {
             lower_inverse,
             cross,

@@ -393,7 +393,7 @@ fn the_banded_solve_agrees_with_the_dense_one() {
         .as_ref()
         .expect("a path prior with a 5 mm kernel is banded");
     let n = system.factor.nrows();
-    let read: usize = band.ends.iter().enumerate().map(|(j, e)| e - j).sum();
+    let read = band.columns.stored();
     assert!(
         read < n * (n + 1) / 4,
         "the band reads {read} entries of {n} rows"
