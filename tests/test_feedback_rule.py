@@ -1,0 +1,114 @@
+"""The hand-written closed-loop rules (agents.feedback_rule): the spring estimate against
+synthetic presses, the decode inverted at the nominal anchor, and the spring rule on the v2
+closed loop (the spring and the true axis sensed, more buttons pressed than its zero action)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import kmpgym  # noqa: F401
+from agents.common import EVAL_SEED, evaluation_contexts
+from agents.feedback_rule import SpringRule, action_towards, evaluate_rule, spring_estimate
+from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
+
+V2 = "kmpgym/PushButtonTiltedReplanSPD-v2"
+
+
+def synthetic_press(spring: float, noise: float, rng: np.random.Generator) -> tuple:
+    """(progress, force) of a press as the sensor sees it: the tip slides 3 mm down the guide
+    (no force), the force rises to the preload without progress, the cap travels to its
+    hard stop (F = s (preload + x)), then the force rises on the stop."""
+    preload = TaskContext().preload
+    slide = np.linspace(0.0, 0.003, 6)
+    rest = np.full(4, 0.003)
+    travel = 0.003 + np.linspace(0.0, BUTTON_TRAVEL, 12)[1:]
+    stop = np.full(4, 0.003 + BUTTON_TRAVEL)
+    progress = np.concatenate([slide, rest, travel, stop])
+    force = np.concatenate(
+        [
+            np.full(6, 0.5),
+            np.linspace(1.0, spring * preload, 4),
+            spring * (preload + travel - 0.003),
+            spring * (preload + BUTTON_TRAVEL) + np.linspace(3.0, 12.0, 4),
+        ]
+    )
+    return progress, force + rng.normal(0.0, noise, force.shape)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(800.0, 2500.0), st.floats(0.0, 0.5), st.integers(0, 2**32 - 1))
+def test_the_spring_estimate_fits_the_cap_travel_only(spring, noise, seed):
+    # The tilted families' springs: 10–30 N at 12 mm of compression, 833–2500 N/m.
+    progress, force = synthetic_press(spring, noise, np.random.default_rng(seed))
+    naive = np.polyfit(progress[force > 4.0], force[force > 4.0], 1)[0]
+    estimate = spring_estimate(progress, force)
+    assert estimate is not None
+    # ~9 samples over ~8 mm of travel: the slope's σ is ~140 N/m per N of sensor noise (the
+    # env's σ = 0.5 N), so 5 % + ~3.5σ; a plain fit of every sample above 4 N is pulled up by
+    # the hard stop.
+    assert abs(estimate - spring) <= 0.05 * spring + 500.0 * noise
+    assert naive > 1.2 * spring
+
+
+def test_no_estimate_without_travel():
+    progress = np.full(10, 0.002) + np.linspace(0.0, 5e-4, 10)  # force rising, no travel
+    assert spring_estimate(progress, np.linspace(5.0, 20.0, 10)) is None
+    assert spring_estimate(np.linspace(0.0, 0.01, 10), np.full(10, 1.0)) is None  # no force
+
+
+def test_at_the_nominal_anchor_the_action_decodes_to_its_target():
+    env = gym.make(V2)
+    e = env.unwrapped
+    env.reset(seed=3)
+    r = rotation_from_z(np.asarray(e.perception.axis, float))
+    target = r @ np.diag([70.0, 90.0, 1200.0]) @ r.T  # inside the box of c = 0.5
+    action = action_towards(env, target)
+    assert env.action_space.contains(action) and np.abs(action).max() < 1.0
+    _, k = e.via_point(action)
+    np.testing.assert_allclose(k, target, rtol=1e-6)  # the action is float32
+
+
+def test_the_spring_rule_senses_the_spring_and_the_true_axis_and_presses_more():
+    env = gym.make(V2)
+    e = env.unwrapped
+    contexts = evaluation_contexts(12, EVAL_SEED, e.contexts)
+    rule = SpringRule()
+    spring_errors, axis_errors, perceived_errors = [], [], []
+    for i, ctx in enumerate(contexts):
+        obs, _ = env.reset(seed=EVAL_SEED + i, options={"context": ctx})
+        done = False
+        while not done:
+            action = rule.act(env, obs)
+            assert env.action_space.contains(action)
+            obs, _, done, _, _ = env.step(action)
+        true_axis = np.asarray(ctx.axis, float)
+        if rule.spring is not None:
+            spring_errors.append(abs(rule.spring / ctx.spring_stiffness - 1.0))
+        if rule.direction is not None:
+            axis_errors.append(np.degrees(np.arccos(min(1.0, rule.direction @ true_axis))))
+            perceived = np.asarray(e.perception.axis, float)
+            perceived_errors.append(np.degrees(np.arccos(min(1.0, perceived @ true_axis))))
+    # Measured (AMD EPYC): 10 of 12 estimates within 15 %, every direction within 0.3°
+    # where the perception was 1.6–9° off.
+    assert len(spring_errors) >= 9 and np.median(spring_errors) < 0.1
+    assert len(axis_errors) >= 9 and max(axis_errors) < 1.0 < np.median(perceived_errors)
+    with_rule = evaluate_rule(SpringRule(), V2, contexts, EVAL_SEED, {})["success_rate"]
+
+    class ZeroAction:  # v2's zero action: the blind constant target
+        def act(self, env, obs):
+            return np.zeros(env.action_space.shape, np.float32)
+
+    blind = evaluate_rule(ZeroAction(), V2, contexts, EVAL_SEED, {})["success_rate"]  # type: ignore[arg-type]
+    # Measured: 11 of 12 against 7 of 12.
+    assert with_rule >= blind + 2 / 12
+
+
+def test_the_spring_rule_needs_the_segment_samples():
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v1")
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="segment_samples"):
+        SpringRule().act(env, obs)
