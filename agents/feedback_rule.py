@@ -20,12 +20,12 @@ since it, the measured force vector, the perceived axis, the executed stiffness.
   ``FOLLOW_FORCE`` N, onto the direction of the sensed force (the cap pushes back along its
   true axis): the adaptive-compliance idea, which cancels a side load the perception caused.
 
-``--rule spring`` (:class:`SpringRule`, for envs with the segment's sensed samples in the
-observation: ``kmpgym/PushButtonTiltedReplanSPD-v2``, its default env) estimates the spring
-from those samples, regulates the axial stiffness towards the force that holds the cap at a
-target depth, and turns the stiff direction onto the direction the tcp moves while the cap
-gives way (the button's true axis, which no force direction shows: at equilibrium the sensed
-force is the arm's own push).
+``--rule spring`` (:class:`SpringRule`: the controller of ``kmpgym.envs.spring_press``, for
+envs with the segment's sensed samples in the observation, ``kmpgym/PushButtonTiltedReplanSPD-
+v2`` by default) estimates the spring from those samples, regulates the axial stiffness
+towards the force that holds the cap at a target depth, and turns the stiff direction onto
+the direction the tcp moves while the cap gives way (the button's true axis, which no force
+direction shows: at equilibrium the sensed force is the arm's own push).
 
 ``--rule constant`` is the closed loop's blind peer instead (:class:`ConstantTarget`): one
 constant target on the perceived axis, tracked the same way at every decision, from the fine
@@ -51,8 +51,8 @@ from agents.common import EVAL_SEED, HELD_OUT_SEED, env_kwargs_json, evaluation_
 from agents.evaluate import run_method
 from agents.grid_oracle import ACROSS_GRID, AXIAL_GRID
 from kmpgym import spd
-from kmpgym.envs.push_button_replan import SEGMENT_SAMPLE_WIDTH
-from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
+from kmpgym.envs.spring_press import SpringPress
+from kmpgym.sim.scene import TaskContext, rotation_from_z
 
 FOLLOW_FORCE = 4.0
 """N: from this sensed force on, ``follow_force`` aligns the stiff direction with it."""
@@ -163,79 +163,18 @@ class ConstantTarget:
         return action_towards(e, r @ np.diag([self.across, self.across, self.along]) @ r.T)
 
 
-SPRING_RANGE = (300.0, 4000.0)
-"""N/m: a slope outside this range is no spring estimate (the family's springs: 500–2500)."""
-MIN_PROGRESS = 2.5e-4
-"""m: a sensed sample that progressed less since the one before is no sample of the travel."""
-FIT_RESIDUAL = 1.5
-"""N: the residual RMS below which a window's samples lie on one line (the sensor: 0.5 N)."""
-AXIAL_RANGE = (300.0, 2500.0)
-"""N/m: the axial stiffness :class:`SpringRule` asks for (the action's box may clip it)."""
-
-
-def spring_estimate(
-    progress: np.ndarray, force: np.ndarray, min_force: float = 4.0, min_spread: float = 1e-3
-) -> float | None:
-    """The button's spring (N/m) from sensed (progress along the axis, axial force) samples,
-    or ``None`` where they do not show it. The samples are in time order.
-
-    While the cap moves, F = s (preload + x): the slope of force over progress is the spring
-    s. Samples before the cap gives way (F < s · preload: force without progress), while the
-    tip slides down the guide (progress without force) or on the hard stop (F > s (preload +
-    travel)) bias a plain fit, and which samples are which depends on s itself. So the
-    estimate is a fixed point: of the candidates s_c (geometric, :data:`SPRING_RANGE`), those
-    whose window s_c · preload + 1 N < F < s_c · (preload + travel − 0.5 mm) holds ≥ 3
-    samples spread over ``min_spread`` and gives a straight line (residual RMS below
-    :data:`FIT_RESIDUAL`: a window across a kink of the curve does not) whose slope is within
-    10 % of s_c; of them
-    the one with the most samples in its window (ties: the best agreement), its fitted
-    slope."""
-    scene = TaskContext()
-    # In time order: a sample that did not progress since the one before (the cap not yet
-    # giving way, on its hard stop, held) shows force without travel.
-    moved = np.abs(np.diff(progress, prepend=-np.inf)) >= MIN_PROGRESS
-    keep = (force > min_force) & moved
-    best: tuple[int, float, float] | None = None  # (samples, -miss, slope)
-    for candidate in np.geomspace(*SPRING_RANGE, 80):
-        window = (
-            keep
-            & (force > candidate * scene.preload + 1.0)
-            & (force < candidate * (scene.preload + BUTTON_TRAVEL - 5e-4))
-        )
-        if window.sum() < 3 or np.ptp(progress[window]) < min_spread:
-            continue
-        fit = np.polyfit(progress[window], force[window], 1)
-        slope = float(fit[0])
-        residual = force[window] - np.polyval(fit, progress[window])
-        miss = abs(slope / candidate - 1.0)
-        straight = float(np.sqrt(np.mean(residual**2))) < FIT_RESIDUAL
-        if miss < 0.1 and straight and (best is None or (int(window.sum()), -miss) > best[:2]):
-            best = (int(window.sum()), -miss, slope)
-    return None if best is None else best[2]
-
-
 @dataclass
 class SpringRule:
-    """Senses the spring, regulates the press force, follows the cap's motion (N/m, m).
+    """The sensed-spring press controller (:class:`kmpgym.envs.spring_press.SpringPress`) as
+    a hand-written rule: each decision it updates the controller with what the last segment
+    sensed (``env.sensed_segment``: the observation's samples, unscaled and unclipped), the
+    tcp's position (kinematics) and the plan's end, and takes the action whose via-point is
+    the controller's target. On ``kmpgym/PushButtonTiltedReplanSPD-v3`` (``anchor="spring"``)
+    that is the zero action; on v2 the action's box (c = 0.5 about the blind constant) clips
+    it."""
 
-    Each decision, from the last ``history`` segments' sensed samples (force along the axis
-    against the tcp's progress since contact; clipped entries left out) it estimates the
-    spring ŝ (:func:`spring_estimate`). Until there is one, the target is ``approach`` along
-    the perceived axis. Then the axial stiffness moves by ``gain`` of the way to the k that
-    gives the force holding the cap at ``depth_target``, F* = ŝ (preload + depth_target), at
-    the end of the plan: quasi-statically the cap gives Δx = (F' − F) / ŝ, and with the
-    commanded penetration e still ahead at the path's end, F' = k (e − Δx) = F* gives
-    k = ŝ F* / (ŝ e + F − F*) (``gain`` < 1: the decisions' loop would ring otherwise).
-    ``follow_motion``: once the tcp moves more than ``min_motion`` between two decisions
-    with the spring sensed (the tip seated, the cap giving way), the stiff direction turns
-    onto that motion, the button's true axis (kept within 20° of the perceived one), so the
-    press pushes along the axis and not into the guide's wall. Across it: ``across``.
-
-    What it reads is what the robot has: the observation's sensed samples, the tcp's
-    position (kinematics), the perceived axis and its own plan (the path's end)."""
-
-    approach: float = 750.0
-    depth_target: float = 0.010
+    approach: float = 650.0
+    depth_target: float = 0.0095
     gain: float = 0.5
     across: float = 80.0
     history: int = 3
@@ -243,68 +182,40 @@ class SpringRule:
     min_motion: float = 0.0015
 
     def __post_init__(self) -> None:
-        self._reset()
+        self.press = SpringPress(
+            self.approach,
+            self.depth_target,
+            self.gain,
+            self.across,
+            self.history,
+            self.follow_motion,
+            self.min_motion,
+        )
 
-    def _reset(self) -> None:
-        self._samples: list[tuple[float, float]] = []
-        self.spring: float | None = None
-        self.axial = self.approach
-        self._position: np.ndarray | None = None
-        self.direction: np.ndarray | None = None
-
-    def sense(self, env: Any, obs: np.ndarray) -> None:
-        """Updates the spring estimate and the direction of motion from this decision."""
-        n = env.segment_samples
-        if not (env.observes_axis and n):
+    def sense(self, env: Any) -> None:
+        """Updates the controller from this decision's sensed segment."""
+        if not (env.observes_axis and env.segment_samples):
             raise ValueError(
-                "SpringRule needs the segment's sensed samples and the perceived axis in the "
-                "observation (segment_samples > 0 on a tilted family: "
-                "kmpgym/PushButtonTiltedReplanSPD-v2)"
+                "SpringRule needs the segment's sensed samples and the perceived axis "
+                "(segment_samples > 0 on a tilted family: kmpgym/PushButtonTiltedReplanSPD-v2)"
             )
         if env.time <= env.first_decision + 1e-9:  # a new episode
-            self._reset()
+            self.press.reset()
         axis = np.asarray(env.perception.axis, float)
-        frame = env.action_rotation()
-        start = obs.shape[0] - SEGMENT_SAMPLE_WIDTH * n
-        samples = np.asarray(obs[start:], float).reshape(n, SEGMENT_SAMPLE_WIDTH)
-        for vector, progress in zip(samples[:, :3], samples[:, 3], strict=True):
-            if np.abs(vector).max() < 0.999 and abs(progress) < 0.999:  # clipped: no reading
-                self._samples.append((progress * 0.015, abs(float(frame @ vector @ axis)) * 40.0))
-        self._samples = self._samples[-n * self.history :]
-        if self._samples:
-            points = np.array(self._samples)
-            estimate = spring_estimate(points[:, 0], points[:, 1])
-            if estimate is not None:
-                self.spring = estimate
-        p = env.tcp_position
-        if self.follow_motion and self._position is not None and self.spring is not None:
-            step = self._position - p
-            if np.linalg.norm(step) > self.min_motion:
-                u = step / np.linalg.norm(step)
-                u = u if u @ axis > 0 else -u
-                if u @ axis > np.cos(np.radians(20.0)):
-                    self.direction = u
-        self._position = p
-        if self.spring is not None:
-            s = self.spring
-            wanted = s * (TaskContext().preload + self.depth_target)
-            force = abs(float(frame @ samples[-1, :3] @ axis)) * 40.0
-            ahead = float((p - env.task.desired_path[-1]) @ axis)
-            denominator = s * ahead + force - wanted
-            k = s * wanted / denominator if denominator > 1e-6 else AXIAL_RANGE[1]
-            self.axial = float(np.clip(self.axial + self.gain * (k - self.axial), *AXIAL_RANGE))
-
-    def target(self, env: Any) -> np.ndarray:
-        """K* for the current decision (world axes), from what :meth:`sense` found."""
-        axis = np.asarray(env.perception.axis, float)
-        d = axis if self.direction is None else self.direction
-        r_d = rotation_from_z(d)
-        return np.asarray(r_d @ np.diag([self.across, self.across, self.axial]) @ r_d.T)
+        vectors, progress = env.sensed_segment
+        self.press.update(
+            progress,
+            vectors @ axis,
+            env.tcp_position,
+            axis,
+            env.task.desired_path[-1],
+            env.segment_samples,
+        )
 
     def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
         e = env.unwrapped
-        self.sense(e, obs)
-        return action_towards(e, self.target(e))
+        self.sense(e)
+        return action_towards(e, self.press.target(np.asarray(e.perception.axis, float)))
 
 
 def evaluate_rule(
@@ -330,7 +241,7 @@ GRID = {
 """The parameters tuned on training contexts (the rest keep their defaults)."""
 CONSTANT_GRID = {"along": AXIAL_GRID, "across": ACROSS_GRID}
 """:class:`ConstantTarget`'s candidates: the fine grid oracle's (13 axial × 3 across)."""
-SPRING_GRID = {"approach": (650.0, 750.0), "depth_target": (0.0095, 0.010)}
+SPRING_GRID = {"approach": (550.0, 650.0, 750.0), "depth_target": (0.0095, 0.010)}
 """:class:`SpringRule`'s candidates (the rest keep their defaults)."""
 RULES: dict[str, tuple[Any, dict[str, tuple[Any, ...]]]] = {
     "feedback": (FeedbackRule, GRID),

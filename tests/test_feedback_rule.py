@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 import kmpgym  # noqa: F401
 from agents.common import EVAL_SEED, evaluation_contexts
-from agents.feedback_rule import SpringRule, action_towards, evaluate_rule, spring_estimate
+from agents.feedback_rule import SpringRule, action_towards, evaluate_rule
+from kmpgym.envs.spring_press import spring_estimate
 from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
 
 V2 = "kmpgym/PushButtonTiltedReplanSPD-v2"
@@ -86,14 +87,14 @@ def test_the_spring_rule_senses_the_spring_and_the_true_axis_and_presses_more():
             assert env.action_space.contains(action)
             obs, _, done, _, _ = env.step(action)
         true_axis = np.asarray(ctx.axis, float)
-        if rule.spring is not None:
-            spring_errors.append(abs(rule.spring / ctx.spring_stiffness - 1.0))
-        if rule.direction is not None:
-            axis_errors.append(np.degrees(np.arccos(min(1.0, rule.direction @ true_axis))))
+        if rule.press.spring is not None:
+            spring_errors.append(abs(rule.press.spring / ctx.spring_stiffness - 1.0))
+        if rule.press.direction is not None:
+            axis_errors.append(np.degrees(np.arccos(min(1.0, rule.press.direction @ true_axis))))
             perceived = np.asarray(e.perception.axis, float)
             perceived_errors.append(np.degrees(np.arccos(min(1.0, perceived @ true_axis))))
-    # Measured (AMD EPYC): 10 of 12 estimates within 15 %, every direction within 0.3°
-    # where the perception was 1.6–9° off.
+    # Measured (AMD EPYC): 12 of 12 estimates, median 5.7 % off (worst 22 %); every
+    # direction within 0.3° of the true axis where the perception was 1.7–9° off.
     assert len(spring_errors) >= 9 and np.median(spring_errors) < 0.1
     assert len(axis_errors) >= 9 and max(axis_errors) < 1.0 < np.median(perceived_errors)
     with_rule = evaluate_rule(SpringRule(), V2, contexts, EVAL_SEED, {})["success_rate"]
@@ -103,7 +104,7 @@ def test_the_spring_rule_senses_the_spring_and_the_true_axis_and_presses_more():
             return np.zeros(env.action_space.shape, np.float32)
 
     blind = evaluate_rule(ZeroAction(), V2, contexts, EVAL_SEED, {})["success_rate"]  # type: ignore[arg-type]
-    # Measured: 11 of 12 against 7 of 12.
+    # Measured: 12 of 12 against 7 of 12.
     assert with_rule >= blind + 2 / 12
 
 
@@ -112,3 +113,26 @@ def test_the_spring_rule_needs_the_segment_samples():
     obs, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match="segment_samples"):
         SpringRule().act(env, obs)
+
+
+def test_the_spring_anchor_decodes_a_zero_action_to_the_rules_target():
+    """kmpgym/PushButtonTiltedReplanSPD-v3: the env's own controller and the rule's, fed the
+    same sensed segments, ask for the same stiffness; a zero action is that target."""
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v3")
+    e = env.unwrapped
+    rule = SpringRule(approach=550.0, across=80.0)
+    env.reset(seed=EVAL_SEED)
+    zero = np.zeros(env.action_space.shape, np.float32)
+    done, turned = False, False
+    while not done:
+        rule.sense(e)
+        target = rule.press.target(np.asarray(e.perception.axis, float))
+        _, k = e.via_point(zero)
+        np.testing.assert_allclose(k, target, rtol=1e-12, atol=1e-9)
+        turned |= rule.press.direction is not None
+        _, _, done, _, _ = env.step(zero)
+    assert rule.press.spring is not None and turned
+    with pytest.raises(ValueError, match="segment_samples"):
+        gym.make("kmpgym/PushButtonTiltedReplanSPD-v3", segment_samples=0)
+    with pytest.raises(ValueError, match="anchor"):
+        gym.make("kmpgym/PushButtonViaSPD-v0", action={"anchor": "spring"})

@@ -19,6 +19,8 @@ TILTED_REPLAN_SPD_ID = "kmpgym/PushButtonTiltedReplanSPD-v1"
 TILTED_REPLAN_SPD_V2_ID = "kmpgym/PushButtonTiltedReplanSPD-v2"
 """The tilted closed loop with the stiffness skill over time, the via-point at the next
 decision and the last segment's sensed history in the observation (v2)."""
+TILTED_REPLAN_SPD_V3_ID = "kmpgym/PushButtonTiltedReplanSPD-v3"
+"""v2 with the action a residual about the sensed-spring press controller (v3)."""
 NOISY_AXIS_VIA_SPD_ID = "kmpgym/PushButtonNoisyAxisViaSPD-v1"
 NOISY_AXIS_REPLAN_SPD_ID = "kmpgym/PushButtonNoisyAxisReplanSPD-v1"
 """The tilted family with an axis perceived with 10° of noise."""
@@ -33,6 +35,7 @@ ENV_IDS = (
     NOISY_AXIS_VIA_SPD_ID,
     NOISY_AXIS_REPLAN_SPD_ID,
     TILTED_REPLAN_SPD_V2_ID,
+    TILTED_REPLAN_SPD_V3_ID,
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -75,6 +78,21 @@ progress at 5 instants in the observation, and the action a residual about the b
 target R diag(80, 80, 958) Rᵀ (``agents.feedback_rule --rule constant`` on this env's
 training contexts: a zero action is that constant)."""
 
+TILTED_REPLAN_V3_KWARGS: dict[str, Any] = {
+    **TILTED_REPLAN_V2_KWARGS,
+    "action": {
+        "frame": "task",
+        "anchor": "spring",
+        "nominal_stiffness": (80.0, 550.0),
+        "tangent_scale": 0.5,
+    },
+}
+"""The closed loop on the tilted family, v3: v2 with the action a residual about the
+sensed-spring press controller (:class:`~kmpgym.envs.spring_press.SpringPress`: the spring
+estimated from the segment's samples, the press force regulated towards the cap's target
+depth, the stiff direction on the tcp's motion; 80 N/m across, 550 N/m along until the spring
+is sensed, chosen on training contexts): a zero action is that rule, c = 0.5 about it."""
+
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")
 _CLOSED_LOOP = ("kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv", "make_replan_vector_env")
 _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
@@ -94,6 +112,7 @@ _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
         {**TILTED_REPLAN_V1_KWARGS, "family": "tilted-noisy-axis"},
     ),
     TILTED_REPLAN_SPD_V2_ID: (_CLOSED_LOOP, TILTED_REPLAN_V2_KWARGS),
+    TILTED_REPLAN_SPD_V3_ID: (_CLOSED_LOOP, TILTED_REPLAN_V3_KWARGS),
 }
 """id → ((entry point, vector entry point in ``push_button_vector``), default kwargs)."""
 

@@ -42,13 +42,16 @@ STRUCTURES = ("full", "diagonal")
 """``full``: every K(t) a full SPD matrix; ``diagonal``: per-axis gains in the action's frame."""
 FRAMES = ("world", "task")
 """``world``: base axes; ``task``: the perceived button frame (+z on the perceived axis)."""
-ANCHORS = ("prior", "executed", "nominal")
+ANCHORS = ("prior", "executed", "nominal", "spring")
 """The base stiffness P a via-point's tangent is taken at: ``prior``, the prior's K at the
 via-point's input (a zero action reproduces the prior; the one-shot env's only anchor);
 ``executed``, the stiffness executed now (closed loop: a zero action holds it); ``nominal``,
 a constant stiff along the perceived axis and compliant across it, R diag(a, a, k) Rᵀ with
 (a, k) = ``nominal_stiffness`` (closed loop: a zero action tracks it, a constant action is a
-constant stiffness: the residual about a task-frame nominal)."""
+constant stiffness: the residual about a task-frame nominal); ``spring``, the target of the
+sensed-spring press controller (:class:`~kmpgym.envs.spring_press.SpringPress`, started at
+(a, k) = ``nominal_stiffness`` across and along; closed loop with the segment's samples: a
+zero action is that feedback rule, the action a residual about it)."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,8 @@ class StiffnessAction:
     """Full SPD: the 3 off-diagonal coordinates (in the frame) are scaled by it as well, so
     that exploration mostly scales the frame's axes and turns them less (1: as the rest)."""
     nominal_stiffness: tuple[float, float] = (200.0, 1000.0)
-    """N/m across and along the perceived axis: the base of ``anchor="nominal"``."""
+    """N/m across and along the perceived axis: the base of ``anchor="nominal"`` (and the
+    start of ``anchor="spring"``'s controller)."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ANCHORS:

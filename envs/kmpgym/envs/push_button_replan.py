@@ -17,6 +17,7 @@ from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
 from kmpgym.envs.checks import action_array, check_positive
 from kmpgym.envs.families import ButtonFamily
 from kmpgym.envs.sensing import FORCE_FILTER_STEPS, ContactSensing
+from kmpgym.envs.spring_press import SpringPress
 from kmpgym.errors import KmpgymError
 from kmpgym.sim.episode import Execution, desired_velocity
 from kmpgym.sim.scene import NOMINAL_BUTTON_POS, TaskContext
@@ -81,7 +82,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     ``action={"anchor": "prior"}`` the tangent is taken at the prior's K at the via-point's
     input instead (a zero action returns to the prior; a constant action, a constant
     stiffness); with ``{"anchor": "nominal"}`` at a constant R diag(a, a, k) Rᵀ turned onto the
-    perceived axis (``nominal_stiffness`` = (a, k)): the action is a residual about it.
+    perceived axis (``nominal_stiffness`` = (a, k)): the action is a residual about it; with
+    ``{"anchor": "spring"}`` (needs ``segment_samples`` > 0 on a tilted family) at the target
+    of the sensed-spring press controller (:class:`~kmpgym.envs.spring_press.SpringPress`,
+    updated from each observation's segment samples): the action is a residual about that
+    feedback rule.
 
     ## Observation Space
 
@@ -211,6 +216,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     ## Version History
 
+    * v3 (``kmpgym/PushButtonTiltedReplanSPD-v3``): v2 with the action a residual about the
+      sensed-spring press controller (``anchor="spring"``, 80 N/m across and 550 N/m along
+      until the spring is sensed), c = 0.5.
     * v2 (``kmpgym/PushButtonTiltedReplanSPD-v2``): the stiffness skill over time
       (``family="tilted-over-time"``), each via-point at the next decision
       (``offset_range=(0.25, 0.25)``: a 6-D action), 5 sensed instants of the last segment in
@@ -305,6 +313,16 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                 f"got {segment_samples!r}"
             )
         self.segment_samples = int(segment_samples)
+        self._press: SpringPress | None = None
+        if self.action.anchor == "spring":
+            if not (self.segment_samples and self.observes_axis):
+                raise ValueError(
+                    'action anchor "spring" senses the spring from the segment\'s samples: it '
+                    "needs segment_samples > 0 and a family with a perceived axis (tilted), "
+                    f"got segment_samples={self.segment_samples}"
+                )
+            across, along = self.action.nominal_stiffness
+            self._press = SpringPress(approach=along, across=across)
         self.chooses_offset = self.offset_range[1] > self.offset_range[0]
         """Whether the action's first entry places the via-point (else it is always the
         ``offset_range`` value ahead and the action is the tangent alone)."""
@@ -357,6 +375,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._decisions = 0
         self._frames: list[NDArray[np.uint8]] = []
         self._last_segment = (0, 0)
+        self._sensed_segment = (np.zeros((0, 3)), np.zeros(0))
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -466,6 +485,16 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             parts += [axis, r.T @ np.asarray(vector) / 40.0]
         if self.segment_samples:
             parts.append(self._segment_history(axis, r))
+            if self._press is not None:
+                vectors, progress = self._sensed_segment
+                self._press.update(
+                    progress,
+                    vectors @ axis,
+                    p,
+                    axis,
+                    self.task.desired_path[-1],
+                    self.segment_samples,
+                )
         obs = np.concatenate(parts)
         obs[np.isnan(obs)] = 0.0  # ±inf is clipped to ±1 below
         return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)
@@ -482,14 +511,26 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         onset = self._sensing.onset
         n = self.segment_samples
         out = np.zeros((n, SEGMENT_SAMPLE_WIDTH))
+        vectors, progress = np.zeros((n, 3)), np.zeros(n)
         for j in range(n):
             i = max(0, min(len(force) - 1, round((j + 1) * len(force) / n) - 1))
             vector = force[max(0, i - FORCE_FILTER_STEPS + 1) : i + 1].mean(axis=0)
             if self.force_noise:
                 vector = vector + self.np_random.normal(0.0, self.force_noise, 3)
+            vectors[j] = vector
+            progress[j] = 0.0 if onset is None else float((onset - p[i]) @ axis)
             out[j, :3] = frame.T @ vector / 40.0
-            out[j, 3] = 0.0 if onset is None else float((onset - p[i]) @ axis) / 0.015
+            out[j, 3] = progress[j] / 0.015
+        self._sensed_segment = (vectors, progress)
         return out.ravel()
+
+    @property
+    def sensed_segment(self) -> tuple[F64, F64]:
+        """What the observation's segment samples report, unscaled and unclipped (copies):
+        the force vectors (world, N, noise included) and the tcp's progress along the
+        perceived axis since the contact onset (m), at the ``segment_samples`` instants."""
+        vectors, progress = self._sensed_segment
+        return vectors.copy(), progress.copy()
 
     def via_point(self, action: F32 | NDArray[np.float64]) -> tuple[int, F64]:
         """Decodes an action: the step index of the via-point and its stiffness (SPD by
@@ -512,6 +553,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             base = self._k_now
         elif self.action.anchor == "nominal":
             base = self.action.nominal(self._perception.axis)
+        elif self.action.anchor == "spring":  # the sensed-spring controller's target
+            assert self._press is not None
+            base = self.action.project(self._press.target(self._perception.axis), self._frame)
         else:  # the prior's K at the via-point's input (the episode's skill before replans)
             prior = self.task.stiffness_skill.predict(self.task.stiffness_queries[[via]])
             base = self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
@@ -544,6 +588,8 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._reset_episode_state()
         self._perception = perception
         self._frame = self.action_rotation()
+        if self._press is not None:
+            self._press.reset()
         self.skill.clear_adaptation()
         p_d = self.task.desired_path
         self._v_d = desired_velocity(p_d, self.dt)

@@ -1,0 +1,189 @@
+"""A sensed-spring press controller: the base of the closed loop's ``anchor="spring"``.
+
+The tilted buttons differ in their spring (10–30 N at the threshold) and in their true axis,
+neither of which the robot perceives well enough: the blind constant target presses 42 % of
+them. What the press itself shows is enough for both:
+
+* while the cap gives way, the sensed force along the axis grows with the tcp's progress at
+  the spring's rate, F = s (preload + x) (:func:`spring_estimate`);
+* the tcp, its tip seated in the cap's guide, moves along the cap's true axis (a force
+  direction does not show it: at equilibrium the sensed force is the arm's own push).
+
+:class:`SpringPress` turns that into a stiffness target per decision. It is used two ways:
+as the base a residual action is decoded at (``StiffnessAction(anchor="spring")``, the
+``kmpgym/PushButtonTiltedReplanSPD-v3`` id), and as a hand-written rule on its own
+(``python -m agents.feedback_rule --rule spring``). The idea of regulating the press force
+from the sensed contact is adaptive compliance / force-guided insertion; the spring estimate
+is a plain least-squares fit on the samples a fixed point selects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
+
+F64 = NDArray[np.float64]
+
+SPRING_RANGE = (300.0, 4000.0)
+"""N/m: a slope outside this range is no spring estimate (the tilted springs: 833–2500)."""
+AXIAL_RANGE = (300.0, 2500.0)
+"""N/m: the axial stiffness :class:`SpringPress` asks for."""
+MIN_PROGRESS = 2.5e-4
+"""m: a sensed sample that progressed less since the one before is no sample of the travel."""
+FIT_RESIDUAL = 1.5
+"""N: the residual RMS below which a window's samples lie on one line (the sensor: 0.5 N)."""
+MAX_TURN_DEG = 20.0
+"""Degrees: the direction of motion is taken for the axis only this close to the perceived."""
+
+
+def spring_estimate(
+    progress: F64, force: F64, min_force: float = 4.0, min_spread: float = 1e-3
+) -> float | None:
+    """The button's spring (N/m) from sensed samples in time order (progress along the
+    axis in m, axial force in N), or ``None`` where they do not show it.
+
+    While the cap moves, F = s (preload + x): the slope of force over progress is s.
+    Samples that did not progress since the one before (the cap not yet giving way, on its
+    hard stop, held) are left out; samples while the tip slides down the guide (progress
+    without force) or on the hard stop still bias a plain fit, and which samples are which
+    depends on s itself. So the estimate is a fixed point: of the candidates s_c (80,
+    geometric over :data:`SPRING_RANGE`), those whose window
+
+    .. math:: s_c\\,\\text{preload} + 1\\,\\mathrm{N} < F < s_c\\,(\\text{preload} +
+              \\text{travel} - 0.5\\,\\mathrm{mm})
+
+    holds ≥ 3 samples above ``min_force`` spread over ``min_spread`` that lie on a line
+    (residual RMS < :data:`FIT_RESIDUAL`) whose slope is within 10 % of s_c; of them the one
+    with the most samples (ties: the closest agreement); its fitted slope."""
+    progress = np.asarray(progress, float)
+    force = np.asarray(force, float)
+    preload = TaskContext().preload
+    moved = np.abs(np.diff(progress, prepend=-np.inf)) >= MIN_PROGRESS
+    keep = (force > min_force) & moved
+    best: tuple[int, float, float] | None = None  # (samples, -miss, slope)
+    for candidate in np.geomspace(*SPRING_RANGE, 80):
+        window = (
+            keep
+            & (force > candidate * preload + 1.0)
+            & (force < candidate * (preload + BUTTON_TRAVEL - 5e-4))
+        )
+        if window.sum() < 3 or np.ptp(progress[window]) < min_spread:
+            continue
+        fit = np.polyfit(progress[window], force[window], 1)
+        slope = float(fit[0])
+        residual = force[window] - np.polyval(fit, progress[window])
+        miss = abs(slope / candidate - 1.0)
+        straight = float(np.sqrt(np.mean(residual**2))) < FIT_RESIDUAL
+        if miss < 0.1 and straight and (best is None or (int(window.sum()), -miss) > best[:2]):
+            best = (int(window.sum()), -miss, slope)
+    return None if best is None else best[2]
+
+
+@dataclass
+class SpringPress:
+    """Senses the spring, regulates the press force, follows the cap's motion (N/m, m).
+
+    Call :meth:`reset` per episode and :meth:`update` once per decision with what the last
+    segment sensed; :meth:`target` is then the decision's stiffness.
+
+    * Until the spring is sensed the target is ``approach`` along the perceived axis.
+    * With ŝ from the last ``history`` segments' samples (:func:`spring_estimate`), the
+      axial stiffness moves by ``gain`` of the way to the k that gives the force holding the
+      cap at ``depth_target``, F* = ŝ (preload + depth_target), at the plan's end:
+      quasi-statically the cap gives Δx = (F' − F) / ŝ, and with the commanded penetration
+      e still ahead at the path's end, F' = k (e − Δx) = F* gives
+
+      .. math:: k = \\frac{\\hat s F^*}{\\hat s e + F - F^*}
+
+      (``gain`` < 1: the loop over decisions rings otherwise).
+    * ``follow_motion``: once the tcp moves more than ``min_motion`` between two decisions
+      with the spring sensed (the tip seated, the cap giving way), the stiff direction turns
+      onto that motion, the button's true axis (if within :data:`MAX_TURN_DEG` of the
+      perceived one), so the press pushes along the axis and not into the guide's wall.
+      Across it: ``across``.
+    """
+
+    approach: float = 650.0
+    depth_target: float = 0.0095
+    gain: float = 0.5
+    across: float = 80.0
+    history: int = 3
+    follow_motion: bool = True
+    min_motion: float = 0.0015
+    spring: float | None = field(default=None, init=False)
+    """The spring estimate (N/m), ``None`` before the press shows it."""
+    axial: float = field(default=0.0, init=False)
+    """The axial stiffness (N/m) the target asks for."""
+    direction: F64 | None = field(default=None, init=False)
+    """The sensed direction of the cap's travel (world), ``None`` before it moved."""
+
+    def __post_init__(self) -> None:
+        for name in ("approach", "depth_target", "gain", "across", "min_motion"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"SpringPress.{name} must be a positive number, got {value!r}")
+        if not (isinstance(self.history, int) and self.history >= 1):
+            raise ValueError(f"SpringPress.history must be an integer >= 1, got {self.history!r}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets the episode: no samples, no estimate, the approach stiffness."""
+        self._samples: list[tuple[float, float]] = []
+        self._position: F64 | None = None
+        self.spring = None
+        self.axial = float(self.approach)
+        self.direction = None
+
+    def update(
+        self,
+        progress: F64,
+        axial_force: F64,
+        tcp_position: F64,
+        perceived_axis: F64,
+        plan_end: F64,
+        samples_per_segment: int,
+    ) -> None:
+        """One decision: the last segment's sensed samples (progress along the perceived axis
+        since the contact onset, m; force along it, N; in time order), the tcp's position
+        now and the plan's last position (world, m). Samples that are not finite (a segment
+        that did not run) are left out."""
+        axis = np.asarray(perceived_axis, float)
+        progress = np.asarray(progress, float)
+        axial_force = np.abs(np.asarray(axial_force, float))
+        sensed = np.isfinite(progress) & np.isfinite(axial_force)  # an empty segment: NaN
+        progress, axial_force = progress[sensed], axial_force[sensed]
+        self._samples += list(zip(progress, axial_force, strict=True))
+        self._samples = self._samples[-samples_per_segment * self.history :]
+        if self._samples:
+            points = np.array(self._samples)
+            estimate = spring_estimate(points[:, 0], points[:, 1])
+            if estimate is not None:
+                self.spring = estimate
+        p = np.asarray(tcp_position, float)
+        if self.follow_motion and self._position is not None and self.spring is not None:
+            step = self._position - p
+            if np.linalg.norm(step) > self.min_motion:
+                u = step / np.linalg.norm(step)
+                u = u if u @ axis > 0 else -u
+                if u @ axis > np.cos(np.radians(MAX_TURN_DEG)):
+                    self.direction = u
+        self._position = p
+        if self.spring is not None and len(axial_force):
+            s = self.spring
+            wanted = s * (TaskContext().preload + self.depth_target)
+            force = abs(float(axial_force[-1]))
+            ahead = float((p - np.asarray(plan_end, float)) @ axis)
+            denominator = s * ahead + force - wanted
+            k = s * wanted / denominator if denominator > 1e-6 else AXIAL_RANGE[1]
+            self.axial = float(np.clip(self.axial + self.gain * (k - self.axial), *AXIAL_RANGE))
+
+    def target(self, perceived_axis: F64) -> F64:
+        """The decision's K (world axes): R_d diag(across, across, axial) R_dᵀ, R_d onto the
+        sensed direction of travel (the perceived axis before there is one)."""
+        d = np.asarray(perceived_axis, float) if self.direction is None else self.direction
+        r = rotation_from_z(d)
+        return np.asarray(r @ np.diag([self.across, self.across, self.axial]) @ r.T)
