@@ -40,7 +40,7 @@ import argparse
 import itertools
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -163,7 +163,6 @@ class ConstantTarget:
         return action_towards(e, r @ np.diag([self.across, self.across, self.along]) @ r.T)
 
 
-@dataclass
 class SpringRule:
     """The sensed-spring press controller (:class:`kmpgym.envs.spring_press.SpringPress`) as
     a hand-written rule: each decision it updates the controller with what the last segment
@@ -171,26 +170,14 @@ class SpringRule:
     tcp's position (kinematics) and the plan's end, and takes the action whose via-point is
     the controller's target. On ``kmpgym/PushButtonTiltedReplanSPD-v3`` (``anchor="spring"``)
     that is the zero action; on v2 the action's box (c = 0.5 about the blind constant) clips
-    it."""
+    it. ``params`` are :class:`SpringPress`'s."""
 
-    approach: float = 650.0
-    depth_target: float = 0.0095
-    gain: float = 0.5
-    across: float = 80.0
-    history: int = 3
-    follow_motion: bool = True
-    min_motion: float = 0.0015
+    def __init__(self, **params: Any) -> None:
+        self.press = SpringPress(**params)
 
-    def __post_init__(self) -> None:
-        self.press = SpringPress(
-            self.approach,
-            self.depth_target,
-            self.gain,
-            self.across,
-            self.history,
-            self.follow_motion,
-            self.min_motion,
-        )
+    def params(self) -> dict[str, Any]:
+        """The controller's parameters (what the tuning grid and the report name)."""
+        return {f.name: getattr(self.press, f.name) for f in fields(SpringPress) if f.init}
 
     def sense(self, env: Any) -> None:
         """Updates the controller from this decision's sensed segment."""
@@ -216,6 +203,11 @@ class SpringRule:
         e = env.unwrapped
         self.sense(e)
         return action_towards(e, self.press.target(np.asarray(e.perception.axis, float)))
+
+
+def rule_params(rule: FeedbackRule | ConstantTarget | SpringRule) -> dict[str, Any]:
+    """A rule's parameters, as the report writes them."""
+    return rule.params() if isinstance(rule, SpringRule) else asdict(rule)
 
 
 def evaluate_rule(
@@ -264,7 +256,7 @@ def tune(
     for values in itertools.product(*grid.values()):
         rule = cls(**dict(zip(grid, values, strict=True)))
         rate = evaluate_rule(rule, env_id, contexts, EVAL_SEED, env_kwargs)["success_rate"]
-        tried.append({**asdict(rule), "train_success": rate})
+        tried.append({**rule_params(rule), "train_success": rate})
         if best is None or rate > best[0]:
             best = (rate, rule)
     assert best is not None
@@ -310,7 +302,7 @@ def main(argv: list[str] | None = None) -> None:
     k = sum(e["is_success"] for e in held_out["episodes"])
     lo, hi = held_out["success_ci95"]
     print(
-        f"{args.rule} rule {asdict(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
+        f"{args.rule} rule {rule_params(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
         f"{100 * hi:.1f}] of {args.contexts} held-out contexts "
         f"({time.perf_counter() - t0:.0f} s with the tuning)"
     )
@@ -319,7 +311,7 @@ def main(argv: list[str] | None = None) -> None:
         "env_id": args.env,
         "env_kwargs": args.env_kwargs,
         "kind": args.rule,
-        "rule": asdict(rule),
+        "rule": rule_params(rule),
         "tuning": tried,
         "held_out": {k: v for k, v in held_out.items() if k != "episodes"},
         "solved": [bool(e["is_success"]) for e in held_out["episodes"]],
