@@ -124,15 +124,14 @@ def action_towards(env: Any, target: np.ndarray, offset: float = -1.0) -> np.nda
     """The closed-loop action whose via-point moves the executed stiffness K₀ towards
     ``target`` (3×3, world axes) as far as the action's bounds allow: the decode inverted,
     S = logm(K₀^-½ K* K₀^-½) in the action's frame over ``tangent_scale``, clipped to the box
-    (K₀: the nominal constant where ``anchor="nominal"``);
+    (K₀: the decode's own base where ``anchor`` is ``nominal`` or ``spring``);
     ``offset`` is the action's first entry (-1: the nearest via-point) where the env's
     action chooses one (``chooses_offset``)."""
     e = env.unwrapped
-    # The base the decode takes the tangent at: the nominal constant where the action is a
-    # residual about it; otherwise the executed K (exact for ``executed``, for ``prior`` the
-    # prior at the via-point is near it).
-    if e.action.anchor == "nominal":
-        base = e.action.nominal(np.asarray(e.perception.axis, float))
+    # The base the decode takes the tangent at (``decode_base``) where it does not depend on
+    # the via-point; for ``prior`` the executed K, near the prior at the via-point.
+    if e.action.anchor in ("nominal", "spring"):
+        base = e.decode_base()
     else:
         base = e.executed_stiffness
     inv = np.linalg.inv(spd.sqrtm(base))

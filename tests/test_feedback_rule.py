@@ -121,16 +121,17 @@ def test_the_spring_anchor_decodes_a_zero_action_to_the_rules_target():
     env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v3")
     e = env.unwrapped
     rule = SpringRule(approach=550.0, across=80.0)
-    env.reset(seed=EVAL_SEED)
+    obs, _ = env.reset(seed=EVAL_SEED)
     zero = np.zeros(env.action_space.shape, np.float32)
     done, turned = False, False
     while not done:
-        rule.sense(e)
+        action = rule.act(env, obs)  # the rule's controller, updated from the sensed segment
         target = rule.press.target(np.asarray(e.perception.axis, float))
         _, k = e.via_point(zero)
         np.testing.assert_allclose(k, target, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(action, zero, atol=1e-6)  # the rule is v3's zero action
         turned |= rule.press.direction is not None
-        _, _, done, _, _ = env.step(zero)
+        obs, _, done, _, _ = env.step(zero)
     assert rule.press.spring is not None and turned
     with pytest.raises(ValueError, match="segment_samples"):
         gym.make("kmpgym/PushButtonTiltedReplanSPD-v3", segment_samples=0)

@@ -547,19 +547,26 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
             offset, tangent = lo, a
         ahead = min(max(1, round(offset / self.dt)), self.steps - self._step_index - 1)
         via = self._step_index + ahead
+        base = self.decode_base(via)
+        return via, self.action.decode(base, tangent, self._frame)
+
+    def decode_base(self, via_step: int | None = None) -> F64:
+        """The stiffness P (N/m, world axes) a via-point's tangent at ``via_step`` is decoded
+        at, by the action's ``anchor`` (only ``prior`` depends on the via-point's step)."""
         if self.action.anchor == "executed":
             # At the executed stiffness, not at the plan there (which relaxes towards the
             # prior beyond the last via-point): a zero tangent holds the current stiffness.
-            base = self._k_now
-        elif self.action.anchor == "nominal":
-            base = self.action.nominal(self._perception.axis)
-        elif self.action.anchor == "spring":  # the sensed-spring controller's target
+            return np.array(self._k_now)
+        if self.action.anchor == "nominal":
+            return self.action.nominal(self._perception.axis)
+        if self.action.anchor == "spring":  # the sensed-spring controller's target
             assert self._press is not None
-            base = self.action.project(self._press.target(self._perception.axis), self._frame)
-        else:  # the prior's K at the via-point's input (the episode's skill before replans)
-            prior = self.task.stiffness_skill.predict(self.task.stiffness_queries[[via]])
-            base = self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
-        return via, self.action.decode(base, tangent, self._frame)
+            return self.action.project(self._press.target(self._perception.axis), self._frame)
+        # The prior's K at the via-point's input (the episode's skill before replans).
+        if via_step is None:
+            raise ValueError('decode_base needs the via-point\'s step for anchor "prior"')
+        prior = self.task.stiffness_skill.predict(self.task.stiffness_queries[[via_step]])
+        return self.action.project(self.task.from_prior_frame(prior)[0], self._frame)
 
     def replan(self, via_step: int, via_stiffness: F64) -> bool:
         """Adds the pin (current stiffness at the current input) and the via-point to the
