@@ -27,6 +27,9 @@ towards the force that holds the cap at a target depth, and turns the stiff dire
 the direction the tcp moves while the cap gives way (the button's true axis, which no force
 direction shows: at equilibrium the sensed force is the arm's own push).
 
+``--rule zero`` evaluates the env's own zero action (on ``kmpgym/PushButtonTiltedReplanSPD-v3``
+that controller, in the structure and frame of the env's ``action``).
+
 ``--rule constant`` is the closed loop's blind peer instead (:class:`ConstantTarget`): one
 constant target on the perceived axis, tracked the same way at every decision, from the fine
 grid's 39 task-frame values. Its parameters, like the rule's, are chosen by a grid on
@@ -204,13 +207,26 @@ class SpringRule:
         return action_towards(e, self.press.target(np.asarray(e.perception.axis, float)))
 
 
-def rule_params(rule: FeedbackRule | ConstantTarget | SpringRule) -> dict[str, Any]:
+@dataclass
+class ZeroAction:
+    """The env's own zero action: its anchor's base, whatever is sensed (on
+    ``kmpgym/PushButtonTiltedReplanSPD-v3`` the sensed-spring controller, on v2 the blind
+    constant); nothing to tune."""
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        return np.zeros(env.action_space.shape, np.float32)
+
+
+Rule = FeedbackRule | ConstantTarget | SpringRule | ZeroAction
+
+
+def rule_params(rule: Rule) -> dict[str, Any]:
     """A rule's parameters, as the report writes them."""
     return rule.params() if isinstance(rule, SpringRule) else asdict(rule)
 
 
 def evaluate_rule(
-    rule: FeedbackRule | ConstantTarget | SpringRule,
+    rule: Rule,
     env_id: str,
     contexts: list[Any],
     seed: int,
@@ -238,6 +254,7 @@ RULES: dict[str, tuple[Any, dict[str, tuple[Any, ...]]]] = {
     "feedback": (FeedbackRule, GRID),
     "constant": (ConstantTarget, CONSTANT_GRID),
     "spring": (SpringRule, SPRING_GRID),
+    "zero": (ZeroAction, {}),
 }
 
 
@@ -280,7 +297,8 @@ def main(argv: list[str] | None = None) -> None:
         choices=list(RULES),
         default="feedback",
         help="feedback: the rule above; constant: one target K*, no feedback (the blind peer); "
-        "spring: the sensed spring, the press force regulated, the stiff direction on the motion",
+        "spring: the sensed spring, the press force regulated, the stiff direction on the motion; "
+        "zero: the env's zero action (v3: that controller as the action's anchor)",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/feedback_rule"))
     args = parser.parse_args(argv)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import kmpgym  # noqa: F401
 from agents.common import EVAL_SEED, evaluation_contexts
-from agents.feedback_rule import SpringRule, action_towards, evaluate_rule
+from agents.feedback_rule import SpringRule, ZeroAction, action_towards, evaluate_rule
 from kmpgym.envs.spring_press import spring_estimate
 from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
 
@@ -99,11 +99,7 @@ def test_the_spring_rule_senses_the_spring_and_the_true_axis_and_presses_more():
     assert len(axis_errors) >= 9 and max(axis_errors) < 1.0 < np.median(perceived_errors)
     with_rule = evaluate_rule(SpringRule(), V2, contexts, EVAL_SEED, {})["success_rate"]
 
-    class ZeroAction:  # v2's zero action: the blind constant target
-        def act(self, env, obs):
-            return np.zeros(env.action_space.shape, np.float32)
-
-    blind = evaluate_rule(ZeroAction(), V2, contexts, EVAL_SEED, {})["success_rate"]  # type: ignore[arg-type]
+    blind = evaluate_rule(ZeroAction(), V2, contexts, EVAL_SEED, {})["success_rate"]  # constant
     # Measured: 12 of 12 against 7 of 12.
     assert with_rule >= blind + 2 / 12
 
