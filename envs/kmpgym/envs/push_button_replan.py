@@ -447,7 +447,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self._saturated += saturated
 
     def observe(self) -> F32:
-        """The sensed observation (see Observation Space)."""
+        """The sensed observation (see Observation Space). It draws the sensor noise, and with
+        ``anchor="spring"`` it updates the controller from the segment it reports: ``reset``
+        and ``step`` call it once per decision."""
         sim = self.task.sim
         data = sim.data
         i = min(max(self._step_index - 1, 0), self.steps - 1)
