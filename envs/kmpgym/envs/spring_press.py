@@ -36,6 +36,10 @@ MIN_PROGRESS = 2.5e-4
 """m: a sensed sample that progressed less since the one before is no sample of the travel."""
 FIT_RESIDUAL = 1.5
 """N: the residual RMS below which a window's samples lie on one line (the sensor: 0.5 N)."""
+CANDIDATES = np.geomspace(*SPRING_RANGE, 80)
+"""N/m: the springs :func:`spring_estimate` tries."""
+PRELOAD = TaskContext().preload
+"""m: the button spring's preload compression (the scene's)."""
 MAX_TURN_DEG = 20.0
 """Degrees: the direction of motion is taken for the axis only this close to the perceived."""
 
@@ -61,23 +65,30 @@ def spring_estimate(
     with the most samples (ties: the closest agreement); its fitted slope."""
     progress = np.asarray(progress, float)
     force = np.asarray(force, float)
-    preload = TaskContext().preload
     moved = np.abs(np.diff(progress, prepend=-np.inf)) >= MIN_PROGRESS
     keep = (force > min_force) & moved
+    candidates = CANDIDATES[:, None]
+    windows = (  # one row per candidate; candidates share windows, so each is fitted once
+        keep
+        & (force > candidates * PRELOAD + 1.0)
+        & (force < candidates * (PRELOAD + BUTTON_TRAVEL - 5e-4))
+    )
+    fits: dict[bytes, tuple[float, bool] | None] = {}
     best: tuple[int, float, float] | None = None  # (samples, -miss, slope)
-    for candidate in np.geomspace(*SPRING_RANGE, 80):
-        window = (
-            keep
-            & (force > candidate * preload + 1.0)
-            & (force < candidate * (preload + BUTTON_TRAVEL - 5e-4))
-        )
-        if window.sum() < 3 or np.ptp(progress[window]) < min_spread:
+    for candidate, window in zip(CANDIDATES, windows, strict=True):
+        key = window.tobytes()
+        if key not in fits:
+            fits[key] = None
+            if window.sum() >= 3 and np.ptp(progress[window]) >= min_spread:
+                fit = np.polyfit(progress[window], force[window], 1)
+                residual = force[window] - np.polyval(fit, progress[window])
+                rms = float(np.sqrt(np.mean(residual**2)))
+                fits[key] = (float(fit[0]), rms < FIT_RESIDUAL)
+        line = fits[key]
+        if line is None:
             continue
-        fit = np.polyfit(progress[window], force[window], 1)
-        slope = float(fit[0])
-        residual = force[window] - np.polyval(fit, progress[window])
-        miss = abs(slope / candidate - 1.0)
-        straight = float(np.sqrt(np.mean(residual**2))) < FIT_RESIDUAL
+        slope, straight = line
+        miss = abs(slope / float(candidate) - 1.0)
         if miss < 0.1 and straight and (best is None or (int(window.sum()), -miss) > best[:2]):
             best = (int(window.sum()), -miss, slope)
     return None if best is None else best[2]
@@ -174,7 +185,7 @@ class SpringPress:
         self._position = p
         if self.spring is not None and len(axial_force):
             s = self.spring
-            wanted = s * (TaskContext().preload + self.depth_target)
+            wanted = s * (PRELOAD + self.depth_target)
             force = abs(float(axial_force[-1]))
             ahead = float((p - np.asarray(plan_end, float)) @ axis)
             denominator = s * ahead + force - wanted
