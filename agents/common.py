@@ -45,6 +45,7 @@ DEFAULT_ALGOS = {
     envs.NOISY_AXIS_REPLAN_SPD_ID: "crossq",
     envs.TILTED_REPLAN_SPD_V2_ID: "crossq",
     envs.TILTED_REPLAN_SPD_V3_ID: "crossq",
+    envs.TILTED_REPLAN_SPD_V4_ID: "crossq",
 }
 """Each registered id's learner when ``--algo`` is not given: the one its README section
 measured (CrossQ for the closed loop and the tilted family; for the paper's one-shot task SBX's

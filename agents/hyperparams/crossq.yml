@@ -135,6 +135,25 @@ kmpgym/PushButtonTiltedReplanSPD-v3:
     net_arch:
       pi: [128, 128]
       qf: [128, 128]
+# v4: v3's learner and budget; the controller bounded by the family.
+kmpgym/PushButtonTiltedReplanSPD-v4:
+  n_timesteps: 100000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 128
+  gamma: 0.95
+  train_freq: 2
+  gradient_steps: 4
+  n_steps: 3
+  policy_delay: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch:
+      pi: [128, 128]
+      qf: [128, 128]
 kmpgym/PushButtonNoisyAxisViaSPD-v1: &oneshot_v1
   n_timesteps: 30000
   n_envs: 2

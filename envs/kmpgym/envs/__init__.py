@@ -21,6 +21,8 @@ TILTED_REPLAN_SPD_V2_ID = "kmpgym/PushButtonTiltedReplanSPD-v2"
 decision and the last segment's sensed history in the observation (v2)."""
 TILTED_REPLAN_SPD_V3_ID = "kmpgym/PushButtonTiltedReplanSPD-v3"
 """v2 with the action a residual about the sensed-spring press controller (v3)."""
+TILTED_REPLAN_SPD_V4_ID = "kmpgym/PushButtonTiltedReplanSPD-v4"
+"""v3 with the press controller bounded by the family: its springs and its force budget (v4)."""
 NOISY_AXIS_VIA_SPD_ID = "kmpgym/PushButtonNoisyAxisViaSPD-v1"
 NOISY_AXIS_REPLAN_SPD_ID = "kmpgym/PushButtonNoisyAxisReplanSPD-v1"
 """The tilted family with an axis perceived with 10° of noise."""
@@ -36,6 +38,7 @@ ENV_IDS = (
     NOISY_AXIS_REPLAN_SPD_ID,
     TILTED_REPLAN_SPD_V2_ID,
     TILTED_REPLAN_SPD_V3_ID,
+    TILTED_REPLAN_SPD_V4_ID,
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -93,6 +96,22 @@ estimated from the segment's samples, the press force regulated towards the cap'
 depth, the stiff direction on the tcp's motion; 80 N/m across, 550 N/m along until the spring
 is sensed, chosen on training contexts): a zero action is that rule, c = 0.5 about it."""
 
+TILTED_REPLAN_V4_KWARGS: dict[str, Any] = {
+    **TILTED_REPLAN_V3_KWARGS,
+    "action": {
+        **TILTED_REPLAN_V3_KWARGS["action"],
+        "press": {"spring_range": (580.0, 3500.0), "force_cap": 18.0, "stall_gain": 1.5},
+    },
+}
+"""The closed loop on the tilted family, v4: v3 with its press controller told what the
+family allows. The springs it may estimate: the family's (10–30 N at the threshold over
+preload + threshold = 12 mm: 833–2500 N/m) widened to 580–3500 N/m (v3: 300–4000, where a
+guide's slide fitted as a soft spring softened the press of a stiff one); until the spring is
+sensed, at most 18 N over the commanded penetration (the smallest budget of the family: 10 N
+required + 8 N margin; v3 reached the hard stop of soft springs before sensing them); and a
+press that senses force but stalls is stiffened by 1.5 per decision (v3 stopped on stiff
+springs it could not yet sense). Chosen on training contexts (``EVAL_SEED``)."""
+
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")
 _CLOSED_LOOP = ("kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv", "make_replan_vector_env")
 _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
@@ -113,6 +132,7 @@ _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
     ),
     TILTED_REPLAN_SPD_V2_ID: (_CLOSED_LOOP, TILTED_REPLAN_V2_KWARGS),
     TILTED_REPLAN_SPD_V3_ID: (_CLOSED_LOOP, TILTED_REPLAN_V3_KWARGS),
+    TILTED_REPLAN_SPD_V4_ID: (_CLOSED_LOOP, TILTED_REPLAN_V4_KWARGS),
 }
 """id → ((entry point, vector entry point in ``push_button_vector``), default kwargs)."""
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -85,6 +85,10 @@ class StiffnessAction:
     nominal_stiffness: tuple[float, float] = (200.0, 1000.0)
     """N/m across and along the perceived axis: the base of ``anchor="nominal"`` (and the
     start of ``anchor="spring"``'s controller)."""
+    press: dict[str, Any] | None = field(default=None, hash=False)
+    """``anchor="spring"``: the controller's other parameters over its defaults, the fields
+    of :class:`~kmpgym.envs.spring_press.SpringPress` but ``approach`` and ``across`` (those
+    are ``nominal_stiffness``), e.g. ``{"force_cap": 18.0}``."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ANCHORS:
@@ -115,6 +119,41 @@ class StiffnessAction:
                 f"{self.nominal_stiffness!r}"
             )
         object.__setattr__(self, "nominal_stiffness", (across, along))
+        object.__setattr__(self, "press", self._checked_press())
+
+    def _checked_press(self) -> dict[str, Any] | None:
+        if self.press is None:
+            return None
+        if self.anchor != "spring":
+            raise ValueError(
+                f'press configures anchor "spring"\'s controller; anchor is {self.anchor!r}'
+            )
+        if not isinstance(self.press, dict):
+            raise ValueError(f"press must be a dict of SpringPress fields, got {self.press!r}")
+        from kmpgym.envs.spring_press import SpringPress
+
+        names = {f.name for f in dataclasses.fields(SpringPress) if f.init}
+        allowed = names - {"approach", "across"}
+        unknown = sorted(set(self.press) - allowed)
+        if unknown:
+            raise ValueError(
+                f"press: unknown field(s) {unknown}; it takes {sorted(allowed)} "
+                "(approach and across are nominal_stiffness)"
+            )
+        press = dict(self.press)
+        if "spring_range" in press and isinstance(press["spring_range"], list):
+            press["spring_range"] = tuple(press["spring_range"])  # JSON
+        self.spring_press(press)  # validates (a ValueError naming the field)
+        return press
+
+    def spring_press(self, press: dict[str, Any] | None = None) -> Any:
+        """A new controller of ``anchor="spring"``: a
+        :class:`~kmpgym.envs.spring_press.SpringPress` started at ``nominal_stiffness``."""
+        from kmpgym.envs.spring_press import SpringPress
+
+        across, along = self.nominal_stiffness
+        options = self.press if press is None else press
+        return SpringPress(approach=along, across=across, **(options or {}))
 
     @property
     def name(self) -> str:

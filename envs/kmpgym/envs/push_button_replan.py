@@ -321,8 +321,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                     "needs segment_samples > 0 and a family with a perceived axis (tilted), "
                     f"got segment_samples={self.segment_samples}"
                 )
-            across, along = self.action.nominal_stiffness
-            self._press = SpringPress(approach=along, across=across)
+            self._press = self.action.spring_press()
         self.chooses_offset = self.offset_range[1] > self.offset_range[0]
         """Whether the action's first entry places the via-point (else it is always the
         ``offset_range`` value ahead and the action is the tangent alone)."""

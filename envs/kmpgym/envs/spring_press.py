@@ -19,6 +19,7 @@ is a plain least-squares fit on the samples a fixed point selects.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,7 +46,11 @@ MAX_TURN_DEG = 20.0
 
 
 def spring_estimate(
-    progress: F64, force: F64, min_force: float = 4.0, min_spread: float = 1e-3
+    progress: F64,
+    force: F64,
+    min_force: float = 4.0,
+    min_spread: float = 1e-3,
+    candidates: F64 = CANDIDATES,
 ) -> float | None:
     """The button's spring (N/m) from sensed samples in time order (progress along the
     axis in m, axial force in N), or ``None`` where they do not show it.
@@ -54,8 +59,8 @@ def spring_estimate(
     Samples that did not progress since the one before (the cap not yet giving way, on its
     hard stop, held) are left out; samples while the tip slides down the guide (progress
     without force) or on the hard stop still bias a plain fit, and which samples are which
-    depends on s itself. So the estimate is a fixed point: of the candidates s_c (80,
-    geometric over :data:`SPRING_RANGE`), those whose window
+    depends on s itself. So the estimate is a fixed point: of the ``candidates`` s_c
+    (:data:`CANDIDATES`: 80, geometric over :data:`SPRING_RANGE`), those whose window
 
     .. math:: s_c\\,\\text{preload} + 1\\,\\mathrm{N} < F < s_c\\,(\\text{preload} +
               \\text{travel} - 0.5\\,\\mathrm{mm})
@@ -67,15 +72,16 @@ def spring_estimate(
     force = np.asarray(force, float)
     moved = np.abs(np.diff(progress, prepend=-np.inf)) >= MIN_PROGRESS
     keep = (force > min_force) & moved
-    candidates = CANDIDATES[:, None]
+    candidates = np.asarray(candidates, float)
+    column = candidates[:, None]
     windows = (  # one row per candidate; candidates share windows, so each is fitted once
         keep
-        & (force > candidates * PRELOAD + 1.0)
-        & (force < candidates * (PRELOAD + BUTTON_TRAVEL - 5e-4))
+        & (force > column * PRELOAD + 1.0)
+        & (force < column * (PRELOAD + BUTTON_TRAVEL - 5e-4))
     )
     fits: dict[bytes, tuple[float, bool] | None] = {}
     best: tuple[int, float, float] | None = None  # (samples, -miss, slope)
-    for candidate, window in zip(CANDIDATES, windows, strict=True):
+    for candidate, window in zip(candidates, windows, strict=True):
         key = window.tobytes()
         if key not in fits:
             fits[key] = None
@@ -116,6 +122,14 @@ class SpringPress:
       onto that motion, the button's true axis (if within :data:`MAX_TURN_DEG` of the
       perceived one), so the press pushes along the axis and not into the guide's wall.
       Across it: ``across``.
+    * ``spring_range`` (N/m): the springs the estimate may find (80 geometric candidates).
+    * Until the spring is sensed, with ``force_cap`` (N) the axial stiffness is at most
+      ``force_cap`` over the commanded penetration still ahead, so the press cannot ask
+      for more force than the softest button allows before it knows which button it has;
+      and with ``stall_gain`` > 1 it is multiplied by it for the next segment where the
+      last one sensed more than ``stall_force`` (N) and progressed less than
+      ``stall_motion`` (m): a stiff spring that stops the press must be pushed harder to
+      show itself. (Both off by default: ``kmpgym/PushButtonTiltedReplanSPD-v3``.)
     """
 
     approach: float = 650.0
@@ -125,6 +139,11 @@ class SpringPress:
     history: int = 3
     follow_motion: bool = True
     min_motion: float = 0.0015
+    spring_range: tuple[float, float] = SPRING_RANGE
+    force_cap: float | None = None
+    stall_gain: float = 1.0
+    stall_force: float = 5.0
+    stall_motion: float = 1e-3
     spring: float | None = field(default=None, init=False)
     """The spring estimate (N/m), ``None`` before the press shows it."""
     axial: float = field(default=0.0, init=False)
@@ -139,6 +158,30 @@ class SpringPress:
                 raise ValueError(f"SpringPress.{name} must be a positive number, got {value!r}")
         if not (isinstance(self.history, int) and self.history >= 1):
             raise ValueError(f"SpringPress.history must be an integer >= 1, got {self.history!r}")
+        for name in ("stall_gain", "stall_force", "stall_motion"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"SpringPress.{name} must be a positive number, got {value!r}")
+        if self.stall_gain < 1.0:
+            raise ValueError(f"SpringPress.stall_gain must be >= 1, got {self.stall_gain!r}")
+        cap = self.force_cap
+        if cap is not None and not (isinstance(cap, (int, float)) and np.isfinite(cap) and cap > 0):
+            raise ValueError(
+                f"SpringPress.force_cap must be None or a positive number, got {cap!r}"
+            )
+        try:
+            low, high = (float(v) for v in self.spring_range)
+        except (TypeError, ValueError):
+            low = high = math.nan
+        if not (0 < low < high < math.inf):
+            raise ValueError(
+                "SpringPress.spring_range must be two increasing positive numbers (N/m), got "
+                f"{self.spring_range!r}"
+            )
+        self.spring_range = (low, high)
+        self._candidates = (
+            CANDIDATES if self.spring_range == SPRING_RANGE else np.geomspace(low, high, 80)
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -171,7 +214,7 @@ class SpringPress:
         self._samples = self._samples[-samples_per_segment * self.history :]
         if self._samples:
             points = np.array(self._samples)
-            estimate = spring_estimate(points[:, 0], points[:, 1])
+            estimate = spring_estimate(points[:, 0], points[:, 1], candidates=self._candidates)
             if estimate is not None:
                 self.spring = estimate
         p = np.asarray(tcp_position, float)
@@ -191,6 +234,13 @@ class SpringPress:
             denominator = s * ahead + force - wanted
             k = s * wanted / denominator if denominator > 1e-6 else AXIAL_RANGE[1]
             self.axial = float(np.clip(self.axial + self.gain * (k - self.axial), *AXIAL_RANGE))
+        if self.spring is None and self.force_cap is not None:
+            ahead = float((p - np.asarray(plan_end, float)) @ axis)
+            cap = self.force_cap / max(ahead, 1e-3)
+            self.axial = float(np.clip(cap, AXIAL_RANGE[0], max(self.approach, AXIAL_RANGE[0])))
+        if self.spring is None and self.stall_gain > 1.0 and len(axial_force):
+            if axial_force[-1] > self.stall_force and np.ptp(progress) < self.stall_motion:
+                self.axial = float(min(self.axial * self.stall_gain, AXIAL_RANGE[1]))
 
     def target(self, perceived_axis: F64) -> F64:
         """The decision's K (world axes): R_d diag(across, across, axial) R_dᵀ, R_d onto the
