@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 import kmpgym  # noqa: F401
 from agents.common import EVAL_SEED, evaluation_contexts
 from agents.feedback_rule import SpringRule, ZeroAction, action_towards, evaluate_rule
-from kmpgym.envs.spring_press import spring_estimate
+from kmpgym.envs.actions import StiffnessAction
+from kmpgym.envs.spring_press import SpringPress, spring_estimate
 from kmpgym.sim.scene import BUTTON_TRAVEL, TaskContext, rotation_from_z
 
 V2 = "kmpgym/PushButtonTiltedReplanSPD-v2"
@@ -111,12 +112,14 @@ def test_the_spring_rule_needs_the_segment_samples():
         SpringRule().act(env, obs)
 
 
-def test_the_spring_anchor_decodes_a_zero_action_to_the_rules_target():
-    """kmpgym/PushButtonTiltedReplanSPD-v3: the env's own controller and the rule's, fed the
-    same sensed segments, ask for the same stiffness; a zero action is that target."""
-    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v3")
+@pytest.mark.parametrize("version", ["v3", "v4"])
+def test_the_spring_anchor_decodes_a_zero_action_to_the_rules_target(version):
+    """kmpgym/PushButtonTiltedReplanSPD-v3/-v4: the env's own controller and the rule's, fed
+    the same sensed segments, ask for the same stiffness; a zero action is that target."""
+    env = gym.make(f"kmpgym/PushButtonTiltedReplanSPD-{version}")
     e = env.unwrapped
-    rule = SpringRule(approach=550.0, across=80.0)
+    rule = SpringRule(approach=550.0, across=80.0, **(e.action.press or {}))
+    assert (e.action.press is None) == (version == "v3")
     obs, _ = env.reset(seed=EVAL_SEED)
     zero = np.zeros(env.action_space.shape, np.float32)
     done, turned = False, False
@@ -133,3 +136,63 @@ def test_the_spring_anchor_decodes_a_zero_action_to_the_rules_target():
         gym.make("kmpgym/PushButtonTiltedReplanSPD-v3", segment_samples=0)
     with pytest.raises(ValueError, match="anchor"):
         gym.make("kmpgym/PushButtonViaSPD-v0", action={"anchor": "spring"})
+
+
+def press_step(press: SpringPress, progress, force, tcp=(0.0, 0.0, 0.0), plan_end_depth=0.03):
+    """One decision of a controller on a vertical button (axis +z, the press along -z)."""
+    axis = np.array([0.0, 0.0, 1.0])
+    press.update(
+        np.asarray(progress, float),
+        np.asarray(force, float),
+        np.asarray(tcp, float),
+        axis,
+        np.asarray(tcp, float) - plan_end_depth * axis,
+        len(progress),
+    )
+
+
+def test_v4s_press_caps_the_force_until_the_spring_is_sensed_and_pushes_a_stall():
+    capped = SpringPress(approach=550.0, force_cap=18.0)
+    press_step(capped, [0.0] * 5, [0.2] * 5, plan_end_depth=0.06)  # free space, 6 cm to go
+    assert capped.spring is None and capped.axial == pytest.approx(18.0 / 0.06)
+    press_step(capped, [0.0] * 5, [0.2] * 5, plan_end_depth=0.02)
+    assert capped.axial == pytest.approx(550.0)  # 18 N / 2 cm = 900 N/m: approach is the cap
+    stalled = SpringPress(approach=550.0, stall_gain=1.5)
+    for expected in (825.0, 1237.5):  # the force sensed, no progress: stiffer each decision
+        press_step(stalled, [0.002] * 5, [9.0] * 5)
+        assert stalled.spring is None and stalled.axial == pytest.approx(expected)
+    moving = SpringPress(approach=550.0, stall_gain=1.5)
+    press_step(moving, np.linspace(0.0, 0.002, 5), [9.0] * 5)  # it progressed 2 mm
+    assert moving.axial == pytest.approx(550.0)
+    default = SpringPress(approach=550.0)  # v3: neither
+    press_step(default, [0.002] * 5, [9.0] * 5, plan_end_depth=0.06)
+    assert default.axial == pytest.approx(550.0)
+
+
+def test_the_spring_range_bounds_the_estimate():
+    progress, force = synthetic_press(700.0, 0.0, np.random.default_rng(0))
+    assert spring_estimate(progress, force) == pytest.approx(700.0, rel=0.05)
+    candidates = np.geomspace(800.0, 3500.0, 80)  # a range that excludes it: no estimate
+    assert spring_estimate(progress, force, candidates=candidates) is None
+
+
+@pytest.mark.parametrize(
+    ("press", "match"),
+    [
+        ({"force_cap": -1.0}, "force_cap"),
+        ({"stall_gain": 0.5}, "stall_gain"),
+        ({"spring_range": [3000.0, 500.0]}, "spring_range"),
+        ({"approach": 900.0}, "nominal_stiffness"),
+        ({"gains": 1.0}, "unknown"),
+    ],
+)
+def test_the_press_configuration_is_checked(press, match):
+    with pytest.raises(ValueError, match=match):
+        StiffnessAction(anchor="spring", press=press)
+
+
+def test_press_is_only_for_the_spring_anchor_and_json_lists_are_accepted():
+    with pytest.raises(ValueError, match="anchor"):
+        StiffnessAction(anchor="nominal", press={"force_cap": 18.0})
+    action = StiffnessAction(anchor="spring", press={"spring_range": [580, 3500]})
+    assert action.spring_press().spring_range == (580.0, 3500.0)

@@ -216,6 +216,10 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
 
     ## Version History
 
+    * v4 (``kmpgym/PushButtonTiltedReplanSPD-v4``): v3 with the press controller bounded by
+      the family (``action={"press": ...}``): springs estimated within 580–3500 N/m (v3:
+      300–4000), at most 18 N over the commanded penetration until the spring is sensed, a
+      press that senses force but stalls stiffened by 1.5 per decision.
     * v3 (``kmpgym/PushButtonTiltedReplanSPD-v3``): v2 with the action a residual about the
       sensed-spring press controller (``anchor="spring"``, 80 N/m across and 550 N/m along
       until the spring is sensed), c = 0.5.
