@@ -8,6 +8,7 @@
                             [--family tilted|tilted-v0|noisy-axis] [--contexts 400]
                             [--grid-report GRID.json STRUCTURED.json ...]
                             [--rule-report RULE.json CONSTANT.json ...]
+                            [--spring-controller [FAMILY]]
                             [--out runs/tilted/report]
 
 Assembles one table on the same held-out contexts (``HELD_OUT_SEED``; context ``i`` reset
@@ -17,9 +18,13 @@ env kwargs it was trained with), the rows of an ``agents.sweep`` study, the CMA-
 and blind rows of ``agents.optimize`` for both action sets, and three rows evaluated here on
 the one-shot env: the prior, the paper's hand-set via-points, and the same via-points turned
 to the perceived axis (stiff along it, compliant across it). Success rates with 95 % Wilson
-intervals. With two closed-loop runs (``--figure-runs FULL DIAGONAL``), draws one held-out
-button executed by each (``tilted_episode.png``): the path and the stiffness ellipses in the
-plane of the tilt, and the force along and across the true axis against time with their
+intervals. ``--spring-controller`` adds the sensed-spring press controller's rows (the
+zero action of ``kmpgym/PushButtonTiltedReplanSPD-v4`` in each action set: full SPD and
+per-axis gains in the task frame, per-axis gains in world axes; on the id's own family or on
+``FAMILY``, e.g. ``tilted-noisy-axis-over-time``). With two closed-loop runs
+(``--figure-runs FULL DIAGONAL``), draws one held-out button executed by each
+(``tilted_episode.png``): the path and the stiffness ellipses in the plane of the tilt, and
+the force along and across the true axis against time with their
 limits. Writes ``tilted.json``, ``tilted.md``.
 """
 
@@ -106,6 +111,45 @@ def grid_oracle_rows(n: int, one_shot: str) -> dict[str, dict[str, Any]]:
         }
         for name, r in rows.items()
     }
+
+
+SPRING_ACTION_SETS = (("full", "task"), ("diagonal", "task"), ("diagonal", "world"))
+"""The action sets the sensed-spring controller is executed in (per-axis gains execute its
+target projected onto the diagonal of their frame)."""
+
+
+def spring_rows(n: int, family: str | None = None) -> dict[str, dict[str, Any]]:
+    """The zero action of :data:`~kmpgym.envs.TILTED_REPLAN_SPD_V4_ID` (its sensed-spring
+    press controller) in each of :data:`SPRING_ACTION_SETS` on ``n`` held-out contexts, with
+    the failure kinds of the unsolved ones."""
+    env_id = envs.TILTED_REPLAN_SPD_V4_ID
+    base = dict(envs.TILTED_REPLAN_V4_KWARGS["action"])
+    out = {}
+    for structure, frame in SPRING_ACTION_SETS:
+        kwargs: dict[str, Any] = {"action": {**base, "structure": structure, "frame": frame}}
+        if family is not None:
+            kwargs["family"] = family
+        env: Any = gym.make(env_id, **kwargs)
+        contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        result = run_method(env, contexts, lambda e, _o, a=zero: e.step(a), HELD_OUT_SEED)
+        task = env.unwrapped.task
+        env.close()
+        episodes = result["episodes"]
+        kinds = {"never pressed": 0, "over budget": 0, "side load": 0}
+        for r in episodes:
+            if not r["is_success"]:
+                margin = task.force_margin if task.force_margin is not None else np.inf
+                budget = min(task.safety_force_limit, r["required_force"] + margin)
+                over = r["peak_force"] > budget
+                kind = "over budget" if over else "side load"
+                kinds["never pressed" if not r["pressed"] else kind] += 1
+        where = f", {family}" if family else ""
+        name = f"sensed-spring controller (v4 zero action{where}), {structure}-{frame}"
+        out[name] = row(
+            [bool(r["is_success"]) for r in episodes], method="hand-written", failures=kinds
+        )
+    return out
 
 
 def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]:
@@ -226,6 +270,8 @@ def markdown(rows: dict[str, dict[str, Any]]) -> str:
     lines = ["| method | success | 95 % CI | contexts |", "|---|---|---|---|"]
     for name, r in rows.items():
         lo, hi = r["success_ci95"]
+        if r.get("failures"):
+            name += " (" + ", ".join(f"{v} {k}" for k, v in r["failures"].items()) + ")"
         lines.append(
             f"| {name} | {100 * r['success_rate']:.1f} % | [{100 * lo:.1f}, {100 * hi:.1f}] "
             f"| {r['n_contexts']} |"
@@ -373,6 +419,15 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="agents.feedback_rule JSON files (either --rule)",
     )
+    parser.add_argument(
+        "--spring-controller",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="FAMILY",
+        help="add the sensed-spring controller's rows (v4's zero action, each action set), on "
+        "v4's family or on FAMILY",
+    )
     parser.add_argument("--contexts", type=int, default=400)
     parser.add_argument(
         "--grid-oracle", type=int, default=0, help="held-out contexts for the grid oracles"
@@ -399,6 +454,8 @@ def main(argv: list[str] | None = None) -> None:
         rows.update(report_rows(path, one_shot, "grid"))
     for path in args.rule_report or []:
         rows.update(report_rows(path, one_shot, "rule"))
+    if args.spring_controller is not None:
+        rows.update(spring_rows(args.contexts, args.spring_controller or None))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"held_out_seed": HELD_OUT_SEED, "rows": rows}
     if args.figure_runs:

@@ -471,3 +471,16 @@ def test_a_cap_that_would_sink_into_the_floor_is_refused():
     low = TaskContext(button_pos=(0.5, 0.0, 0.06), axis=tuple(tilted_axis(55.0, 0.0)))
     with pytest.raises(InvalidContextError, match="pedestal"):
         button_placement(low, ConeGuide(cap_radius=0.08, top_radius=0.07))
+
+
+def test_the_spring_controller_rows_count_every_failure_once():
+    from agents.tilted import SPRING_ACTION_SETS, markdown, spring_rows
+
+    rows = spring_rows(6)
+    assert len(rows) == len(SPRING_ACTION_SETS)
+    for name, r in rows.items():
+        failed = round((1.0 - r["success_rate"]) * r["n_contexts"])
+        assert sum(r["failures"].values()) == failed, name
+    assert "never pressed" in markdown(rows)
+    noisy = spring_rows(2, "tilted-noisy-axis-over-time")
+    assert all("tilted-noisy-axis-over-time" in name for name in noisy)
