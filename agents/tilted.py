@@ -132,7 +132,11 @@ def spring_rows(n: int, family: str | None = None) -> dict[str, dict[str, Any]]:
         env: Any = gym.make(env_id, **kwargs)
         contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
         zero = np.zeros(env.action_space.shape, np.float32)
-        result = run_method(env, contexts, lambda e, _o, a=zero: e.step(a), HELD_OUT_SEED)
+
+        def act(e: Any, _obs: np.ndarray, action: np.ndarray = zero) -> Any:
+            return e.step(action)
+
+        result = run_method(env, contexts, act, HELD_OUT_SEED)
         task = env.unwrapped.task
         env.close()
         episodes = result["episodes"]
