@@ -28,7 +28,9 @@ the direction the tcp moves while the cap gives way (the button's true axis, whi
 direction shows: at equilibrium the sensed force is the arm's own push).
 
 ``--rule zero`` evaluates the env's own zero action (on ``kmpgym/PushButtonTiltedReplanSPD-v3``
-that controller, in the structure and frame of the env's ``action``).
+and ``-v4`` that controller, in the structure and frame of the env's ``action``; v4's bounded
+by the family: ``StiffnessAction.press``). ``SpringRule(**params)`` takes the same fields, so
+``SpringRule(approach=550, across=80, **env.action.press)`` is v4's controller as a rule.
 
 ``--rule constant`` is the closed loop's blind peer instead (:class:`ConstantTarget`): one
 constant target on the perceived axis, tracked the same way at every decision, from the fine
