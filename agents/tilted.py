@@ -194,7 +194,8 @@ def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
         if trial.get("failed"):
             continue
         loop = "closed-loop" if "Replan" in trial["env_id"] else "one-shot"
-        structure = action_label(trial["env_kwargs"].get("action"))
+        registered = gym.spec(trial["env_id"]).kwargs.get("action")
+        structure = action_label(trial["env_kwargs"].get("action", registered))
         name = f"{loop} agent ({trial['algo']}), {structure}, seed {trial['seed']}"
         successes = [bool(c["is_success"]) for c in trial["per_context"]]
         out[name] = row(successes, method="learned", decisions=trial["n_timesteps"])
@@ -202,7 +203,8 @@ def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:
 
 
 def action_label(action: Any) -> str:
-    """The structure-frame name of an env's ``action`` argument (``full-world`` by default)."""
+    """The structure-frame name of an env's ``action`` argument (``full-world`` by default;
+    a trial without one runs its id's registered action, which :func:`learned_rows` passes)."""
     from kmpgym.envs.actions import StiffnessAction, as_action
 
     return as_action(action, StiffnessAction()).name

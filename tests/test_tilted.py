@@ -268,10 +268,14 @@ def test_comparison_rows_and_hand_set_axis_via_points(tmp_path):
         "node_id": None,
     }
     failed = {**trial, "seed": 1, "failed": True, "error": "boom", "log": None}
-    report([trial, failed], tmp_path)
+    # No action argument: the id's registered one (v4: full SPD in the task frame).
+    registered = {**trial, "seed": 2, "env_id": "kmpgym/PushButtonTiltedReplanSPD-v4"}
+    registered["env_kwargs"] = {}
+    report([trial, failed, registered], tmp_path)
     rows = learned_rows(tmp_path / "sweep.json")
     (name, r) = next(iter(rows.items()))
-    assert "closed-loop" in name and "diagonal" in name and r["success_rate"] == 0.25
+    assert "closed-loop" in name and "diagonal-world" in name and r["success_rate"] == 0.25
+    assert any("full-task, seed 2" in name for name in rows)
     lo, hi = r["success_ci95"]
     assert lo < 0.25 < hi
     optimised = {
