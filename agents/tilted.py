@@ -142,12 +142,14 @@ def spring_rows(n: int, family: str | None = None) -> dict[str, dict[str, Any]]:
         episodes = result["episodes"]
         kinds = {"never pressed": 0, "over budget": 0, "side load": 0}
         for r in episodes:
-            if not r["is_success"]:
-                margin = task.force_margin if task.force_margin is not None else np.inf
-                budget = min(task.safety_force_limit, r["required_force"] + margin)
-                over = r["peak_force"] > budget
-                kind = "over budget" if over else "side load"
-                kinds["never pressed" if not r["pressed"] else kind] += 1
+            if r["is_success"]:
+                continue
+            if not r["pressed"]:
+                kinds["never pressed"] += 1
+            elif r["peak_force"] > task.force_limit_for(r["required_force"]):
+                kinds["over budget"] += 1
+            else:
+                kinds["side load"] += 1
         where = f", {family}" if family else ""
         name = f"sensed-spring controller (v4 zero action{where}), {structure}-{frame}"
         out[name] = row(

@@ -141,19 +141,19 @@ class StiffnessAction:
                 "(approach and across are nominal_stiffness)"
             )
         press = dict(self.press)
-        if "spring_range" in press and isinstance(press["spring_range"], list):
+        if isinstance(press.get("spring_range"), list):
             press["spring_range"] = tuple(press["spring_range"])  # JSON
-        self.spring_press(press)  # validates (a ValueError naming the field)
+        across, along = self.nominal_stiffness
+        SpringPress(approach=along, across=across, **press)  # a ValueError naming the field
         return press
 
-    def spring_press(self, press: dict[str, Any] | None = None) -> Any:
+    def spring_press(self) -> Any:
         """A new controller of ``anchor="spring"``: a
         :class:`~kmpgym.envs.spring_press.SpringPress` started at ``nominal_stiffness``."""
         from kmpgym.envs.spring_press import SpringPress
 
         across, along = self.nominal_stiffness
-        options = self.press if press is None else press
-        return SpringPress(approach=along, across=across, **(options or {}))
+        return SpringPress(approach=along, across=across, **(self.press or {}))
 
     @property
     def name(self) -> str:

@@ -152,23 +152,18 @@ class SpringPress:
     """The sensed direction of the cap's travel (world), ``None`` before it moved."""
 
     def __post_init__(self) -> None:
-        for name in ("approach", "depth_target", "gain", "across", "min_motion"):
+        positive = ["approach", "depth_target", "gain", "across", "min_motion"]
+        positive += ["stall_gain", "stall_force", "stall_motion"]
+        if self.force_cap is not None:
+            positive.append("force_cap")
+        for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(f"SpringPress.{name} must be a positive number, got {value!r}")
         if not (isinstance(self.history, int) and self.history >= 1):
             raise ValueError(f"SpringPress.history must be an integer >= 1, got {self.history!r}")
-        for name in ("stall_gain", "stall_force", "stall_motion"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"SpringPress.{name} must be a positive number, got {value!r}")
         if self.stall_gain < 1.0:
             raise ValueError(f"SpringPress.stall_gain must be >= 1, got {self.stall_gain!r}")
-        cap = self.force_cap
-        if cap is not None and not (isinstance(cap, (int, float)) and np.isfinite(cap) and cap > 0):
-            raise ValueError(
-                f"SpringPress.force_cap must be None or a positive number, got {cap!r}"
-            )
         try:
             low, high = (float(v) for v in self.spring_range)
         except (TypeError, ValueError):
@@ -179,9 +174,7 @@ class SpringPress:
                 f"{self.spring_range!r}"
             )
         self.spring_range = (low, high)
-        self._candidates = (
-            CANDIDATES if self.spring_range == SPRING_RANGE else np.geomspace(low, high, 80)
-        )
+        self._candidates = np.geomspace(low, high, len(CANDIDATES))
         self.reset()
 
     def reset(self) -> None:

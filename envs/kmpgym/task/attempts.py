@@ -359,11 +359,16 @@ class PushButtonTask:
 
     @property
     def force_limit(self) -> float:
-        """The peak force (N) a success may reach in the current context: the safety limit,
-        or (fragile buttons) the required force plus the margin when that is lower."""
+        """The peak force (N) a success may reach in the current context
+        (:meth:`force_limit_for` its required force)."""
+        return self.force_limit_for(self.context.required_force)
+
+    def force_limit_for(self, required_force: float) -> float:
+        """The peak force (N) a success may reach where ``required_force`` presses: the safety
+        limit, or (fragile buttons) the required force plus the margin when that is lower."""
         if self.force_margin is None:
             return self.safety_force_limit
-        return min(self.safety_force_limit, self.context.required_force + self.force_margin)
+        return min(self.safety_force_limit, required_force + self.force_margin)
 
     @property
     def judges_side_load(self) -> bool:
