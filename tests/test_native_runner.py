@@ -342,11 +342,39 @@ def test_a_mujoco_error_in_the_step_loop_is_a_simulation_error(runner: str) -> N
             sim.run(p, np.tile(np.eye(3) * 800.0, (400, 1, 1)))
         except kmpgym.SimulationError as e:
             print("typed:", "mj_stackAlloc" in str(e))
+        d = mujoco.MjData(small)
+        mujoco.mj_step(small, d)
+        print("timer back:", d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0)
         print("alive")
         """
     )
     expect_line(out, "typed: True")
+    expect_line(out, "timer back: True")
     assert "alive" in out.stdout
+
+
+def test_the_native_runner_leaves_mujocos_timer_as_it_found_it() -> None:
+    """The runner pauses the profiling timer the ``mujoco`` package installs (``mjcb_time``)
+    while it steps, and puts it back: the package's ``data.timer`` still measures after."""
+    sim = PushButtonSim(TaskContext(), runner="native")
+    b = np.asarray(TaskContext().button_pos)
+    p = np.linspace(b + np.array([0, 0, 0.08]), b + np.array([0, 0, 0.02]), 200)
+    k = np.tile(np.eye(3) * 500.0, (200, 1, 1))
+    done = threading.Event()
+
+    def run_in_thread() -> None:
+        PushButtonSim(TaskContext(), runner="native").run(p, k)
+        done.set()
+
+    worker = threading.Thread(target=run_in_thread)
+    worker.start()
+    sim.run(p, k)
+    worker.join()
+    assert done.is_set()
+    d = mujoco.MjData(sim.model)
+    mujoco.mj_step(sim.model, d)
+    timer = d.timer[mujoco.mjtTimer.mjTIMER_STEP]
+    assert timer.number == 1 and timer.duration > 0
 
 
 def test_a_mujoco_error_in_a_native_batch_is_a_simulation_error() -> None:

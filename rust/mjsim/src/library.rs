@@ -23,6 +23,8 @@ type MulQuatFn = unsafe extern "C-unwind" fn(*mut f64, *const f64, *const f64);
 type Quat2VelFn = unsafe extern "C-unwind" fn(*mut f64, *const f64, f64);
 type LogHandlerFn = unsafe extern "C-unwind" fn(*const LogMessageHead);
 type SetTlsLogHandlerFn = unsafe extern "C" fn(Option<LogHandlerFn>) -> Option<LogHandlerFn>;
+/// `mjfTime`: the profiling timer MuJoCo calls at each of its stages when set.
+type TimeFn = unsafe extern "C" fn() -> f64;
 
 /// The leading fields of MuJoCo's `mjLogMessage` (mjtype.h): all the handler reads.
 #[repr(C)]
@@ -84,8 +86,37 @@ pub struct Library {
     pub(crate) mul_quat: MulQuatFn,
     pub(crate) quat2vel: Quat2VelFn,
     set_tls_log_handler: SetTlsLogHandlerFn,
+    /// The address of MuJoCo's global `mjcb_time` (see [`TimerPause`]).
+    time_callback: TimeCallbackSlot,
     version: i32,
 }
+
+/// The address of `mjcb_time` in the loaded library.
+struct TimeCallbackSlot(*mut Option<TimeFn>);
+
+// SAFETY: the slot is only read and written under `TIMER_PAUSE`'s lock (and by MuJoCo, which
+// only reads it); the address itself is immutable.
+unsafe impl Send for TimeCallbackSlot {}
+// SAFETY: as above.
+unsafe impl Sync for TimeCallbackSlot {}
+
+/// How many native calls run with MuJoCo's profiling timer paused, and the timer they paused.
+///
+/// The `mujoco` Python package installs a timer in `mjcb_time` when it is imported (its
+/// `data.timer` statistics); MuJoCo then calls it twice per stage of every step (~20 calls of
+/// `clock_gettime` a step), 5–6 % of a closed-loop decision's samples in `perf` on the AMD
+/// EPYC VM. The runner reads no timer, so it pauses the callback while any of its calls runs
+/// and puts it back when the last one ends: the Python package's timer statistics do not
+/// count the runner's steps (nor, meanwhile, steps another thread makes through `mujoco`).
+struct TimerPause {
+    active: usize,
+    paused: Option<TimeFn>,
+}
+
+static TIMER_PAUSE: Mutex<TimerPause> = Mutex::new(TimerPause {
+    active: 0,
+    paused: None,
+});
 
 static LOADED: Mutex<Option<&'static Library>> = Mutex::new(None);
 
@@ -159,6 +190,12 @@ impl Library {
             mul_quat: sym!("mju_mulQuat"),
             quat2vel: sym!("mju_quat2Vel"),
             set_tls_log_handler: sym!("_mjPRIVATE_setTlsLogHandler"),
+            // SAFETY: `mjcb_time` is declared `MJAPI extern mjfTime mjcb_time;` (mujoco.h): the
+            // symbol's address is that of a nullable function pointer.
+            time_callback: TimeCallbackSlot(
+                *unsafe { lib.get::<*mut Option<TimeFn>>(b"mjcb_time\0") }
+                    .map_err(|e| fail(format!("missing mjcb_time: {e}")))?,
+            ),
             version,
             _lib: lib,
             path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()),
@@ -172,11 +209,14 @@ impl Library {
 
     /// Runs `f` (MuJoCo calls on this thread) with MuJoCo's errors turned into
     /// [`SimError::Simulation`] instead of `exit()`, and its console messages silenced.
+    /// MuJoCo's profiling timer is paused meanwhile (see [`TimerPause`]).
     pub fn guarded<T>(&self, f: impl FnOnce() -> T) -> Result<T> {
         // SAFETY: the handler matches mjfLogHandler's signature; the previous handler of this
         // thread is restored below whatever `f` does.
         let previous = unsafe { (self.set_tls_log_handler)(Some(on_mujoco_message)) };
+        self.pause_timer();
         let result = catch_unwind(AssertUnwindSafe(f));
+        self.resume_timer();
         // SAFETY: as above.
         unsafe { (self.set_tls_log_handler)(previous) };
         match result {
@@ -185,6 +225,26 @@ impl Library {
                 Ok(fatal) => Err(SimError::Simulation(fatal.0)),
                 Err(other) => resume_unwind(other),
             },
+        }
+    }
+
+    fn pause_timer(&self) {
+        let mut pause = TIMER_PAUSE.lock().unwrap_or_else(|e| e.into_inner());
+        if pause.active == 0 {
+            // SAFETY: the slot addresses MuJoCo's `mjcb_time`; writes happen under this lock.
+            unsafe {
+                pause.paused = self.time_callback.0.replace(None);
+            }
+        }
+        pause.active += 1;
+    }
+
+    fn resume_timer(&self) {
+        let mut pause = TIMER_PAUSE.lock().unwrap_or_else(|e| e.into_inner());
+        pause.active -= 1;
+        if pause.active == 0 {
+            // SAFETY: as in `pause_timer`.
+            unsafe { self.time_callback.0.write(pause.paused.take()) };
         }
     }
 
