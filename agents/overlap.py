@@ -29,11 +29,14 @@ one iteration of updates short).
 from __future__ import annotations
 
 import threading
-from typing import TYPE_CHECKING, Any
+from functools import partial
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import jax
 import numpy as np
 import sbx
+import sbx.crossq.policies
+import sbx.sac.policies
 from sbx.common.type_aliases import ReplayBufferSamplesNp
 
 # The mixin reads the SBX algorithm's attributes (replay buffer, policy states, logger): typed
@@ -212,15 +215,67 @@ class OverlappedUpdates(_Algorithm):
             self._commit()
 
 
+@partial(jax.jit, static_argnums=0)
+def _split_and_sample(sample_action: Any, actor_state: Any, observations: Any, key: Any) -> Any:
+    """SBX's exploration step in one compiled call: ``key, noise_key = split(key)`` (its
+    ``reset_noise``) and the policy's ``sample_action`` with ``noise_key``."""
+    key, noise_key = jax.random.split(key, 2)
+    return key, noise_key, sample_action(actor_state, observations, noise_key)
+
+
+def fused_exploration(policy: Any, observation: np.ndarray, deterministic: bool) -> Any:
+    """An SBX policy's ``_predict`` with its stochastic action's key split and sample in one
+    compiled call: SBX splits the noise key op by op outside its compiled ``sample_action``
+    (~0.2 ms a call of the envs, a third of the action's cost on the AMD EPYC VM). The keys
+    and actions are bitwise SBX's (threefry is integer arithmetic; tested through the
+    sequential mode's equality with SBX)."""
+    if deterministic or policy.use_sde:
+        return None
+    policy.key, policy.noise_key, action = _split_and_sample(
+        type(policy).sample_action, policy.actor_state, observation, policy.key
+    )
+    return action
+
+
+class CrossQPolicy(sbx.crossq.policies.CrossQPolicy):
+    """SBX's CrossQ policy with the fused exploration step (:func:`fused_exploration`)."""
+
+    def _predict(self, observation: np.ndarray, deterministic: bool = False) -> np.ndarray:  # type: ignore[override]
+        action = fused_exploration(self, observation, deterministic)
+        return super()._predict(observation, deterministic) if action is None else action
+
+
+class SACPolicy(sbx.sac.policies.SACPolicy):
+    """SBX's SAC policy with the fused exploration step (:func:`fused_exploration`)."""
+
+    def _predict(self, observation: np.ndarray, deterministic: bool = False) -> np.ndarray:  # type: ignore[override]
+        action = fused_exploration(self, observation, deterministic)
+        return super()._predict(observation, deterministic) if action is None else action
+
+
 class OverlappedCrossQ(OverlappedUpdates, sbx.CrossQ):
     """:class:`sbx.CrossQ` whose updates run beside the next iteration's env steps (see the
-    module doc); ``overlap_updates=False``: SBX's sequential CrossQ."""
+    module doc); ``overlap_updates=False``: SBX's sequential CrossQ. ``"MlpPolicy"`` is
+    :class:`CrossQPolicy` (the fused exploration step)."""
+
+    policy_aliases: ClassVar[dict[str, type[Any]]] = {
+        **sbx.CrossQ.policy_aliases,
+        "MlpPolicy": CrossQPolicy,
+        "MultiInputPolicy": CrossQPolicy,
+    }
 
 
 class OverlappedSAC(OverlappedUpdates, sbx.SAC):
     """:class:`sbx.SAC` whose updates run beside the next iteration's env steps (see the
     module doc); ``overlap_updates=False``: SBX's sequential SAC. The learning rates are
-    set on the committed optimiser states before each update starts, as SBX sets them."""
+    set on the committed optimiser states before each update starts, as SBX sets them.
+    ``"MlpPolicy"`` is :class:`SACPolicy` (the fused exploration step)."""
+
+    policy_aliases: ClassVar[dict[str, type[Any]]] = {
+        **sbx.SAC.policy_aliases,
+        "MlpPolicy": SACPolicy,
+        "MultiInputPolicy": SACPolicy,
+    }
 
     def _update_inputs(self, gradient_steps: int, data: ReplayBufferSamplesNp) -> tuple[Any, ...]:
         self._update_learning_rate(

@@ -168,3 +168,28 @@ def test_demos_fill_their_share_of_every_batch_and_stay_reproducible(tmp_path):
         assert all(np.array_equal(x, y) for x, y in zip(batch, again, strict=True))
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("name", ["CrossQ", "SAC"])
+def test_the_fused_exploration_step_draws_sbxs_keys_and_actions(name: str) -> None:
+    import sbx
+
+    import agents.overlap as overlap
+
+    env = NativeVecEnv(REPLAN_ID, 2)
+    try:
+        ours = getattr(overlap, f"Overlapped{name}")("MlpPolicy", env, seed=5, **HP)
+        theirs = getattr(sbx, name)("MlpPolicy", env, seed=5, **HP)
+        assert type(ours.policy) is getattr(overlap, f"{name}Policy")
+        obs = env.reset()
+        for _ in range(12):
+            a, _ = ours.predict(obs)
+            b, _ = theirs.predict(obs)
+            np.testing.assert_array_equal(a, b)
+            obs = obs + 0.01 * a[:, :1]  # other observations, same in both
+        assert np.array_equal(np.asarray(ours.policy.key), np.asarray(theirs.policy.key))
+        np.testing.assert_array_equal(
+            ours.predict(obs, deterministic=True)[0], theirs.predict(obs, deterministic=True)[0]
+        )
+    finally:
+        env.close()
