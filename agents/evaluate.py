@@ -82,6 +82,26 @@ ALGORITHM_KEYS = {"sac": ("target_entropy", "gradient_steps"), "ppo": ("n_epochs
 the policy class (PPO's ``ActorCriticPolicy`` lives in ``stable_baselines3.common``)."""
 SBX_MODULES = {"sbx.sac.policies": "sbx_sac", "sbx.crossq.policies": "crossq"}
 """SBX's policies, by module: SBX saves the same ``data`` keys as SB3's SAC."""
+OWN_POLICIES = {"agents.overlap.CrossQPolicy": "crossq", "agents.overlap.SACPolicy": "sbx_sac"}
+"""kmpgym's subclasses of SBX's policies (``agents.overlap``), by module and name."""
+
+
+def pickled_class_name(serialized: str) -> str | None:
+    """``module.name`` of the class a base64 pickle (SB3's ``:serialized:``) refers to,
+    read from its opcodes without unpickling it; ``None`` where it is not such a pickle."""
+    import base64
+    import binascii
+    import pickletools
+
+    try:
+        ops = list(pickletools.genops(base64.b64decode(serialized, validate=True)))
+    except (binascii.Error, ValueError, EOFError):
+        return None
+    strings = [arg for op, arg, _ in ops if isinstance(arg, str)]
+    names = [op.name for op, _, _ in ops]
+    if "STACK_GLOBAL" not in names or len(strings) < 2:
+        return None
+    return ".".join(strings[:2])
 
 
 def algorithm_of(path: Path) -> str:
@@ -103,6 +123,10 @@ def algorithm_of(path: Path) -> str:
     module = policy.get("__module__", "?") if isinstance(policy, dict) else "?"
     if module in SBX_MODULES:
         return SBX_MODULES[module]
+    serialized = policy.get(":serialized:") if isinstance(policy, dict) else None
+    own = pickled_class_name(serialized) if isinstance(serialized, str) else None
+    if own in OWN_POLICIES:
+        return OWN_POLICIES[own]
     matches = [name for name, keys in ALGORITHM_KEYS.items() if all(k in data for k in keys)]
     if len(matches) != 1 or module.startswith("sbx."):
         raise SystemExit(

@@ -107,7 +107,7 @@ def monitor_rows(folder) -> list[dict[str, str]]:
     return rows
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "sbx_sac"])
 def test_train_then_evaluate_works_for_every_algorithm(tmp_path, algo):
     from agents.evaluate import algorithm_of
 
@@ -447,3 +447,17 @@ def test_a_replay_buffer_of_other_observations_makes_its_checkpoint_unusable(tmp
     with pytest.warns(RuntimeWarning, match="another run's"):
         s = quiet_train("sac", 192, v0, seed=1, eval_episodes=1, eval_freq=64, resume=True)
     assert s["resumed_from"] == 64
+
+
+def test_the_policy_class_is_read_from_its_pickle_without_unpickling_it():
+    import base64
+    import pickle
+
+    from agents.evaluate import pickled_class_name
+    from agents.overlap import CrossQPolicy
+
+    serialized = base64.b64encode(pickle.dumps(CrossQPolicy)).decode()
+    assert pickled_class_name(serialized) == "agents.overlap.CrossQPolicy"
+    # Not base64, or base64 of something else: no name, and nothing was executed.
+    assert pickled_class_name("not base64!") is None
+    assert pickled_class_name(base64.b64encode(pickle.dumps([1, 2])).decode()) is None
