@@ -182,6 +182,8 @@ def test_the_fused_exploration_step_draws_sbxs_keys_and_actions(name: str) -> No
         theirs = getattr(sbx, name)("MlpPolicy", env, seed=5, **HP)
         assert type(ours.policy) is getattr(overlap, f"{name}Policy")
         obs = env.reset()
+        # Exact compares: both draw the same bits on one machine in one process (threefry is
+        # integer arithmetic; the sample is the same compiled function in both).
         for _ in range(12):
             a, _ = ours.predict(obs)
             b, _ = theirs.predict(obs)
