@@ -36,6 +36,23 @@ from kmpgym.envs.push_button_replan import PushButtonReplanSPDEnv
 from kmpgym.task.hand_set import BASELINE_VIA_POINTS
 
 
+def failure_counts(episodes: list[dict[str, Any]], task: Any) -> dict[str, int]:
+    """How the unsolved episodes of :func:`run_method` failed: never pressed, pressed over
+    the force budget (``task.force_limit_for`` the episode's required force), or pressed
+    within it but side-loaded."""
+    kinds = {"never pressed": 0, "over budget": 0, "side load": 0}
+    for r in episodes:
+        if r["is_success"]:
+            continue
+        if not r["pressed"]:
+            kinds["never pressed"] += 1
+        elif r["peak_force"] > task.force_limit_for(r["required_force"]):
+            kinds["over budget"] += 1
+        else:
+            kinds["side load"] += 1
+    return kinds
+
+
 def run_method(
     env: Any, contexts: list[Any], act: Callable[[Any, np.ndarray], Any], seed: int = EVAL_SEED
 ) -> dict[str, Any]:

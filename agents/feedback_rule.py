@@ -2,7 +2,8 @@
 
     python -m agents.feedback_rule [--env kmpgym/PushButtonTiltedReplanSPD-v1]
                                    [--family JSON] [--train-contexts 60] [--contexts 400]
-                                   [--rule feedback|constant|spring] [--out runs/feedback_rule]
+                                   [--rule feedback|constant|spring|zero|told|told-axis]
+                                   [--out runs/feedback_rule]
 
 Each decision the rule sets a target stiffness K* = R_d diag(across, across, along) R_dᵀ,
 stiff along a direction d and compliant across it, and takes the env's action that moves
@@ -32,6 +33,10 @@ and ``-v4`` that controller, in the structure and frame of the env's ``action``;
 by the family: ``StiffnessAction.press``). ``SpringRule(**params)`` takes the same fields, so
 ``SpringRule(approach=550, across=80, **env.action.press)`` is v4's controller as a rule.
 
+``--rule told`` / ``told-axis`` (:class:`ToldTruth`) are no peers: v4's zero action with its
+controller told the true spring in place of every estimate (and the true axis as its stiff
+direction), which measures what the estimates cost.
+
 ``--rule constant`` is the closed loop's blind peer instead (:class:`ConstantTarget`): one
 constant target on the perceived axis, tracked the same way at every decision, from the fine
 grid's 39 task-frame values. Its parameters, like the rule's, are chosen by a grid on
@@ -53,7 +58,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.common import EVAL_SEED, HELD_OUT_SEED, env_kwargs_json, evaluation_contexts
-from agents.evaluate import run_method
+from agents.evaluate import failure_counts, run_method
 from agents.grid_oracle import ACROSS_GRID, AXIAL_GRID
 from kmpgym import spd
 from kmpgym.envs.spring_press import SpringPress
@@ -219,7 +224,35 @@ class ZeroAction:
         return np.zeros(env.action_space.shape, np.float32)
 
 
-Rule = FeedbackRule | ConstantTarget | SpringRule | ZeroAction
+@dataclass
+class ToldTruth:
+    """The env's zero action with its sensed-spring controller told what no robot senses
+    (:attr:`~kmpgym.envs.spring_press.SpringPress.told_spring`, ``told_axis``): the true
+    spring in place of every estimate, and with ``axis`` the true axis as the stiff
+    direction. Not a peer: it measures what the controller's estimates cost (its
+    regulation's ceiling). Needs ``anchor="spring"`` (v3, v4)."""
+
+    axis: bool = False
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        e = env.unwrapped
+        press = e.press_controller
+        if press is None:
+            raise ValueError(
+                f"--rule told needs an env whose action is anchored at the sensed-spring "
+                f'controller (action anchor "spring": {TOLD_ENV}), not anchor '
+                f"{e.action.anchor!r}"
+            )
+        press.told_spring = float(e.context.spring_stiffness)
+        if self.axis:
+            press.told_axis = np.asarray(e.context.axis, float)
+        return np.zeros(env.action_space.shape, np.float32)
+
+
+TOLD_ENV = "kmpgym/PushButtonTiltedReplanSPD-v4"
+"""The default env of ``--rule told`` / ``told-axis``."""
+
+Rule = FeedbackRule | ConstantTarget | SpringRule | ZeroAction | ToldTruth
 
 
 def rule_params(rule: Rule) -> dict[str, Any]:
@@ -234,8 +267,9 @@ def evaluate_rule(
     seed: int,
     env_kwargs: dict[str, Any],
 ) -> dict[str, Any]:
-    env = gym.make(env_id, **env_kwargs)
+    env: Any = gym.make(env_id, **env_kwargs)
     result = run_method(env, contexts, lambda e, obs: e.step(rule.act(e, obs)), seed)
+    result["failures"] = failure_counts(result["episodes"], env.unwrapped.task)
     env.close()
     return result
 
@@ -257,6 +291,8 @@ RULES: dict[str, tuple[Any, dict[str, tuple[Any, ...]]]] = {
     "constant": (ConstantTarget, CONSTANT_GRID),
     "spring": (SpringRule, SPRING_GRID),
     "zero": (ZeroAction, {}),
+    "told": (ToldTruth, {"axis": (False,)}),
+    "told-axis": (ToldTruth, {"axis": (True,)}),
 }
 
 
@@ -300,18 +336,30 @@ def main(argv: list[str] | None = None) -> None:
         default="feedback",
         help="feedback: the rule above; constant: one target K*, no feedback (the blind peer); "
         "spring: the sensed spring, the press force regulated, the stiff direction on the motion; "
-        "zero: the env's zero action (v3: that controller as the action's anchor)",
+        "zero: the env's zero action (v3: that controller as the action's anchor); "
+        "told / told-axis: that zero action told the true spring (and axis), not a peer: what "
+        f"the controller's estimates cost (default env {TOLD_ENV})",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/feedback_rule"))
     args = parser.parse_args(argv)
     if args.env is None:
         args.env = TILTED_REPLAN_SPD_V2_ID if args.rule == "spring" else TILTED_REPLAN_SPD_ID
+        args.env = TOLD_ENV if args.rule.startswith("told") else args.env
     require_kmpgym_env(args.env)
     if "Replan" not in args.env:
         raise SystemExit(f"{args.env} is a one-shot id: the feedback rule needs a closed loop")
     if min(args.train_contexts, args.contexts) < 1:
         raise SystemExit("--train-contexts and --contexts must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
+    if args.rule.startswith("told"):
+        probe: Any = gym.make(args.env, **args.env_kwargs)
+        anchor = probe.unwrapped.action.anchor
+        probe.close()
+        if anchor != "spring":
+            raise SystemExit(
+                f"--rule {args.rule} tells the sensed-spring controller the truth: {args.env} "
+                f'anchors its action at {anchor!r}, not "spring" (use {TOLD_ENV})'
+            )
     t0 = time.perf_counter()
     rule, tried = tune(args.env, args.train_contexts, args.env_kwargs, args.rule)
     env: Any = gym.make(args.env, **args.env_kwargs)
@@ -323,7 +371,8 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"{args.rule} rule {rule_params(rule)}: {100 * k / args.contexts:.1f} % [{100 * lo:.1f}, "
         f"{100 * hi:.1f}] of {args.contexts} held-out contexts "
-        f"({time.perf_counter() - t0:.0f} s with the tuning)"
+        f"({time.perf_counter() - t0:.0f} s with the tuning); failures: "
+        + ", ".join(f"{n} {kind}" for kind, n in held_out["failures"].items())
     )
     args.out.mkdir(parents=True, exist_ok=True)
     report = {

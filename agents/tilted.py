@@ -39,7 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.common import HELD_OUT_SEED, evaluation_contexts, wilson_interval
-from agents.evaluate import load_model, run_method
+from agents.evaluate import failure_counts, load_model, run_method
 from kmpgym import envs
 from kmpgym.sim.scene import rotation_from_z
 from kmpgym.task.attempts import SIDE_LOAD_WINDOW
@@ -73,6 +73,7 @@ def axis_via_points(axis: np.ndarray) -> list[ViaPoint]:
 def row(successes: list[bool], **extra: Any) -> dict[str, Any]:
     k, n = int(sum(successes)), len(successes)
     lo, hi = wilson_interval(k, n)
+    extra = {key: value for key, value in extra.items() if value is not None}  # not measured
     return {"success_rate": k / n, "success_ci95": [lo, hi], "n_contexts": n, **extra}
 
 
@@ -140,16 +141,7 @@ def spring_rows(n: int, family: str | None = None) -> dict[str, dict[str, Any]]:
         task = env.unwrapped.task
         env.close()
         episodes = result["episodes"]
-        kinds = {"never pressed": 0, "over budget": 0, "side load": 0}
-        for r in episodes:
-            if r["is_success"]:
-                continue
-            if not r["pressed"]:
-                kinds["never pressed"] += 1
-            elif r["peak_force"] > task.force_limit_for(r["required_force"]):
-                kinds["over budget"] += 1
-            else:
-                kinds["side load"] += 1
+        kinds = failure_counts(episodes, task)
         where = f", {family}" if family else ""
         name = f"sensed-spring controller (v4 zero action{where}), {structure}-{frame}"
         out[name] = row(
@@ -158,18 +150,41 @@ def spring_rows(n: int, family: str | None = None) -> dict[str, dict[str, Any]]:
     return out
 
 
+DRAW_FIELDS = ("position_range", "force_range", "tilt_range", "position_noise", "axis_noise")
+"""The family fields that decide the buttons and the perception context ``i`` of a seed
+draws (with the guide): rows that agree on them are on the same episodes, whatever the
+skill's input or the action (the tilted v1-v4 ids, one-shot or closed loop)."""
+
+
+def draws(env_id: str, env_kwargs: dict[str, Any]) -> tuple[Any, ...]:
+    """What decides the held-out episodes of ``env_id`` with ``env_kwargs``
+    (:data:`DRAW_FIELDS` and the guide of its family)."""
+    env: Any = gym.make(env_id, **env_kwargs)
+    family = env.unwrapped.family
+    env.close()
+    return (*(getattr(family, name) for name in DRAW_FIELDS), family.guide)
+
+
 def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]:
     """Rows of an ``agents.grid_oracle`` (``kind="grid"``) or ``agents.feedback_rule``
-    (``kind="rule"``) report, refused (one line) when it was made on another env."""
+    (``kind="rule"``) report, refused (one line) when its episodes are not this table's:
+    another family's buttons or perception (:func:`draws`; any id of the same family
+    joins, e.g. a rule report made on ``kmpgym/PushButtonTiltedReplanSPD-v4`` in the v1
+    family's table)."""
     try:
         report = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise SystemExit(f"{path}: not a readable report ({e})") from None
     if not isinstance(report, dict) or "env_id" not in report:
         raise SystemExit(f"{path}: not an agents.grid_oracle or agents.feedback_rule report")
-    made_on = report["env_id"].replace("ReplanSPD", "ViaSPD")
-    if made_on != env_id.replace("ReplanSPD", "ViaSPD"):
-        raise SystemExit(f"{path} was made on {report['env_id']}, not on this table's {env_id}")
+    made_on = report["env_id"]
+    if made_on not in gym.registry:
+        raise SystemExit(f"{path} was made on {made_on}, which is not a registered id here")
+    if draws(made_on, report.get("env_kwargs") or {}) != draws(env_id, {}):
+        raise SystemExit(
+            f"{path} was made on {made_on} (env kwargs {report.get('env_kwargs') or {}}), whose "
+            f"buttons and perception differ from this table's {env_id}"
+        )
     if kind == "grid":
         # agents.structured_oracle writes the same rows, with its search budget beside them.
         label = "structured CMA-ES oracle" if "budget" in report else "grid oracle"
@@ -181,9 +196,18 @@ def report_rows(path: Path, env_id: str, kind: str) -> dict[str, dict[str, Any]]
             for name, r in report["rows"].items()
         }
     solved = report["solved"]
+    failures = (report.get("held_out") or {}).get("failures")  # reports since 2026-12-18
     if report.get("kind") == "constant":  # agents.feedback_rule --rule constant
-        return {f"constant target {report['rule']}": row(solved, method="blind")}
-    return {f"feedback rule {report['rule']}": row(solved, method="hand-written")}
+        return {f"constant target {report['rule']}": row(solved, method="blind", failures=failures)}
+    if report.get("kind") == "zero":  # the env's own zero action (v3/v4: its controller)
+        return {f"zero action of {made_on}": row(solved, method="hand-written", failures=failures)}
+    if report.get("kind") in ("told", "told-axis"):  # the controller told the truth
+        what = "spring and axis" if report["kind"] == "told-axis" else "spring"
+        name = f"sensed-spring controller told the true {what} ({made_on}; no robot senses it)"
+        return {name: row(solved, method="told", failures=failures)}
+    return {
+        f"feedback rule {report['rule']}": row(solved, method="hand-written", failures=failures)
+    }
 
 
 def learned_rows(sweep: Path) -> dict[str, dict[str, Any]]:

@@ -196,3 +196,42 @@ def test_press_is_only_for_the_spring_anchor_and_json_lists_are_accepted():
         StiffnessAction(anchor="nominal", press={"force_cap": 18.0})
     action = StiffnessAction(anchor="spring", press={"spring_range": [580, 3500]})
     assert action.spring_press().spring_range == (580.0, 3500.0)
+
+
+def test_a_told_spring_replaces_every_estimate_from_the_first_and_reset_forgets_it():
+    progress, force = synthetic_press(700.0, 0.0, np.random.default_rng(0))
+    told = SpringPress(approach=550.0)
+    told.told_spring, told.told_axis = 1800.0, np.array([0.0, 0.1, 1.0]) / np.sqrt(1.01)
+    press_step(told, np.zeros(5), np.full(5, 0.2))  # nothing sensed: no estimate to replace
+    assert told.spring is None
+    np.testing.assert_allclose(told.direction, told.told_axis)  # the axis from the first on
+    press_step(told, progress, force)
+    assert told.spring == 1800.0  # the samples show ~700 N/m
+    sensed = SpringPress(approach=550.0)
+    press_step(sensed, progress, force)
+    assert sensed.spring == pytest.approx(700.0, rel=0.05)
+    told.reset()
+    assert told.told_spring is None and told.told_axis is None and told.direction is None
+
+
+def test_the_told_rule_tells_v4s_controller_the_context_and_refuses_other_anchors():
+    from agents.feedback_rule import ToldTruth, main
+
+    env = gym.make("kmpgym/PushButtonTiltedReplanSPD-v4")
+    ctx = evaluation_contexts(1, EVAL_SEED, env.unwrapped.contexts)[0]
+    env.reset(seed=EVAL_SEED, options={"context": ctx})
+    rule, done = ToldTruth(axis=True), False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(rule.act(env, None))
+        done = terminated or truncated
+    press = env.unwrapped.press_controller
+    assert press.spring == ctx.spring_stiffness  # the press sensed a spring: the true one
+    np.testing.assert_allclose(press.direction, ctx.axis)
+    env.close()
+    v2 = gym.make(V2)
+    v2.reset(seed=0)
+    with pytest.raises(ValueError, match="anchor"):
+        ToldTruth().act(v2, None)
+    v2.close()
+    with pytest.raises(SystemExit, match='not "spring"'):
+        main(["--rule", "told", "--env", V2, "--contexts", "1", "--train-contexts", "1"])

@@ -458,6 +458,15 @@ def test_report_readers_refuse_another_envs_reports_and_keep_every_run(tmp_path)
     (tmp_path / "constant.json").write_text(json.dumps(rule))
     (constant,) = report_rows(tmp_path / "constant.json", ONE_SHOT, "rule").values()
     assert constant["method"] == "blind" and constant["success_rate"] == 1.0
+    v4 = "kmpgym/PushButtonTiltedReplanSPD-v4"  # another id of the family: the same episodes
+    told = {"env_id": v4, "env_kwargs": {}, "kind": "told", "rule": {}, "solved": [True, False]}
+    (tmp_path / "told.json").write_text(json.dumps(told))
+    (name,) = report_rows(tmp_path / "told.json", "kmpgym/PushButtonTiltedViaSPD-v1", "rule")
+    assert name.startswith("sensed-spring controller told the true spring (")
+    noisy = {**told, "env_kwargs": {"family": "tilted-noisy-axis-over-time"}}
+    (tmp_path / "noisy.json").write_text(json.dumps(noisy))
+    with pytest.raises(SystemExit, match="buttons and perception differ"):
+        report_rows(tmp_path / "noisy.json", "kmpgym/PushButtonTiltedViaSPD-v1", "rule")
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(SystemExit, match="not a readable"):
         report_rows(tmp_path / "bad.json", ONE_SHOT, "grid")

@@ -530,6 +530,13 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         return out.ravel()
 
     @property
+    def press_controller(self) -> SpringPress | None:
+        """The sensed-spring controller a zero action executes (``anchor="spring"``; ``None``
+        for every other anchor). The env updates it once per decision; analyses may read it,
+        or tell it the truth (:attr:`SpringPress.told_spring`) after ``reset``."""
+        return self._press
+
+    @property
     def sensed_segment(self) -> tuple[F64, F64]:
         """What the observation's segment samples report, unscaled and unclipped (copies):
         the force vectors (world, N, noise included) and the tcp's progress along the

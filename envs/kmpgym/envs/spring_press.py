@@ -130,6 +130,11 @@ class SpringPress:
       last one sensed more than ``stall_force`` (N) and progressed less than
       ``stall_motion`` (m): a stiff spring that stops the press must be pushed harder to
       show itself. (Both off by default: ``kmpgym/PushButtonTiltedReplanSPD-v3``.)
+    * ``told_spring`` / ``told_axis`` (set after :meth:`reset`, for analyses only; no robot
+      senses either): every estimate the samples give is replaced by the true spring, from
+      the decision the estimate first exists (the regulation with a perfect estimate, timed
+      as the real one), and the stiff direction is the true axis from the first decision on.
+      ``python -m agents.feedback_rule --rule told`` measures what the estimates cost.
     """
 
     approach: float = 650.0
@@ -150,6 +155,10 @@ class SpringPress:
     """The axial stiffness (N/m) the target asks for."""
     direction: F64 | None = field(default=None, init=False)
     """The sensed direction of the cap's travel (world), ``None`` before it moved."""
+    told_spring: float | None = field(default=None, init=False)
+    """N/m: the true spring, replacing every estimate (analyses only; ``None``: sensed)."""
+    told_axis: F64 | None = field(default=None, init=False)
+    """The true axis (world, unit), replacing the sensed direction (analyses only)."""
 
     def __post_init__(self) -> None:
         positive = ["approach", "depth_target", "gain", "across", "min_motion"]
@@ -178,7 +187,10 @@ class SpringPress:
         self.reset()
 
     def reset(self) -> None:
-        """Forgets the episode: no samples, no estimate, the approach stiffness."""
+        """Forgets the episode: no samples, no estimate, the approach stiffness (and nothing
+        told)."""
+        self.told_spring = None
+        self.told_axis = None
         self._samples: list[tuple[float, float]] = []
         self._position: F64 | None = None
         self.spring = None
@@ -209,7 +221,7 @@ class SpringPress:
             points = np.array(self._samples)
             estimate = spring_estimate(points[:, 0], points[:, 1], candidates=self._candidates)
             if estimate is not None:
-                self.spring = estimate
+                self.spring = estimate if self.told_spring is None else float(self.told_spring)
         p = np.asarray(tcp_position, float)
         if self.follow_motion and self._position is not None and self.spring is not None:
             step = self._position - p
@@ -219,6 +231,8 @@ class SpringPress:
                 if u @ axis > np.cos(np.radians(MAX_TURN_DEG)):
                     self.direction = u
         self._position = p
+        if self.told_axis is not None:
+            self.direction = np.asarray(self.told_axis, float)
         if self.spring is not None and len(axial_force):
             s = self.spring
             wanted = s * (PRELOAD + self.depth_target)
