@@ -235,3 +235,38 @@ def test_the_told_rule_tells_v4s_controller_the_context_and_refuses_other_anchor
     v2.close()
     with pytest.raises(SystemExit, match='not "spring"'):
         main(["--rule", "told", "--env", V2, "--contexts", "1", "--train-contexts", "1"])
+
+
+def test_observe_anchor_appends_the_controllers_state_and_changes_nothing_else():
+    from kmpgym.envs import TILTED_REPLAN_SPD_V4_ID, TILTED_REPLAN_V4_KWARGS
+    from kmpgym.envs.spring_press import ANCHOR_STATE_WIDTH
+
+    action = {**TILTED_REPLAN_V4_KWARGS["action"], "observe_anchor": True}
+    plain = gym.make(TILTED_REPLAN_SPD_V4_ID)
+    observed = gym.make(TILTED_REPLAN_SPD_V4_ID, action=action)
+    width = plain.observation_space.shape[0] + ANCHOR_STATE_WIDTH
+    assert observed.observation_space.shape == (width,)
+    ctx = evaluation_contexts(1, EVAL_SEED, plain.unwrapped.contexts)[0]
+    a, _ = plain.reset(seed=EVAL_SEED, options={"context": ctx})
+    b, _ = observed.reset(seed=EVAL_SEED, options={"context": ctx})
+    done, states = False, [b[-ANCHOR_STATE_WIDTH:]]
+    zero = np.zeros(plain.action_space.shape, np.float32)
+    while not done:
+        np.testing.assert_array_equal(a, b[:-ANCHOR_STATE_WIDTH])  # the same episode
+        a, reward_a, done, _, _ = plain.step(zero)
+        b, reward_b, _, _, _ = observed.step(zero)
+        assert reward_a == reward_b
+        states.append(b[-ANCHOR_STATE_WIDTH:])
+    press = observed.unwrapped.press_controller
+    r = observed.unwrapped.action_rotation()
+    expected = [1.0, np.log(press.spring / 1500.0) / np.log(3.0), np.log(press.axial / 900.0)]
+    expected[2] /= np.log(3.0)
+    np.testing.assert_allclose(states[-1][:3], expected, rtol=1e-6)  # float32 entries
+    np.testing.assert_allclose(states[-1][3:], r.T @ press.direction, atol=1e-6)
+    assert states[0][0] == -1.0 and states[0][1] == 0.0  # before the press: nothing sensed
+    for env in (plain, observed):
+        env.close()
+    with pytest.raises(ValueError, match="observe_anchor"):
+        StiffnessAction(anchor="nominal", observe_anchor=True)
+    with pytest.raises(ValueError, match="true or false"):
+        StiffnessAction(anchor="spring", observe_anchor="yes")

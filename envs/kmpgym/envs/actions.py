@@ -89,6 +89,11 @@ class StiffnessAction:
     """``anchor="spring"``: the controller's other parameters over its defaults, the fields
     of :class:`~kmpgym.envs.spring_press.SpringPress` but ``approach`` and ``across`` (those
     are ``nominal_stiffness``), e.g. ``{"force_cap": 18.0}``."""
+    observe_anchor: bool = False
+    """``anchor="spring"``: the observation also reports the controller's state after the
+    decision's update (:data:`ANCHOR_STATE_WIDTH` entries: spring sensed or not, its estimate,
+    the axial stiffness asked for, the stiff direction in the action's frame), so that a
+    residual can depend on what the controller believes."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ANCHORS:
@@ -120,6 +125,13 @@ class StiffnessAction:
             )
         object.__setattr__(self, "nominal_stiffness", (across, along))
         object.__setattr__(self, "press", self._checked_press())
+        if not isinstance(self.observe_anchor, (bool, np.bool_)):
+            raise ValueError(f"observe_anchor must be true or false, got {self.observe_anchor!r}")
+        if self.observe_anchor and self.anchor != "spring":
+            raise ValueError(
+                f'observe_anchor reports anchor "spring"\'s controller; anchor is {self.anchor!r}'
+            )
+        object.__setattr__(self, "observe_anchor", bool(self.observe_anchor))
 
     def _checked_press(self) -> dict[str, Any] | None:
         if self.press is None:

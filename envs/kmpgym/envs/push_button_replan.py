@@ -17,7 +17,7 @@ from kmpgym.envs.base import PushButtonEnvBase, RewardWeights
 from kmpgym.envs.checks import action_array, check_positive
 from kmpgym.envs.families import ButtonFamily
 from kmpgym.envs.sensing import FORCE_FILTER_STEPS, ContactSensing
-from kmpgym.envs.spring_press import SpringPress
+from kmpgym.envs.spring_press import ANCHOR_STATE_WIDTH, SpringPress
 from kmpgym.errors import KmpgymError
 from kmpgym.sim.episode import Execution, desired_velocity
 from kmpgym.sim.scene import NOMINAL_BUTTON_POS, TaskContext
@@ -108,6 +108,11 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
     the segment just executed, at n evenly spaced instants (the last at the decision): the
     force sensor's vector (20 ms mean + noise, in the action's frame, / 40 N) and the tcp's
     progress along the perceived axis since the contact onset (/ 15 mm), 4n entries.
+
+    With ``action={"anchor": "spring", "observe_anchor": True}`` it then ends with the
+    sensed-spring controller's state after the decision's update, 6 entries
+    (:meth:`~kmpgym.envs.spring_press.SpringPress.observed`: spring sensed or not, ln of its
+    estimate, ln of the axial stiffness asked for, the stiff direction in the action's frame).
 
     The spring and the button travel are not observed. On a tilted or axis-noisy family
     (``kmpgym/PushButtonTiltedReplanSPD-v0``) the observation is ``Box(-1, 1, (25,))``: the
@@ -356,6 +361,7 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         self.action_space = spaces.Box(-1.0, 1.0, (width,), dtype=np.float32)
         obs_dim = OBSERVATION_DIM_TILTED if self.observes_axis else OBSERVATION_DIM
         obs_dim += SEGMENT_SAMPLE_WIDTH * self.segment_samples
+        obs_dim += ANCHOR_STATE_WIDTH if self.action.observe_anchor else 0
         self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), dtype=np.float32)
         self.context = TaskContext()
         self._tcp = self.task.sim.model.site("tcp").id
@@ -500,6 +506,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
                     self.task.desired_path[-1],
                     self.segment_samples,
                 )
+        if self.action.observe_anchor:  # after the update: what the next base is built from
+            assert self._press is not None
+            parts.append(self._press.observed(axis, r))
         obs = np.concatenate(parts)
         obs[np.isnan(obs)] = 0.0  # ±inf is clipped to ±1 below
         return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)

@@ -41,6 +41,9 @@ CANDIDATES = np.geomspace(*SPRING_RANGE, 80)
 """N/m: the springs :func:`spring_estimate` tries."""
 PRELOAD = TaskContext().preload
 """m: the button spring's preload compression (the scene's)."""
+ANCHOR_STATE_WIDTH = 6
+"""Entries :meth:`SpringPress.observed` adds to an observation
+(``StiffnessAction(observe_anchor=True)``)."""
 MAX_TURN_DEG = 20.0
 """Degrees: the direction of motion is taken for the axis only this close to the perceived."""
 
@@ -248,6 +251,21 @@ class SpringPress:
         if self.spring is None and self.stall_gain > 1.0 and len(axial_force):
             if axial_force[-1] > self.stall_force and np.ptp(progress) < self.stall_motion:
                 self.axial = float(min(self.axial * self.stall_gain, AXIAL_RANGE[1]))
+
+    def observed(self, perceived_axis: F64, rotation: F64) -> F64:
+        """The controller's state as :data:`ANCHOR_STATE_WIDTH` observation entries: 1 once
+        the spring is sensed (else −1), ln(ŝ / 1500 N/m) / ln 3 (0 before), ln(axial /
+        900 N/m) / ln 3, and the stiff direction (the perceived axis before the motion shows
+        one) in the frame of ``rotation`` (the action's)."""
+        d = np.asarray(perceived_axis, float) if self.direction is None else self.direction
+        spring = 0.0 if self.spring is None else math.log(self.spring / 1500.0) / math.log(3.0)
+        return np.concatenate(
+            [
+                [1.0 if self.spring is not None else -1.0, spring],
+                [math.log(self.axial / 900.0) / math.log(3.0)],
+                np.asarray(rotation, float).T @ d,
+            ]
+        )
 
     def target(self, perceived_axis: F64) -> F64:
         """The decision's K (world axes): R_d diag(across, across, axial) R_dᵀ, R_d onto the
