@@ -90,6 +90,24 @@ class ToldTeacher:
         return action_towards(e, self.press.target(axis))
 
 
+class History:
+    """The last ``n`` observations of an episode, newest last, concatenated (zeros before the
+    first): the student's input, so it sees more than one segment's samples."""
+
+    def __init__(self, n: int, width: int) -> None:
+        self.n, self.width = n, width
+        self.rows = np.zeros((n, width), np.float32)
+
+    def start(self, obs: np.ndarray) -> np.ndarray:
+        self.rows[:] = 0.0
+        return self.push(obs)
+
+    def push(self, obs: np.ndarray) -> np.ndarray:
+        self.rows = np.roll(self.rows, -1, axis=0)
+        self.rows[-1] = obs
+        return self.rows.ravel().copy()
+
+
 class Student:
     """The student: an MLP (:data:`HIDDEN`, ReLU) from the observation to the action, tanh
     at the output (the action box), fitted by mean squared error to the teacher's labels."""
@@ -161,22 +179,26 @@ def collect(
     contexts: list[Any],
     reset_seeds: list[int],
     rng: np.random.Generator,
+    history: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Rolls out on ``contexts``: each decision labelled by the teacher, acted by the teacher
-    with probability ``beta`` (always without a student), else by the student. The
-    observations, the labels and the episodes' success rate."""
+    with probability ``beta`` (always without a student), else by the student. The student's
+    inputs (the last ``history`` observations), the labels and the episodes' success rate."""
     observations, labels, successes = [], [], []
+    stack = History(history, env.observation_space.shape[0])
     for ctx, reset_seed in zip(contexts, reset_seeds, strict=True):
         obs, _ = env.reset(seed=reset_seed, options={"context": ctx})
+        x = stack.start(obs)
         teacher.begin(env)
         done = False
         while not done:
             label = teacher.label(env)
-            observations.append(obs)
+            observations.append(x)
             labels.append(label)
             by_teacher = student is None or rng.random() < beta
-            action = label if by_teacher else student.act(obs)  # type: ignore[union-attr]
+            action = label if by_teacher else student.act(x)  # type: ignore[union-attr]
             obs, _, terminated, truncated, info = env.step(action)
+            x = stack.push(obs)
             done = terminated or truncated
         successes.append(bool(info["is_success"]))
     return np.array(observations), np.array(labels), float(np.mean(successes))
@@ -194,17 +216,24 @@ def student_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any
 
 
 def train_seed(
-    env_id: str, env_kwargs: dict[str, Any], seed: int, rounds: int, episodes: int, out: Path
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    seed: int,
+    rounds: int,
+    episodes: int,
+    out: Path,
+    history: int = 1,
 ) -> tuple[Student, list[dict[str, Any]]]:
     """DAgger for one seed; resumes from the rounds already in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     env: Any = gym.make(env_id, **env_kwargs)
     teacher = ToldTeacher(env)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    meta = {"env_id": env_id, "env_kwargs": env_kwargs, "seed": seed}
+    obs_dim = env.observation_space.shape[0] * history
+    act_dim = env.action_space.shape[0]
+    meta = {"env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "history": history}
     meta |= {"obs_dim": obs_dim, "act_dim": act_dim}
     student: Student | None = None
-    history: list[dict[str, Any]] = []
+    log: list[dict[str, Any]] = []
     data_obs, data_labels = [], []
     for k in range(rounds):
         data_path, model_path = out / f"round_{k}.npz", out / f"student_{k}.pt"
@@ -214,14 +243,16 @@ def train_seed(
                 data_obs.append(saved["obs"])
                 data_labels.append(saved["labels"])
             student, _ = Student.load(model_path)
-            history.append(json.loads(log_path.read_text()))
+            log.append(json.loads(log_path.read_text()))
             continue
         rng = np.random.default_rng([seed, k])
         contexts = [env.unwrapped.contexts.sample(rng) for _ in range(episodes)]
         reset_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, episodes)]
         beta = 0.5**k
         t0 = time.perf_counter()
-        obs, labels, rate = collect(env, teacher, student, beta, contexts, reset_seeds, rng)
+        obs, labels, rate = collect(
+            env, teacher, student, beta, contexts, reset_seeds, rng, history
+        )
         data_obs.append(obs)
         data_labels.append(labels)
         student = Student(obs_dim, act_dim, seed)
@@ -239,23 +270,29 @@ def train_seed(
         np.savez_compressed(data_path, obs=obs, labels=labels)
         student.save(model_path, meta)
         log_path.write_text(json.dumps(entry, indent=2))  # last: the round is complete
-        history.append(entry)
+        log.append(entry)
         print(
             f"seed {seed} round {k}: β {beta:.3f}, rollouts {100 * rate:.1f} %, "
             f"{entry['dataset']} labelled decisions, loss {loss:.4f} ({entry['seconds']:.0f} s)"
         )
     env.close()
     assert student is not None
-    return student, history
+    return student, log
 
 
 def evaluate_student(
-    student: Student, env_id: str, env_kwargs: dict[str, Any], n: int
+    student: Student, env_id: str, env_kwargs: dict[str, Any], n: int, history: int = 1
 ) -> dict[str, Any]:
     """The student on ``n`` held-out contexts (deterministic), with the failure kinds."""
     env: Any = gym.make(env_id, **env_kwargs)
     contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
-    result = run_method(env, contexts, lambda e, obs: e.step(student.act(obs)), HELD_OUT_SEED)
+    stack = History(history, env.observation_space.shape[0])
+
+    def act(e: Any, obs: np.ndarray) -> Any:
+        first = e.unwrapped.time <= e.unwrapped.first_decision + 1e-9  # just reset
+        return e.step(student.act(stack.start(obs) if first else stack.push(obs)))
+
+    result = run_method(env, contexts, act, HELD_OUT_SEED)
     result["failures"] = failure_counts(result["episodes"], env.unwrapped.task)
     env.close()
     return result
@@ -271,13 +308,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--episodes", type=int, default=600, help="rollouts per round")
     parser.add_argument("--contexts", type=int, default=400, help="held-out contexts")
+    parser.add_argument(
+        "--history", type=int, default=1, help="observations the student sees (newest last)"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/distill"))
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
     if "Replan" not in args.env:
         raise SystemExit(f"{args.env} is a one-shot id: the teacher is a closed-loop controller")
-    if min(args.rounds, args.episodes, args.contexts) < 1:
-        raise SystemExit("--rounds, --episodes and --contexts must be >= 1")
+    if min(args.rounds, args.episodes, args.contexts, args.history) < 1:
+        raise SystemExit("--rounds, --episodes, --contexts and --history must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
     probe: Any = gym.make(args.env, **args.env_kwargs)
     anchor = probe.unwrapped.action.anchor
@@ -294,10 +334,11 @@ def main(argv: list[str] | None = None) -> None:
     per_seed = []
     for seed in args.seeds:
         t0 = time.perf_counter()
+        out = args.out / f"seed_{seed}"
         student, history = train_seed(
-            args.env, env_kwargs, seed, args.rounds, args.episodes, args.out / f"seed_{seed}"
+            args.env, env_kwargs, seed, args.rounds, args.episodes, out, args.history
         )
-        held_out = evaluate_student(student, args.env, env_kwargs, args.contexts)
+        held_out = evaluate_student(student, args.env, env_kwargs, args.contexts, args.history)
         k = sum(e["is_success"] for e in held_out["episodes"])
         lo, hi = wilson_interval(k, args.contexts)
         decisions = sum(h["decisions"] for h in history)
@@ -326,6 +367,7 @@ def main(argv: list[str] | None = None) -> None:
         "env_kwargs": env_kwargs,
         "held_out_seed": HELD_OUT_SEED,
         "contexts": args.contexts,
+        "history": args.history,
         "seeds": per_seed,
     }
     if len(per_seed) > 1:
