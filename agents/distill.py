@@ -2,8 +2,8 @@
 controller told the truth, from what the robot senses.
 
     python -m agents.distill [--env kmpgym/PushButtonTiltedReplanSPD-v4] [--env-kwargs JSON]
-                             [--seeds 0] [--rounds 4] [--episodes 600] [--contexts 400]
-                             [--out runs/distill]
+                             [--seeds 0] [--rounds 8] [--episodes 600] [--history 3]
+                             [--contexts 400] [--out runs/distill]
 
 The teacher (:class:`ToldTeacher`) is v4's controller told the true spring and axis
 (``SpringPress.told_spring`` / ``told_axis``): 98.2 % of the held-out contexts as a rule,
@@ -16,6 +16,11 @@ every visited decision with the teacher's action; the student is refitted (mean 
 error) on everything collected so far. This is the privileged-teacher recipe of Learning by
 Cheating (Chen et al., CoRL 2019) and of teacher-student locomotion (Lee et al., Science
 Robotics 2020), here with a hand-written teacher.
+
+The defaults (8 rounds of 600 episodes: 52 800 labelled decisions, the last 3 observations)
+are the configuration the README reports: seed 0 presses 93.0 % [90.1, 95.1] of the 400
+held-out contexts, against 86.8 % for v4's own controller and 90.5 % for a student of one
+observation (measured 2026-12-18, AMD EPYC VM).
 
 Training contexts are drawn from the env's distribution with the run's seed (never the
 held-out seed); the student is then evaluated on the held-out contexts (seed
@@ -305,11 +310,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env", default=DEFAULT_ENV)
     parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--rounds", type=int, default=8)
     parser.add_argument("--episodes", type=int, default=600, help="rollouts per round")
     parser.add_argument("--contexts", type=int, default=400, help="held-out contexts")
     parser.add_argument(
-        "--history", type=int, default=1, help="observations the student sees (newest last)"
+        "--history", type=int, default=3, help="observations the student sees (newest last)"
     )
     parser.add_argument("--out", type=Path, default=Path("runs/distill"))
     args = parser.parse_args(argv)

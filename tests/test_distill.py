@@ -60,6 +60,7 @@ def test_dagger_rounds_resume_to_the_same_student_and_report(tmp_path):
     fresh = json.loads((tmp_path / "fresh" / "distill.json").read_text())
     for report in (resumed, fresh):
         assert report["env_kwargs"]["action"]["observe_anchor"] is True
+        assert report["history"] == 3  # the default
         (seed,) = report["seeds"]
         assert [r["round"] for r in seed["rounds"]] == [0, 1]
         assert seed["rounds"][0]["beta"] == 1.0 and seed["rounds"][1]["beta"] == 0.5
@@ -82,3 +83,14 @@ def test_distill_refuses_envs_without_the_controller():
         main(["--env", "kmpgym/PushButtonTiltedReplanSPD-v2", "--rounds", "1"])
     with pytest.raises(SystemExit, match="one-shot"):
         main(["--env", "kmpgym/PushButtonTiltedViaSPD-v1"])
+
+
+def test_the_history_holds_the_last_observations_newest_last():
+    from agents.distill import History
+
+    stack = History(3, 2)
+    np.testing.assert_array_equal(stack.start(np.array([1.0, 2.0])), [0, 0, 0, 0, 1, 2])
+    stack.push(np.array([3.0, 4.0]))
+    np.testing.assert_array_equal(stack.push(np.array([5.0, 6.0])), [1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(stack.push(np.array([7.0, 8.0])), [3, 4, 5, 6, 7, 8])
+    np.testing.assert_array_equal(stack.start(np.array([9.0, 9.0])), [0, 0, 0, 0, 9, 9])
