@@ -44,7 +44,7 @@ import numpy as np
 
 from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts, wilson_interval
 from agents.evaluate import failure_counts, run_method
-from agents.feedback_rule import action_towards
+from agents.feedback_rule import action_towards, require_spring_anchor
 
 DEFAULT_ENV = "kmpgym/PushButtonTiltedReplanSPD-v4"
 """The env the student acts in (its registered action, with ``observe_anchor`` on)."""
@@ -324,14 +324,7 @@ def main(argv: list[str] | None = None) -> None:
     if min(args.rounds, args.episodes, args.contexts, args.history) < 1:
         raise SystemExit("--rounds, --episodes, --contexts and --history must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
-    probe: Any = gym.make(args.env, **args.env_kwargs)
-    anchor = probe.unwrapped.action.anchor
-    probe.close()
-    if anchor != "spring":
-        raise SystemExit(
-            f"the teacher is the sensed-spring controller: {args.env}'s action is anchored at "
-            f'{anchor!r}, not "spring" (use {DEFAULT_ENV})'
-        )
+    require_spring_anchor(args.env, args.env_kwargs, "the teacher is it, told the truth")
     env_kwargs = student_env_kwargs(args.env, args.env_kwargs)
     import torch
 

@@ -252,6 +252,20 @@ class ToldTruth:
 TOLD_ENV = "kmpgym/PushButtonTiltedReplanSPD-v4"
 """The default env of ``--rule told`` / ``told-axis``."""
 
+
+def require_spring_anchor(env_id: str, env_kwargs: dict[str, Any], why: str) -> None:
+    """A one-line exit unless ``env_id`` with ``env_kwargs`` anchors its action at the
+    sensed-spring controller (``why``: what needs it)."""
+    probe: Any = gym.make(env_id, **env_kwargs)
+    anchor = probe.unwrapped.action.anchor
+    probe.close()
+    if anchor != "spring":
+        raise SystemExit(
+            f"the sensed-spring controller: {why}, but {env_id} anchors its action at "
+            f'{anchor!r}, not "spring" (use {TOLD_ENV})'
+        )
+
+
 Rule = FeedbackRule | ConstantTarget | SpringRule | ZeroAction | ToldTruth
 
 
@@ -352,14 +366,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--train-contexts and --contexts must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
     if args.rule.startswith("told"):
-        probe: Any = gym.make(args.env, **args.env_kwargs)
-        anchor = probe.unwrapped.action.anchor
-        probe.close()
-        if anchor != "spring":
-            raise SystemExit(
-                f"--rule {args.rule} tells the sensed-spring controller the truth: {args.env} "
-                f'anchors its action at {anchor!r}, not "spring" (use {TOLD_ENV})'
-            )
+        require_spring_anchor(args.env, args.env_kwargs, f"--rule {args.rule} tells it the truth")
     t0 = time.perf_counter()
     rule, tried = tune(args.env, args.train_contexts, args.env_kwargs, args.rule)
     env: Any = gym.make(args.env, **args.env_kwargs)
