@@ -204,8 +204,13 @@ def train(
     sequential_updates: bool = False,
     demos: Path | None = None,
     demo_fraction: float = 0.5,
+    hyperparams: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Trains (or resumes) and returns a summary; the final model is ``DIR/model.zip``.
+
+    ``hyperparams`` override the YAML entry's values key by key (RL Zoo's
+    ``--hyperparams``), checked like the entry; a run records them, and a resume must give
+    the same.
 
     Evaluations (and checkpoints) come every ``eval_freq`` timesteps, by default ``n_evals``
     times over the budget.
@@ -247,6 +252,14 @@ def train(
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
     vec_env = vec_env or default_vec_env(env_id)
     hp = load_hyperparams(algo, env_id)  # keyed by the registered id
+    overrides = dict(hyperparams or {})
+    for key in ("n_timesteps", "n_envs"):
+        if key in overrides:
+            raise SystemExit(
+                f"--hyperparams {key!r}: give --{key.replace('_', '-')} instead (it is no "
+                "argument of the algorithm)"
+            )
+    hp.update(overrides)
     total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
     envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
@@ -285,10 +298,12 @@ def train(
         hp["demos"], hp["demo_fraction"] = str(demos), float(demo_fraction)
         # Recorded only when set: older runs resume.
         identity["demos"], identity["demo_fraction"] = str(demos), float(demo_fraction)
+    if overrides:
+        identity["hyperparams"] = overrides  # recorded only when set: older runs resume
     if resume:
         check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
-    check_hyperparams(cls, algo, env_id, hp)
+    check_hyperparams(cls, algo, env_id + (" with --hyperparams" if overrides else ""), hp)
     off_policy = algo != "ppo"
     done = 0
     # Load before touching any log: a failed resume must not truncate the monitor files.
@@ -442,6 +457,12 @@ def main(argv: list[str] | None = None) -> None:
         default={},
         help='JSON env arguments, e.g. \'{"action": "diagonal-task"}\'',
     )
+    parser.add_argument(
+        "--hyperparams",
+        type=env_kwargs_json,
+        default={},
+        help="JSON overrides of the YAML entry, e.g. '{\"gradient_steps\": 4}'",
+    )
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
     require_env_kwargs(args.env, args.env_kwargs)
@@ -462,6 +483,7 @@ def main(argv: list[str] | None = None) -> None:
         sequential_updates=args.sequential_updates,
         demos=args.demos,
         demo_fraction=args.demo_fraction,
+        hyperparams=args.hyperparams or None,
     )
     print(json.dumps(summary, indent=2))
 

@@ -224,6 +224,7 @@ def test_resume_falls_back_past_a_corrupt_buffer_and_refuses_another_algorithm(t
         {"eval_episodes": 3},
         {"seed": 2},
         {"env_kwargs": {"n_via": 3}},
+        {"hyperparams": {"gradient_steps": 2}},
     ):
         options = {"algo": "sac", "seed": 1, "eval_episodes": 1, **changed}
         with pytest.raises(SystemExit, match="another run"):
@@ -234,6 +235,28 @@ def test_resume_falls_back_past_a_corrupt_buffer_and_refuses_another_algorithm(t
     with pytest.warns(RuntimeWarning, match="model_256_steps.zip is unusable"):
         s = quiet_train("sac", 384, log, seed=1, resume=True, eval_episodes=1, eval_freq=128)
     assert s["resumed_from"] == 128 and s["num_timesteps"] == 384
+
+
+def test_hyperparameter_overrides_reach_the_learner_and_bad_ones_are_refused(tmp_path):
+    """``--hyperparams`` (RL Zoo's overrides of the YAML entry): checked like the entry,
+    applied to the learner, recorded for resumes."""
+    from stable_baselines3 import SAC
+
+    log = tmp_path / "run"
+    s = quiet_train("sac", 64, log, hyperparams={"gradient_steps": 3, "batch_size": 32})
+    model = SAC.load(s["model"])
+    assert (model.gradient_steps, model.batch_size) == (3, 32)
+    assert json.loads((log / "run.json").read_text())["hyperparams"] == {
+        "gradient_steps": 3,
+        "batch_size": 32,
+    }
+    with pytest.raises(SystemExit, match=r"\['gradient_stepz'\] are not arguments of SAC"):
+        quiet_train("sac", 64, tmp_path / "typo", hyperparams={"gradient_stepz": 3})
+    with pytest.raises(SystemExit, match="batch_size must be a number > 0"):
+        quiet_train("sac", 64, tmp_path / "zero", hyperparams={"batch_size": 0})
+    with pytest.raises(SystemExit, match="give --n-timesteps instead"):
+        quiet_train("sac", 64, tmp_path / "budget", hyperparams={"n_timesteps": 10})
+    assert not (tmp_path / "typo").exists() and not (tmp_path / "zero").exists()
 
 
 def test_a_checkpoints_file_is_refused_before_any_log_is_touched(tmp_path):

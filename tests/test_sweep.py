@@ -37,13 +37,33 @@ def test_aggregates_match_values_computed_by_hand() -> None:
     assert poi["b > a"]["point"] == pytest.approx(3 / 8)
 
 
+def test_hyperparameter_overrides_are_an_axis_of_the_grid() -> None:
+    v0 = "kmpgym/PushButtonViaSPD-v0"
+    plain = expand_grid(["sac"], [v0], {}, [64], [0, 1])
+    assert plain == expand_grid(["sac"], [v0], {}, [64], [0, 1], hyperparams={})
+    assert all("hyperparams" not in t for t in plain)  # older studies keep their names
+    trials = expand_grid(["sac"], [v0], {}, [64], [0], hyperparams={"gradient_steps": [2, 8]})
+    assert [t["hyperparams"] for t in trials] == [{"gradient_steps": 2}, {"gradient_steps": 8}]
+    assert [t["config"] for t in trials] == [
+        "sac|PushButtonViaSPD-v0|-|64|gradient_steps=2",
+        "sac|PushButtonViaSPD-v0|-|64|gradient_steps=8",
+    ]
+
+
 def test_bad_grids_and_addresses_are_refused_before_any_trial(tmp_path) -> None:
+    v0 = "kmpgym/PushButtonViaSPD-v0"
     with pytest.raises(SystemExit, match="unknown algorithm"):
         expand_grid(["dqn"], ["kmpgym/PushButtonViaSPD-v0"], {}, [None], [0])
     with pytest.raises(SystemExit, match="unknown env id"):
         expand_grid(["sac"], ["kmpgym/Nope-v0"], {}, [None], [0])
     with pytest.raises(SystemExit, match="no trial"):
         expand_grid(["sac"], ["kmpgym/PushButtonViaSPD-v0"], {"n_via": []}, [None], [0])
+    with pytest.raises(SystemExit, match="are not arguments of SAC"):
+        expand_grid(["sac"], [v0], {}, [None], [0], hyperparams={"gradient_stepz": [1]})
+    with pytest.raises(SystemExit, match="give --n-timesteps instead"):
+        expand_grid(["sac"], [v0], {}, [None], [0], hyperparams={"n_timesteps": [1]})
+    with pytest.raises(SystemExit, match="must map to a list"):
+        expand_grid(["sac"], [v0], {}, [None], [0], hyperparams={"gradient_steps": 4})
     shared = f"file://{tmp_path / 'shared'}"
     with pytest.raises(SystemExit, match="no Ray cluster answers"):
         main(["--address", "127.0.0.1:9", "--storage", shared, "--out", str(tmp_path)])

@@ -190,3 +190,23 @@ kmpgym/PushButtonTiltedViaSPD-v1:
     net_arch:
       pi: [128, 128]
       qf: [128, 128]
+# The paper's one-shot task (its default learner is SBX SAC, sbx_sac.yml): CrossQ with SBX
+# SAC's budget, start and network, one update per decision (#25 item 4's comparison).
+kmpgym/PushButtonViaSPD-v0:
+  n_timesteps: 4000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 100000
+  learning_starts: 200
+  batch_size: 128
+  gamma: 0.0             # one decision per episode
+  train_freq: 1          # calls of the 2 envs: 2 decisions
+  gradient_steps: 2
+  n_steps: 1
+  policy_delay: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [128, 128]

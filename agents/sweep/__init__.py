@@ -2,16 +2,18 @@
 
     python -m agents.sweep [--algos sac ppo] [--seeds 5] [--n-timesteps N]
                            [--env-kwargs '{"n_via": [1, 2]}'] [--eval-episodes 100]
+                           [--hyperparams '{"gradient_steps": [4, 8]}']
                            [--cpus-per-trial 2] [--n-envs 2] [--address HOST:PORT]
                            [--out runs/sweep] [--name study]
 
-A study is a grid of configurations (algorithm × env id × env kwargs × training budget) ×
-seeds. Each trial is one ``agents.train`` run followed by ``agents.evaluate`` of its final
-model on the same held-out contexts (``HELD_OUT_SEED``) for every trial. Ray Tune runs the
-trials: in-process local Ray by default (nothing to set up), or an existing cluster with
-``--address`` (``ray start --head`` on the head node, ``ray start --address=HEAD:6379`` on
-each worker; every worker needs the project installed, e.g. ``bash scripts/setup.sh`` in a
-checkout at the same path, and nothing else).
+A study is a grid of configurations (algorithm × env id × env kwargs × hyperparameter
+overrides of the YAML entries × training budget) × seeds. Each trial is one ``agents.train``
+run followed by ``agents.evaluate`` of its final model on the same held-out contexts
+(``HELD_OUT_SEED``) for every trial. Ray Tune runs the trials: in-process local Ray by
+default (nothing to set up), or an existing cluster with ``--address`` (``ray start --head``
+on the head node, ``ray start --address=HEAD:6379`` on each worker; every worker needs the
+project installed, e.g. ``bash scripts/setup.sh`` in a checkout at the same path, and
+nothing else).
 
 Results travel through Ray: each trial reports its evaluation (held-out success, each
 context's outcome, its learning curve, the node it ran on, its wall time) with

@@ -27,6 +27,12 @@ def main(argv: list[str] | None = None) -> None:
         help="JSON dict of lists, e.g. '{\"n_via\": [1, 2]}'",
     )
     parser.add_argument(
+        "--hyperparams",
+        type=env_kwargs_json,
+        default={},
+        help="JSON dict of lists overriding the YAML entries, e.g. '{\"gradient_steps\": [4, 8]}'",
+    )
+    parser.add_argument(
         "--n-timesteps",
         type=int,
         nargs="+",
@@ -57,7 +63,12 @@ def main(argv: list[str] | None = None) -> None:
     if args.seeds < 1 or args.eval_episodes < 1 or args.n_envs < 1 or not args.cpus_per_trial > 0:
         raise SystemExit("--seeds, --eval-episodes, --n-envs and --cpus-per-trial must be > 0")
     trials = expand_grid(
-        args.algos, args.env_ids, args.env_kwargs, args.n_timesteps, list(range(args.seeds))
+        args.algos,
+        args.env_ids,
+        args.env_kwargs,
+        args.n_timesteps,
+        list(range(args.seeds)),
+        hyperparams=args.hyperparams,
     )
     if not args.name or args.name in (".", "..") or "/" in args.name or "\\" in args.name:
         raise SystemExit(

@@ -56,6 +56,7 @@ def run_trial(
                 env_kwargs=trial["env_kwargs"],
                 env_id=trial["env_id"],
                 on_checkpoint=on_checkpoint,
+                hyperparams=trial.get("hyperparams"),
             )
             report = evaluate(
                 Path(summary["model"]),
