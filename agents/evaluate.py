@@ -369,7 +369,13 @@ def evaluate(
             results[f"closed-loop {name}"]["seconds"] = time.perf_counter() - t0
         replan.close()
     out.mkdir(parents=True, exist_ok=True)
-    report = {"env_id": env_id, "episodes": episodes, "seed": seed, "methods": results}
+    report = {
+        "env_id": env_id,
+        "env_kwargs": env_kwargs or {},  # what the episodes ran with (reports join on it)
+        "episodes": episodes,
+        "seed": seed,
+        "methods": results,
+    }
     (out / "evaluate.json").write_text(json.dumps(report, indent=2))
     (out / "evaluate.md").write_text(markdown(results) + "\n")
     if figures:

@@ -74,9 +74,10 @@ def test_baseline_and_reproduction_rates_are_pinned(reference_methods):
 
 
 def test_evaluate_writes_its_reports(reference_methods, tmp_path):
-    report = evaluate(None, {"reproduction"}, 3, 1, tmp_path)
+    report = evaluate(None, {"reproduction"}, 3, 1, tmp_path, env_kwargs={"n_via": 1})
     assert (tmp_path / "evaluate.json").exists() and (tmp_path / "evaluate.md").exists()
-    assert json.loads((tmp_path / "evaluate.json").read_text())["episodes"] == 3
+    written = json.loads((tmp_path / "evaluate.json").read_text())
+    assert written["episodes"] == 3 and written["env_kwargs"] == {"n_via": 1}
     assert report["methods"]["reproduction"]["success_ci95"][0] == 0.0
 
 
