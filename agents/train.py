@@ -114,6 +114,18 @@ def check_hyperparams(cls: Any, algo: str, env_id: str, hp: dict[str, Any]) -> N
         raise SystemExit(f"{where}: gamma must be in [0, 1], got {gamma!r}")
 
 
+def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """A YAML entry with ``--hyperparams`` applied (``n_timesteps`` and ``n_envs`` have flags
+    of their own and are refused here)."""
+    for key in ("n_timesteps", "n_envs"):
+        if key in overrides:
+            raise SystemExit(
+                f"--hyperparams {key!r}: give --{key.replace('_', '-')} instead (it is no "
+                "argument of the algorithm)"
+            )
+    return {**entry, **overrides}
+
+
 def default_vec_env(env_id: str) -> str:
     """``native`` for the envs with kmpgym's vector entry point, ``dummy`` otherwise."""
     import gymnasium as gym
@@ -253,13 +265,7 @@ def train(
     vec_env = vec_env or default_vec_env(env_id)
     hp = load_hyperparams(algo, env_id)  # keyed by the registered id
     overrides = dict(hyperparams or {})
-    for key in ("n_timesteps", "n_envs"):
-        if key in overrides:
-            raise SystemExit(
-                f"--hyperparams {key!r}: give --{key.replace('_', '-')} instead (it is no "
-                "argument of the algorithm)"
-            )
-    hp.update(overrides)
+    hp = with_overrides(hp, overrides)
     total = int(n_timesteps if n_timesteps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
     envs = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))

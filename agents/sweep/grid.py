@@ -21,7 +21,7 @@ def expand_grid(
 
     ``env_kwargs`` and ``hyperparams`` (overrides of the YAML entries) map a name to the
     values to try; the grid is their product."""
-    from agents.train import ALGOS, algo_class, check_hyperparams
+    from agents.train import ALGOS, algo_class, check_hyperparams, with_overrides
     from kmpgym.envs import ENV_IDS
 
     for algo in algos:
@@ -38,9 +38,6 @@ def expand_grid(
             if not isinstance(values, list):
                 raise SystemExit(f"{flag} {key!r} must map to a list of values, got {values!r}")
             require_unique(f"{flag} {key!r}", values)
-    for key in ("n_timesteps", "n_envs"):
-        if key in hyperparams:
-            raise SystemExit(f"--hyperparams {key!r}: give --{key.replace('_', '-')} instead")
     require_unique("--algos", algos)
     require_unique("--env-ids", env_ids)
     require_unique("--n-timesteps", budgets)
@@ -53,6 +50,7 @@ def expand_grid(
 
     from agents.common import HYPERPARAMS
 
+    kwarg_sets, hp_sets = product_of(env_kwargs), product_of(hyperparams)
     for algo in algos:
         table = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text()) or {}
         missing = [e for e in env_ids if e not in table]
@@ -61,17 +59,12 @@ def expand_grid(
                 f"agents/hyperparams/{algo}.yml has no entry for {', '.join(missing)}: "
                 f"that trial could never run; drop {algo!r} or the id (it has: {', '.join(table)})"
             )
-    kwarg_sets, hp_sets = product_of(env_kwargs), product_of(hyperparams)
-    for algo in algos:  # an override that is no argument of the learner: refused here
-        for env_id in env_ids:
-            table = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text())
-            for hp in hp_sets:
-                if hp:
-                    entry = {**table[env_id], **hp}
-                    for key in ("n_timesteps", "n_envs", "policy"):
-                        entry.pop(key, None)
-                    where = f"{env_id} with --hyperparams {hp}"
-                    check_hyperparams(algo_class(algo), algo, where, entry)
+        # An override that is no argument of the learner, or out of range: refused here too.
+        for env_id, hp in itertools.product(env_ids, [hp for hp in hp_sets if hp]):
+            entry = with_overrides(table[env_id], hp)
+            for key in ("n_timesteps", "n_envs", "policy"):
+                entry.pop(key, None)
+            check_hyperparams(algo_class(algo), algo, f"{env_id} with --hyperparams {hp}", entry)
     trials = []
     for algo, env_id, kw, hp, budget, seed in itertools.product(
         algos, env_ids, kwarg_sets, hp_sets, budgets, seeds
