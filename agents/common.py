@@ -46,9 +46,11 @@ DEFAULT_ALGOS = {
     envs.TILTED_REPLAN_SPD_V2_ID: "crossq",
     envs.TILTED_REPLAN_SPD_V3_ID: "crossq",
     envs.TILTED_REPLAN_SPD_V4_ID: "crossq",
+    envs.TILTED_REPLAN_SPD_V5_ID: "dagger",
 }
 """Each registered id's learner when ``--algo`` is not given: the one its README section
-measured (CrossQ for the closed loop and the tilted family; for the paper's one-shot task SBX's
+measured (CrossQ for the closed loop and the tilted family; DAgger from the told controller
+for the tilted v5, whose observation is made for it; for the paper's one-shot task SBX's
 SAC, the torch SAC's algorithm at a third of its update cost and 60 % of its budget; torch SAC
 for the fragile one-shot family)."""
 
@@ -56,6 +58,14 @@ for the fragile one-shot family)."""
 def default_algo(env_id: str) -> str:
     """:data:`DEFAULT_ALGOS` of ``env_id`` (CrossQ for an id it does not list)."""
     return DEFAULT_ALGOS.get(env_id, "crossq")
+
+
+def episode_just_started(env: Any) -> bool:
+    """Whether ``env`` is at its episode's first decision (a closed-loop env: no decision
+    taken since ``reset``; a one-shot env: always), for policies with a memory."""
+    e = env.unwrapped
+    first = getattr(e, "first_decision", None)
+    return first is None or bool(e.time <= first + 1e-9)
 
 
 def evaluation_contexts(

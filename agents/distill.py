@@ -1,7 +1,7 @@
 """Teacher-student distillation: a closed-loop full-SPD policy that imitates the sensed-spring
 controller told the truth, from what the robot senses.
 
-    python -m agents.distill [--env kmpgym/PushButtonTiltedReplanSPD-v4] [--env-kwargs JSON]
+    python -m agents.distill [--env kmpgym/PushButtonTiltedReplanSPD-v5] [--env-kwargs JSON]
                              [--seeds 0] [--rounds 8] [--episodes 600] [--history 3]
                              [--contexts 400] [--out runs/distill]
 
@@ -35,18 +35,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from agents.common import HELD_OUT_SEED, env_kwargs_json, evaluation_contexts, wilson_interval
-from agents.evaluate import failure_counts, run_method
+from agents.common import (
+    HELD_OUT_SEED,
+    env_kwargs_json,
+    evaluation_contexts,
+    wilson_interval,
+)
+from agents.evaluate import failure_counts, policy_actor, run_method
 from agents.feedback_rule import action_towards, require_spring_anchor
 
-DEFAULT_ENV = "kmpgym/PushButtonTiltedReplanSPD-v4"
+DEFAULT_ENV = "kmpgym/PushButtonTiltedReplanSPD-v5"
 """The env the student acts in (its registered action, with ``observe_anchor`` on)."""
 HIDDEN = (256, 256)
 """The student's hidden layers."""
@@ -137,21 +144,29 @@ class Student:
             x = torch.as_tensor(np.asarray(obs, np.float32)[None])
             return self.net(x)[0].numpy().astype(np.float32)
 
-    def fit(self, obs: np.ndarray, labels: np.ndarray, epochs: int, seed: int) -> float:
-        """Refits on the whole dataset (Adam, mini-batches of :data:`BATCH`); the last
+    def fit(
+        self,
+        obs: np.ndarray,
+        labels: np.ndarray,
+        epochs: int,
+        seed: int,
+        batch_size: int = BATCH,
+        learning_rate: float = LEARNING_RATE,
+    ) -> float:
+        """Refits on the whole dataset (Adam, mini-batches of ``batch_size``); the last
         epoch's mean loss."""
         import torch
 
         x = torch.as_tensor(np.asarray(obs, np.float32))
         y = torch.as_tensor(np.asarray(labels, np.float32))
-        optimiser = torch.optim.Adam(self.net.parameters(), lr=LEARNING_RATE)
+        optimiser = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
         generator = torch.Generator().manual_seed(seed)
         loss_sum = 0.0
         for _ in range(epochs):
             order = torch.randperm(len(x), generator=generator)
             loss_sum, batches = 0.0, 0
-            for start in range(0, len(x), BATCH):
-                idx = order[start : start + BATCH]
+            for start in range(0, len(x), batch_size):
+                idx = order[start : start + batch_size]
                 loss = torch.nn.functional.mse_loss(self.net(x[idx]), y[idx])
                 optimiser.zero_grad()
                 loss.backward()
@@ -220,6 +235,188 @@ def student_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any
     return {**env_kwargs, "action": {**action, "observe_anchor": True}}
 
 
+class DAgger:
+    """DAgger as a learner of ``agents.train`` (``--algo dagger``, the default of
+    :data:`~kmpgym.envs.TILTED_REPLAN_SPD_V5_ID`): its budget is labelled decisions.
+
+    The run has ⌊budget / (``episodes_per_round`` × the env's decisions per episode)⌋ rounds,
+    so it never labels more decisions than its budget (the default 100 000 at 600 episodes of
+    11 decisions: 15 rounds, 99 000 decisions). Each round is a checkpoint (its dataset, its
+    student and its log in ``folder``); a stopped run resumes at its first missing round.
+    Arguments (the YAML entry's keys, ``agents/hyperparams/dagger.yml``): ``history`` (the
+    observations the student sees), ``epochs`` per refit, ``batch_size``, ``learning_rate``.
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        seed: int = 0,
+        episodes_per_round: int = 600,
+        history: int = 3,
+        epochs: int = EPOCHS,
+        batch_size: int = BATCH,
+        learning_rate: float = LEARNING_RATE,
+    ) -> None:
+        self.check_settings(episodes_per_round, history, epochs, batch_size, learning_rate)
+        self.env, self.seed = env, int(seed)
+        self.teacher = ToldTeacher(env)  # refuses an env without the sensed-spring anchor
+        self.episodes_per_round, self.history = episodes_per_round, history
+        self.epochs, self.batch_size, self.learning_rate = epochs, batch_size, learning_rate
+        self.obs_dim = env.observation_space.shape[0] * history
+        self.act_dim = env.action_space.shape[0]
+        self.decisions_per_episode = int(env.unwrapped.n_decisions)
+
+    @staticmethod
+    def check_settings(
+        episodes_per_round: int = 600,
+        history: int = 3,
+        epochs: int = EPOCHS,
+        batch_size: int = BATCH,
+        learning_rate: float = LEARNING_RATE,
+        seed: int = 0,
+    ) -> None:
+        """Refuses (``ValueError``) a setting out of range, before any env is made."""
+        for name, value in (
+            ("episodes_per_round", episodes_per_round),
+            ("history", history),
+            ("epochs", epochs),
+            ("batch_size", batch_size),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"DAgger: {name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
+            raise ValueError(f"DAgger: learning_rate must be > 0, got {learning_rate!r}")
+
+    def rounds_for(self, budget: int) -> int:
+        """The number of whole rounds within ``budget`` labelled decisions (≥ 1, or a
+        ``ValueError`` that says which budget one round needs)."""
+        per_round = self.episodes_per_round * self.decisions_per_episode
+        if budget < per_round:
+            raise ValueError(
+                f"DAgger: a budget of {budget} labelled decisions is less than one round "
+                f"({self.episodes_per_round} episodes × {self.decisions_per_episode} decisions "
+                f"= {per_round}); give --n-timesteps >= {per_round} or a smaller "
+                "episodes_per_round"
+            )
+        return budget // per_round
+
+    def learn(
+        self,
+        rounds: int,
+        folder: Path,
+        meta: dict[str, Any],
+        on_round: Callable[[Student], dict[str, Any]] | None = None,
+        after_round: Callable[[list[dict[str, Any]]], None] | None = None,
+        verbose: int = 1,
+    ) -> tuple[Student, list[dict[str, Any]]]:
+        """Runs (or resumes) ``rounds`` rounds, their files in ``folder``. After a new round's
+        refit, ``on_round(student)`` returns entries for its log (e.g. an evaluation); once
+        the round is written, ``after_round(log)`` is told the rounds so far. The last
+        student and the rounds' logs."""
+        meta = {**meta, "seed": self.seed, "history": self.history}
+        meta |= {"obs_dim": self.obs_dim, "act_dim": self.act_dim}
+        student: Student | None = None
+        log: list[dict[str, Any]] = []
+        data_obs, data_labels = [], []
+        for k in range(rounds):
+            data_path, model_path = folder / f"round_{k}.npz", folder / f"student_{k}.pt"
+            log_path = folder / f"round_{k}.json"
+            if data_path.exists() and model_path.exists() and log_path.exists():  # resume
+                with np.load(data_path) as saved:
+                    data_obs.append(saved["obs"])
+                    data_labels.append(saved["labels"])
+                student, _ = Student.load(model_path)
+                log.append(json.loads(log_path.read_text()))
+                continue
+            rng = np.random.default_rng([self.seed, k])
+            contexts = [
+                self.env.unwrapped.contexts.sample(rng) for _ in range(self.episodes_per_round)
+            ]
+            reset_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, self.episodes_per_round)]
+            beta = 0.5**k
+            t0 = time.perf_counter()
+            obs, labels, rate = collect(
+                self.env, self.teacher, student, beta, contexts, reset_seeds, rng, self.history
+            )
+            data_obs.append(obs)
+            data_labels.append(labels)
+            student = Student(self.obs_dim, self.act_dim, self.seed)
+            loss = student.fit(
+                np.concatenate(data_obs),
+                np.concatenate(data_labels),
+                self.epochs,
+                self.seed,
+                self.batch_size,
+                self.learning_rate,
+            )
+            entry = {
+                "round": k,
+                "beta": beta,
+                "episodes": self.episodes_per_round,
+                "decisions": len(obs),
+                "dataset": int(sum(len(o) for o in data_obs)),
+                "rollout_success": rate,
+                "loss": loss,
+                "seconds": time.perf_counter() - t0,
+            }
+            if on_round is not None:
+                entry |= on_round(student)
+            folder.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(data_path, obs=obs, labels=labels)
+            student.save(model_path, meta)
+            log_path.write_text(json.dumps(entry, indent=2))  # last: the round is complete
+            log.append(entry)
+            if after_round is not None:
+                after_round(log)
+            if verbose:
+                print(
+                    f"seed {self.seed} round {k}: β {beta:.3f}, rollouts {100 * rate:.1f} %, "
+                    f"{entry['dataset']} labelled decisions, loss {loss:.4f} "
+                    f"({entry['seconds']:.0f} s)",
+                    flush=True,
+                )
+        if student is None:
+            raise ValueError("DAgger: rounds must be >= 1")
+        return student, log
+
+
+class StudentPolicy:
+    """A saved student as a policy with SB3's ``predict`` (the recurrent form: the last
+    observations are its ``state``, forgotten where ``episode_start`` is true)."""
+
+    def __init__(self, student: Student, history: int) -> None:
+        self.student, self.history = student, history
+        self.width = student.obs_dim // history
+
+    @classmethod
+    def load(cls, path: Path) -> StudentPolicy:
+        student, meta = Student.load(path)
+        return cls(student, int(meta["history"]))
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The action for one observation (a deterministic net: ``deterministic`` is moot)
+        and the new state."""
+        obs = np.asarray(observation, np.float32).reshape(-1)
+        if obs.shape[0] != self.width:
+            raise ValueError(
+                f"the student was trained on observations of {self.width} entries, got "
+                f"{obs.shape[0]}: evaluate it on the env it was trained on"
+            )
+        start = episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0])
+        rows = np.zeros((self.history, self.width), np.float32)
+        if state is not None and not start:
+            rows[:] = state
+        rows = np.roll(rows, -1, axis=0)
+        rows[-1] = obs
+        return self.student.act(rows.ravel()), rows
+
+
 def train_seed(
     env_id: str,
     env_kwargs: dict[str, Any],
@@ -232,57 +429,112 @@ def train_seed(
     """DAgger for one seed; resumes from the rounds already in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     env: Any = gym.make(env_id, **env_kwargs)
-    teacher = ToldTeacher(env)
-    obs_dim = env.observation_space.shape[0] * history
-    act_dim = env.action_space.shape[0]
-    meta = {"env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "history": history}
-    meta |= {"obs_dim": obs_dim, "act_dim": act_dim}
-    student: Student | None = None
-    log: list[dict[str, Any]] = []
-    data_obs, data_labels = [], []
-    for k in range(rounds):
-        data_path, model_path = out / f"round_{k}.npz", out / f"student_{k}.pt"
-        log_path = out / f"round_{k}.json"
-        if data_path.exists() and model_path.exists() and log_path.exists():  # resume
-            with np.load(data_path) as saved:
-                data_obs.append(saved["obs"])
-                data_labels.append(saved["labels"])
-            student, _ = Student.load(model_path)
-            log.append(json.loads(log_path.read_text()))
-            continue
-        rng = np.random.default_rng([seed, k])
-        contexts = [env.unwrapped.contexts.sample(rng) for _ in range(episodes)]
-        reset_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, episodes)]
-        beta = 0.5**k
-        t0 = time.perf_counter()
-        obs, labels, rate = collect(
-            env, teacher, student, beta, contexts, reset_seeds, rng, history
-        )
-        data_obs.append(obs)
-        data_labels.append(labels)
-        student = Student(obs_dim, act_dim, seed)
-        loss = student.fit(np.concatenate(data_obs), np.concatenate(data_labels), EPOCHS, seed)
-        entry = {
-            "round": k,
-            "beta": beta,
-            "episodes": episodes,
-            "decisions": len(obs),
-            "dataset": int(sum(len(o) for o in data_obs)),
-            "rollout_success": rate,
-            "loss": loss,
-            "seconds": time.perf_counter() - t0,
-        }
-        np.savez_compressed(data_path, obs=obs, labels=labels)
-        student.save(model_path, meta)
-        log_path.write_text(json.dumps(entry, indent=2))  # last: the round is complete
-        log.append(entry)
-        print(
-            f"seed {seed} round {k}: β {beta:.3f}, rollouts {100 * rate:.1f} %, "
-            f"{entry['dataset']} labelled decisions, loss {loss:.4f} ({entry['seconds']:.0f} s)"
-        )
+    learner = DAgger(env, seed, episodes_per_round=episodes, history=history)
+    meta = {"env_id": env_id, "env_kwargs": env_kwargs}
+    student, log = learner.learn(rounds, out, meta)
     env.close()
-    assert student is not None
     return student, log
+
+
+def make_dagger(
+    env_id: str, env_kwargs: dict[str, Any], hp: dict[str, Any], total: int, seed: int
+) -> tuple[DAgger, int]:
+    """The learner of a YAML entry (with its overrides) and its number of rounds within
+    ``total`` labelled decisions; a bad setting is a one-line ``SystemExit``."""
+    env: Any = gym.make(env_id, **env_kwargs)
+    try:
+        learner = DAgger(env, seed, **hp)
+        return learner, learner.rounds_for(total)
+    except ValueError as e:
+        env.close()
+        raise SystemExit(f"agents/hyperparams/dagger.yml, {env_id}: {e}") from e
+
+
+def train_dagger(
+    learner: DAgger,
+    rounds: int,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    log_folder: Path,
+    eval_episodes: int,
+    on_checkpoint: Callable[[int], None] | None = None,
+    verbose: int = 1,
+) -> dict[str, Any]:
+    """``agents.train``'s run of :class:`DAgger` (identity and resume checks are
+    ``agents.train``'s): rounds in ``DIR/checkpoints``, each evaluated on ``eval_episodes``
+    fixed contexts (``EVAL_SEED``) into ``DIR/eval/evaluations.npz`` (against labelled
+    decisions), the last student in ``DIR/model.pt``; returns the run's summary."""
+    from agents.common import EVAL_SEED
+
+    eval_env: Any = gym.make(env_id, **env_kwargs)
+    eval_contexts = evaluation_contexts(eval_episodes, EVAL_SEED, eval_env.unwrapped.contexts)
+
+    def evaluate_round(student: Student) -> dict[str, Any]:
+        policy = StudentPolicy(student, learner.history)
+        result = run_method(eval_env, eval_contexts, policy_actor(policy), EVAL_SEED)
+        return {
+            "eval_success": [bool(e["is_success"]) for e in result["episodes"]],
+            "eval_reward": [float(e["reward"]) for e in result["episodes"]],
+        }
+
+    def after_round(log: list[dict[str, Any]]) -> None:
+        write_evaluations(log_folder / "eval", log)
+        if on_checkpoint is not None:
+            on_checkpoint(int(sum(e["decisions"] for e in log)))
+
+    ckpt_dir = log_folder / "checkpoints"
+    done = len([k for k in completed_rounds(ckpt_dir) if k < rounds])
+    t0 = time.perf_counter()
+    meta = {"env_id": env_id, "env_kwargs": env_kwargs}
+    _, log = learner.learn(rounds, ckpt_dir, meta, evaluate_round, after_round, verbose)
+    elapsed = time.perf_counter() - t0
+    learner.env.close()
+    eval_env.close()
+    write_evaluations(log_folder / "eval", log)
+    model = log_folder / "model.pt"
+    shutil.copy2(ckpt_dir / f"student_{rounds - 1}.pt", model)  # the last round's student
+    decisions = int(sum(e["decisions"] for e in log))
+    labelled_before = int(sum(e["decisions"] for e in log[:done]))
+    return {
+        "algo": "dagger",
+        "env_id": env_id,
+        "vec_env": None,
+        "env_kwargs": env_kwargs,
+        "seed": learner.seed,
+        "rounds": rounds,
+        "resumed_from": labelled_before,
+        "num_timesteps": decisions,
+        "train_seconds": elapsed,
+        "timesteps_per_second": (decisions - labelled_before) / elapsed if elapsed > 0 else None,
+        "model": str(model),
+    }
+
+
+def completed_rounds(folder: Path) -> list[int]:
+    """The rounds in ``folder`` whose files are all written (a round's log comes last)."""
+    found = []
+    for log_path in sorted(folder.glob("round_*.json")):
+        k = int(log_path.stem.split("_")[1])
+        if (folder / f"round_{k}.npz").exists() and (folder / f"student_{k}.pt").exists():
+            found.append(k)
+    return sorted(found)
+
+
+def write_evaluations(folder: Path, log: list[dict[str, Any]]) -> None:
+    """The rounds' evaluations as SB3's ``evaluations.npz`` (``timesteps``: labelled
+    decisions so far; ``results``; ``successes``), the learning curve of reports."""
+    rows = [e for e in log if "eval_success" in e]
+    if not rows:
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        folder / "evaluations.npz",
+        timesteps=np.array([e["dataset"] for e in rows]),
+        results=np.array([e["eval_reward"] for e in rows]),
+        successes=np.array([e["eval_success"] for e in rows]),
+        ep_lengths=np.array([[0] * len(e["eval_success"]) for e in rows]),
+        wall_seconds=np.cumsum([e["seconds"] for e in rows]),
+    )
 
 
 def evaluate_student(
@@ -291,12 +543,7 @@ def evaluate_student(
     """The student on ``n`` held-out contexts (deterministic), with the failure kinds."""
     env: Any = gym.make(env_id, **env_kwargs)
     contexts = evaluation_contexts(n, HELD_OUT_SEED, env.unwrapped.contexts)
-    stack = History(history, env.observation_space.shape[0])
-
-    def act(e: Any, obs: np.ndarray) -> Any:
-        first = e.unwrapped.time <= e.unwrapped.first_decision + 1e-9  # just reset
-        return e.step(student.act(stack.start(obs) if first else stack.push(obs)))
-
+    act = policy_actor(StudentPolicy(student, history))
     result = run_method(env, contexts, act, HELD_OUT_SEED)
     result["failures"] = failure_counts(result["episodes"], env.unwrapped.task)
     env.close()

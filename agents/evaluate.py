@@ -27,6 +27,7 @@ from agents.common import (
     ENV_ID,
     EVAL_SEED,
     REPLAN_ID,
+    episode_just_started,
     evaluation_contexts,
     require_kmpgym_env,
     require_positive,
@@ -94,6 +95,20 @@ def run_method(
     }
 
 
+def policy_actor(policy: Any) -> Callable[[Any, np.ndarray], Any]:
+    """``run_method``'s ``act`` for a policy with SB3's ``predict``: a recurrent one (the
+    student) is told where each episode starts."""
+    state: Any = None
+
+    def act(env: Any, obs: np.ndarray) -> Any:
+        nonlocal state
+        start = np.array([episode_just_started(env)])
+        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        return env.step(action)
+
+    return act
+
+
 ALGORITHM_KEYS = {"sac": ("target_entropy", "gradient_steps"), "ppo": ("n_epochs", "gae_lambda")}
 """Attributes that only that algorithm saves in its zip's ``data``: they identify it whatever
 the policy class (PPO's ``ActorCriticPolicy`` lives in ``stable_baselines3.common``)."""
@@ -154,8 +169,19 @@ def algorithm_of(path: Path) -> str:
 
 def load_model(path: Path) -> Any:
     """Loads an SB3 model with the algorithm that saved it (``PPO.load`` would accept a SAC
-    file and silently build a fresh policy)."""
+    file and silently build a fresh policy), or a DAgger student (``model.pt``, a
+    :class:`agents.distill.StudentPolicy`)."""
     from agents.train import algo_class
+
+    if path.suffix == ".pt":
+        from agents.distill import StudentPolicy
+
+        try:
+            return StudentPolicy.load(path)
+        except Exception as e:  # not a student, truncated, ...
+            raise SystemExit(
+                f"{path}: cannot load this DAgger student ({type(e).__name__}: {e})"
+            ) from e
 
     algo = algorithm_of(path)
     try:
@@ -167,13 +193,7 @@ def load_model(path: Path) -> Any:
 def methods(model_path: Path | None, want: set[str], seed: int) -> dict[str, Callable[..., Any]]:
     out: dict[str, Callable[..., Any]] = {}
     if "agent" in want and model_path is not None:
-        model = load_model(model_path)
-
-        def agent(env: Any, obs: np.ndarray) -> Any:
-            action, _ = model.predict(obs, deterministic=True)
-            return env.step(action)
-
-        out["agent"] = agent
+        out["agent"] = policy_actor(load_model(model_path))
     if "baseline" in want:
         out["baseline"] = lambda env, obs: env.unwrapped.step_via_points(list(BASELINE_VIA_POINTS))
     if "reproduction" in want:

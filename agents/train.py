@@ -49,9 +49,11 @@ from agents.persistence import (
     trim_monitor_to_checkpoint,
 )
 
-ALGOS = ("ppo", "sac", "crossq", "sbx_sac")
+ALGOS = ("ppo", "sac", "crossq", "sbx_sac", "dagger")
 """``ppo``/``sac``: Stable-Baselines3 (torch); ``crossq``/``sbx_sac``: SBX, SB3's JAX
-implementations with the same API and hyperparameter names (CrossQ: Bhatt et al., ICLR 2024)."""
+implementations with the same API and hyperparameter names (CrossQ: Bhatt et al., ICLR 2024);
+``dagger``: :class:`agents.distill.DAgger`, a student of the sensed-spring controller told the
+truth (its budget is labelled decisions; envs whose action is anchored at that controller)."""
 OVERLAPPED = ("crossq", "sbx_sac")
 """The SBX learners whose updates run beside the env steps (:mod:`agents.overlap`)."""
 VEC_ENVS = ("native", "subproc", "dummy")
@@ -61,6 +63,10 @@ run can be checked not to repeat earlier contexts)."""
 
 
 def algo_class(name: str) -> Any:
+    if name == "dagger":
+        from agents.distill import DAgger
+
+        return DAgger
     if name in OVERLAPPED:
         _quiet_jax()
         from agents.overlap import OverlappedCrossQ, OverlappedSAC
@@ -112,6 +118,12 @@ def check_hyperparams(cls: Any, algo: str, env_id: str, hp: dict[str, Any]) -> N
     gamma = hp.get("gamma")
     if gamma is not None and not (isinstance(gamma, (int, float)) and 0.0 <= gamma <= 1.0):
         raise SystemExit(f"{where}: gamma must be in [0, 1], got {gamma!r}")
+    check_settings = getattr(cls, "check_settings", None)  # a learner's own ranges (DAgger)
+    if check_settings is not None:
+        try:
+            check_settings(**hp)
+        except ValueError as e:
+            raise SystemExit(f"{where}: {e}") from None
 
 
 def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
@@ -262,6 +274,7 @@ def train(
     torch.set_num_threads(1)
     # The eval env is a DummyVecEnv (fixed contexts, in-process) on purpose.
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+    vec_env_given = vec_env is not None
     vec_env = vec_env or default_vec_env(env_id)
     hp = load_hyperparams(algo, env_id)  # keyed by the registered id
     overrides = dict(hyperparams or {})
@@ -306,6 +319,23 @@ def train(
         identity["demos"], identity["demo_fraction"] = str(demos), float(demo_fraction)
     if overrides:
         identity["hyperparams"] = overrides  # recorded only when set: older runs resume
+    if algo == "dagger":
+        return _train_dagger(
+            hp,
+            total,
+            seed,
+            log_folder,
+            resume,
+            restart,
+            identity,
+            eval_episodes,
+            env_kwargs,
+            env_id,
+            on_checkpoint,
+            verbose,
+            vec_env_given,
+            n_envs,
+        )
     if resume:
         check_resume_identity(log_folder, identity)
     cls = algo_class(algo)
@@ -417,6 +447,57 @@ def train(
         "timesteps_per_second": remaining / elapsed if elapsed > 0 and remaining else None,
         "model": str(log_folder / "model.zip"),
     }
+    (log_folder / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _train_dagger(
+    hp: dict[str, Any],
+    total: int,
+    seed: int,
+    log_folder: Path,
+    resume: bool,
+    restart: bool,
+    identity: dict[str, Any],
+    eval_episodes: int,
+    env_kwargs: dict[str, Any] | None,
+    env_id: str,
+    on_checkpoint: Callable[[int], None] | None,
+    verbose: int,
+    vec_env_given: bool,
+    n_envs: int | None,
+) -> dict[str, Any]:
+    """:func:`train` for ``dagger``: its rounds are its checkpoints (``DIR/checkpoints``),
+    its student ``DIR/model.pt``. It collects in one env, in the calling thread."""
+    from agents.distill import DAgger, completed_rounds, make_dagger, train_dagger
+
+    if vec_env_given or (n_envs or 1) > 1:
+        raise SystemExit(
+            "dagger rolls its episodes out in one env (the teacher labels each decision): "
+            "leave out --vec-env and --n-envs"
+        )
+    hp.pop("policy", None)
+    check_hyperparams(DAgger, "dagger", env_id, hp)
+    ckpt_dir = log_folder / "checkpoints"
+    if resume:
+        check_resume_identity(log_folder, identity)
+        if not completed_rounds(ckpt_dir) and not restart:
+            raise SystemExit(
+                f"--resume: no complete dagger round in {ckpt_dir}; nothing was changed. Pass "
+                "--restart to start afresh"
+            )
+    elif completed_rounds(ckpt_dir):  # a fresh run would silently continue them
+        raise SystemExit(
+            f"{ckpt_dir} holds the rounds of an earlier dagger run: pass --resume to continue "
+            "it, or pick another --log-folder"
+        )
+    learner, rounds = make_dagger(env_id, env_kwargs or {}, hp, total, seed)
+    log_folder.mkdir(parents=True, exist_ok=True)
+    (log_folder / RUN_FILE).write_text(json.dumps(identity, indent=2))
+    summary = train_dagger(
+        learner, rounds, env_id, env_kwargs or {}, log_folder, eval_episodes, on_checkpoint, verbose
+    )
+    summary["n_timesteps"] = total
     (log_folder / "train_summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

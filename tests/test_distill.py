@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import kmpgym  # noqa: F401
-from agents.common import EVAL_SEED, evaluation_contexts
+from agents.common import EVAL_SEED, HELD_OUT_SEED, evaluation_contexts
 
 V4 = "kmpgym/PushButtonTiltedReplanSPD-v4"
 
@@ -94,3 +95,91 @@ def test_the_history_holds_the_last_observations_newest_last():
     np.testing.assert_array_equal(stack.push(np.array([5.0, 6.0])), [1, 2, 3, 4, 5, 6])
     np.testing.assert_array_equal(stack.push(np.array([7.0, 8.0])), [3, 4, 5, 6, 7, 8])
     np.testing.assert_array_equal(stack.start(np.array([9.0, 9.0])), [0, 0, 0, 0, 9, 9])
+
+
+V5 = "kmpgym/PushButtonTiltedReplanSPD-v5"
+TINY = {"episodes_per_round": 2, "history": 3}
+"""A DAgger round of 2 episodes (22 labelled decisions): what the tests can afford."""
+
+
+def test_the_student_policy_remembers_its_last_observations_until_an_episode_starts():
+    from agents.distill import History, Student, StudentPolicy
+
+    pytest.importorskip("torch")
+    student = Student(obs_dim=3 * 2, act_dim=2, seed=0)
+    policy = StudentPolicy(student, history=3)
+    stack, state = History(3, 2), None
+    for t, obs in enumerate(np.arange(10.0).reshape(5, 2)):
+        start = t in (0, 3)
+        expected = student.act(stack.start(obs) if start else stack.push(obs))
+        action, state = policy.predict(obs, state=state, episode_start=np.array([start]))
+        np.testing.assert_array_equal(action, expected)
+    with pytest.raises(ValueError, match="observations of 2 entries"):
+        policy.predict(np.zeros(3))
+
+
+def test_dagger_through_agents_train_is_the_distill_run_resumes_and_evaluates(tmp_path):
+    """``agents.train --algo dagger`` (v5's default learner): the rounds are agents.distill's
+    bit for bit, a stopped run resumes at its next round to the same student, the rounds'
+    evaluations are its learning curve against labelled decisions, and ``agents.evaluate``
+    evaluates the student it saved."""
+    pytest.importorskip("torch")
+    from agents.common import default_algo
+    from agents.distill import main as distill
+    from agents.evaluate import evaluate
+    from agents.train import train
+
+    assert default_algo(V5) == "dagger"
+    kw = dict(seed=0, eval_episodes=2, env_id=V5, progress_bar=False, verbose=0)
+    first = train("dagger", 22, log_folder=tmp_path / "resumed", hyperparams=TINY, **kw)
+    assert first["rounds"] == 1 and first["num_timesteps"] == 22
+    resumed = train(
+        "dagger", 44, log_folder=tmp_path / "resumed", resume=True, hyperparams=TINY, **kw
+    )
+    assert resumed["resumed_from"] == 22 and resumed["num_timesteps"] == 44
+    fresh = train("dagger", 44, log_folder=tmp_path / "fresh", hyperparams=TINY, **kw)
+    distill(["--episodes", "2", "--rounds", "2", "--contexts", "2", "--out", str(tmp_path / "d")])
+    for k in (0, 1):
+        rounds = [
+            np.load(tmp_path / f"{run}/checkpoints/round_{k}.npz") for run in ("resumed", "fresh")
+        ]
+        rounds.append(np.load(tmp_path / f"d/seed_0/round_{k}.npz"))
+        for other in rounds[1:]:
+            np.testing.assert_array_equal(other["obs"], rounds[0]["obs"])
+            np.testing.assert_array_equal(other["labels"], rounds[0]["labels"])
+    with np.load(tmp_path / "fresh/eval/evaluations.npz") as curve:
+        np.testing.assert_array_equal(curve["timesteps"], [22, 44])
+        assert curve["successes"].shape == (2, 2)
+    report = evaluate(
+        Path(fresh["model"]),
+        {"agent"},
+        2,
+        HELD_OUT_SEED,
+        tmp_path / "eval",
+        figures=False,
+        env_id=V5,
+    )
+    distilled = json.loads((tmp_path / "d/distill.json").read_text())["seeds"][0]["solved"]
+    assert [e["is_success"] for e in report["methods"]["agent"]["episodes"]] == distilled
+
+
+def test_dagger_refuses_what_it_cannot_do_in_one_line(tmp_path):
+    pytest.importorskip("torch")
+    from agents.train import train
+
+    kw = dict(seed=0, eval_episodes=2, env_id=V5, progress_bar=False, verbose=0)
+    with pytest.raises(SystemExit, match="less than one round"):
+        train("dagger", 21, log_folder=tmp_path / "a", hyperparams=TINY, **kw)
+    with pytest.raises(SystemExit, match="leave out --vec-env and --n-envs"):
+        train("dagger", 22, log_folder=tmp_path / "a", n_envs=2, hyperparams=TINY, **kw)
+    with pytest.raises(SystemExit, match="not arguments of DAgger"):
+        train("dagger", 22, log_folder=tmp_path / "a", hyperparams={"gamma": 0.9}, **kw)
+    with pytest.raises(SystemExit, match="history must be an integer"):
+        train("dagger", 22, log_folder=tmp_path / "a", hyperparams={**TINY, "history": 0}, **kw)
+    with pytest.raises(SystemExit, match="no complete dagger round"):
+        train("dagger", 22, log_folder=tmp_path / "a", resume=True, hyperparams=TINY, **kw)
+    train("dagger", 22, log_folder=tmp_path / "a", hyperparams=TINY, **kw)
+    with pytest.raises(SystemExit, match="pass --resume to continue it"):
+        train("dagger", 22, log_folder=tmp_path / "a", hyperparams=TINY, **kw)
+    with pytest.raises(SystemExit, match="has no entry for kmpgym/PushButtonTiltedReplanSPD-v4"):
+        train("dagger", 22, log_folder=tmp_path / "b", **{**kw, "env_id": V4})

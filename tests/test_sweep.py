@@ -151,3 +151,23 @@ def test_a_two_trial_local_sweep_reports_resumes_and_survives_a_crash(tmp_path) 
     assert json.loads((study / "sweep.json").read_text())["failed"] == 1
     with pytest.raises(SystemExit, match="another grid"):
         main([*args[:-3], "--seeds", "2", "--out", str(tmp_path), "--no-progress"])
+
+
+def test_a_dagger_trial_trains_evaluates_held_out_and_packs_its_rounds(tmp_path) -> None:
+    """DAgger (the tilted v5's default learner) is an algorithm of the grid like the SB3 ones:
+    its trial evaluates the saved student on held-out contexts and its Tune checkpoint holds
+    the rounds a resumed trial refits on."""
+    pytest.importorskip("torch")
+    from agents.sweep.trial import _pack_checkpoint, run_trial
+
+    v5 = "kmpgym/PushButtonTiltedReplanSPD-v5"
+    (trial,) = expand_grid(["dagger"], [v5], {}, [22], [0], {"episodes_per_round": [2]})
+    assert trial["config"] == "dagger|PushButtonTiltedReplanSPD-v5|-|22|episodes_per_round=2"
+    result = run_trial(trial, tmp_path / "work", eval_episodes=2, n_envs=2)
+    assert result["num_timesteps"] == 22 and len(result["per_context"]) == 2
+    assert result["curve"]["timesteps"] == [22]
+    _pack_checkpoint(tmp_path / "work", tmp_path / "packed")
+    packed = sorted(p.name for p in (tmp_path / "packed/train/checkpoints").iterdir())
+    assert packed == ["round_0.json", "round_0.npz", "student_0.pt"]
+    with pytest.raises(SystemExit, match="history must be an integer"):
+        expand_grid(["dagger"], [v5], {}, [22], [0], {"history": [0]})

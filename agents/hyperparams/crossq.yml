@@ -154,6 +154,25 @@ kmpgym/PushButtonTiltedReplanSPD-v4:
     net_arch:
       pi: [128, 128]
       qf: [128, 128]
+# v5: v4 with the controller's state observed; CrossQ as the RL peer of its DAgger default.
+kmpgym/PushButtonTiltedReplanSPD-v5:
+  n_timesteps: 100000
+  n_envs: 2
+  policy: MlpPolicy
+  learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 128
+  gamma: 0.95
+  train_freq: 2
+  gradient_steps: 4
+  n_steps: 3
+  policy_delay: 3
+  ent_coef: auto
+  policy_kwargs:
+    net_arch:
+      pi: [128, 128]
+      qf: [128, 128]
 kmpgym/PushButtonNoisyAxisViaSPD-v1: &oneshot_v1
   n_timesteps: 30000
   n_envs: 2

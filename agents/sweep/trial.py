@@ -50,7 +50,7 @@ def run_trial(
                 trial["seed"],
                 work / "train",
                 resume=(work / "train" / "checkpoints").exists(),
-                n_envs=n_envs,
+                n_envs=None if trial["algo"] == "dagger" else n_envs,  # one env, its teacher
                 progress_bar=False,
                 verbose=1,
                 env_kwargs=trial["env_kwargs"],
@@ -106,7 +106,10 @@ def _pack_checkpoint(work: Path, into: Path) -> None:
     from agents.persistence import checkpoints
 
     found = checkpoints(work / "train" / "checkpoints")
-    if found:
+    if not found and any((work / "train" / "checkpoints").glob("round_*.json")):
+        # DAgger: every round is the dataset the next ones refit on (a few MB each).
+        shutil.copytree(work / "train" / "checkpoints", into / "train" / "checkpoints")
+    elif found:
         steps = found[0][1]
         target = into / "train" / "checkpoints"
         target.mkdir(parents=True)

@@ -23,6 +23,9 @@ TILTED_REPLAN_SPD_V3_ID = "kmpgym/PushButtonTiltedReplanSPD-v3"
 """v2 with the action a residual about the sensed-spring press controller (v3)."""
 TILTED_REPLAN_SPD_V4_ID = "kmpgym/PushButtonTiltedReplanSPD-v4"
 """v3 with the press controller bounded by the family: its springs and its force budget (v4)."""
+TILTED_REPLAN_SPD_V5_ID = "kmpgym/PushButtonTiltedReplanSPD-v5"
+"""v4 with the press controller's state in the observation, learned by DAgger from the
+controller told the truth (v5)."""
 NOISY_AXIS_VIA_SPD_ID = "kmpgym/PushButtonNoisyAxisViaSPD-v1"
 NOISY_AXIS_REPLAN_SPD_ID = "kmpgym/PushButtonNoisyAxisReplanSPD-v1"
 """The tilted family with an axis perceived with 10° of noise."""
@@ -39,6 +42,7 @@ ENV_IDS = (
     TILTED_REPLAN_SPD_V2_ID,
     TILTED_REPLAN_SPD_V3_ID,
     TILTED_REPLAN_SPD_V4_ID,
+    TILTED_REPLAN_SPD_V5_ID,
 )
 """The registered ids (in ``_REGISTRY``'s order)."""
 FRAGILE_KWARGS: dict[str, Any] = {"family": "fragile", "observe_force": False}
@@ -112,6 +116,17 @@ required + 8 N margin; v3 reached the hard stop of soft springs before sensing t
 press that senses force but stalls is stiffened by 1.5 per decision (v3 stopped on stiff
 springs it could not yet sense). Chosen on training contexts (``EVAL_SEED``)."""
 
+TILTED_REPLAN_V5_KWARGS: dict[str, Any] = {
+    **TILTED_REPLAN_V4_KWARGS,
+    "action": {**TILTED_REPLAN_V4_KWARGS["action"], "observe_anchor": True},
+}
+"""The closed loop on the tilted family, v5: v4 with the press controller's state (whether
+the spring is sensed, its estimate, the axial stiffness asked for, the stiff direction) in the
+observation, which is what a policy needs
+to imitate that controller told the true spring and axis (``agents.distill``: a DAgger
+student, the id's default learner ``dagger``). The same physics, controller and action as v4;
+only the observation is wider."""
+
 _ONE_SHOT = ("kmpgym.envs.push_button:PushButtonViaSPDEnv", "make_vector_env")
 _CLOSED_LOOP = ("kmpgym.envs.push_button_replan:PushButtonReplanSPDEnv", "make_replan_vector_env")
 _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
@@ -133,6 +148,7 @@ _REGISTRY: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
     TILTED_REPLAN_SPD_V2_ID: (_CLOSED_LOOP, TILTED_REPLAN_V2_KWARGS),
     TILTED_REPLAN_SPD_V3_ID: (_CLOSED_LOOP, TILTED_REPLAN_V3_KWARGS),
     TILTED_REPLAN_SPD_V4_ID: (_CLOSED_LOOP, TILTED_REPLAN_V4_KWARGS),
+    TILTED_REPLAN_SPD_V5_ID: (_CLOSED_LOOP, TILTED_REPLAN_V5_KWARGS),
 }
 """id → ((entry point, vector entry point in ``push_button_vector``), default kwargs)."""
 
