@@ -2,7 +2,7 @@
 controller told the truth, from what the robot senses.
 
     python -m agents.distill [--env kmpgym/PushButtonTiltedReplanSPD-v5] [--env-kwargs JSON]
-                             [--seeds 0] [--rounds 8] [--episodes 600] [--history 3]
+                             [--seeds 0] [--rounds 15] [--episodes 600] [--history 5]
                              [--contexts 400] [--out runs/distill]
 
 The teacher (:class:`ToldTeacher`) is v4's controller told the true spring and axis
@@ -17,10 +17,10 @@ error) on everything collected so far. This is the privileged-teacher recipe of 
 Cheating (Chen et al., CoRL 2019) and of teacher-student locomotion (Lee et al., Science
 Robotics 2020), here with a hand-written teacher.
 
-The defaults (8 rounds of 600 episodes: 52 800 labelled decisions, the last 3 observations)
-are the configuration the README reports: seed 0 presses 93.0 % [90.1, 95.1] of the 400
-held-out contexts, against 86.8 % for v4's own controller and 90.5 % for a student of one
-observation (measured 2026-12-18, AMD EPYC VM).
+The defaults are the registered id's (``agents/hyperparams/dagger.yml``, the same that
+``python -m agents.train --env kmpgym/PushButtonTiltedReplanSPD-v5`` trains): 600 episodes a
+round, as many rounds as the 100 000-decision budget holds (15: 99 000 labelled decisions),
+the last 5 observations. The README's tilted section gives what they press, per seed.
 
 Training contexts are drawn from the env's distribution with the run's seed (never the
 held-out seed); the student is then evaluated on the held-out contexts (seed
@@ -55,6 +55,7 @@ from agents.feedback_rule import action_towards, require_spring_anchor
 
 DEFAULT_ENV = "kmpgym/PushButtonTiltedReplanSPD-v5"
 """The env the student acts in (its registered action, with ``observe_anchor`` on)."""
+
 HIDDEN = (256, 256)
 """The student's hidden layers."""
 EPOCHS = 40
@@ -551,28 +552,44 @@ def evaluate_student(
 
 
 def main(argv: list[str] | None = None) -> None:
-    from agents.common import require_env_kwargs, require_kmpgym_env
+    from agents.common import load_hyperparams, require_env_kwargs, require_kmpgym_env
 
+    # The defaults are the registered id's (agents/hyperparams/dagger.yml): one configuration.
+    entry = load_hyperparams("dagger", DEFAULT_ENV)
+    budget, episodes = int(entry["n_timesteps"]), int(entry["episodes_per_round"])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default=DEFAULT_ENV)
     parser.add_argument("--env-kwargs", type=env_kwargs_json, default={})
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--rounds", type=int, default=8)
-    parser.add_argument("--episodes", type=int, default=600, help="rollouts per round")
+    parser.add_argument(
+        "--rounds", type=int, default=None, help=f"default: as many as {budget} decisions hold"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=episodes, help="rollouts per round (default: %(default)s)"
+    )
     parser.add_argument("--contexts", type=int, default=400, help="held-out contexts")
     parser.add_argument(
-        "--history", type=int, default=3, help="observations the student sees (newest last)"
+        "--history",
+        type=int,
+        default=int(entry["history"]),
+        help="observations the student sees, newest last (default: %(default)s)",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/distill"))
     args = parser.parse_args(argv)
     require_kmpgym_env(args.env)
     if "Replan" not in args.env:
         raise SystemExit(f"{args.env} is a one-shot id: the teacher is a closed-loop controller")
-    if min(args.rounds, args.episodes, args.contexts, args.history) < 1:
+    if min(args.rounds or 1, args.episodes, args.contexts, args.history) < 1:
         raise SystemExit("--rounds, --episodes, --contexts and --history must be >= 1")
     require_env_kwargs(args.env, args.env_kwargs)
     require_spring_anchor(args.env, args.env_kwargs, "the teacher is it, told the truth")
     env_kwargs = student_env_kwargs(args.env, args.env_kwargs)
+    if args.rounds is None:
+        probe: Any = gym.make(args.env, **env_kwargs)
+        args.rounds = budget // (args.episodes * int(probe.unwrapped.n_decisions))
+        probe.close()
+        if args.rounds < 1:
+            raise SystemExit(f"--episodes {args.episodes}: not one round within {budget} decisions")
     import torch
 
     torch.set_num_threads(1)  # small nets: one thread is as fast, and reproducible

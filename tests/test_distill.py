@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 import kmpgym  # noqa: F401
-from agents.common import EVAL_SEED, HELD_OUT_SEED, evaluation_contexts
+from agents.common import EVAL_SEED, HELD_OUT_SEED, evaluation_contexts, load_hyperparams
 
 V4 = "kmpgym/PushButtonTiltedReplanSPD-v4"
+V5 = "kmpgym/PushButtonTiltedReplanSPD-v5"
 
 
 def test_the_teacher_acts_as_the_told_controller_through_the_action_box():
@@ -61,7 +62,7 @@ def test_dagger_rounds_resume_to_the_same_student_and_report(tmp_path):
     fresh = json.loads((tmp_path / "fresh" / "distill.json").read_text())
     for report in (resumed, fresh):
         assert report["env_kwargs"]["action"]["observe_anchor"] is True
-        assert report["history"] == 3  # the default
+        assert report["history"] == load_hyperparams("dagger", V5)["history"]  # the default
         (seed,) = report["seeds"]
         assert [r["round"] for r in seed["rounds"]] == [0, 1]
         assert seed["rounds"][0]["beta"] == 1.0 and seed["rounds"][1]["beta"] == 0.5
@@ -97,8 +98,7 @@ def test_the_history_holds_the_last_observations_newest_last():
     np.testing.assert_array_equal(stack.start(np.array([9.0, 9.0])), [0, 0, 0, 0, 9, 9])
 
 
-V5 = "kmpgym/PushButtonTiltedReplanSPD-v5"
-TINY = {"episodes_per_round": 2, "history": 3}
+TINY = {"episodes_per_round": 2}
 """A DAgger round of 2 episodes (22 labelled decisions): what the tests can afford."""
 
 
