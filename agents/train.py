@@ -1,6 +1,6 @@
 """Train an SB3 agent on a kmpgym push-button env (``kmpgym/PushButtonViaSPD-v0`` by default).
 
-    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac]  (default: per id)
+    python -m agents.train [--env ID] [--algo sac|ppo|crossq|sbx_sac|dagger]  (default: per id)
                            [--vec-env native|subproc|dummy] [--n-timesteps N] [--seed S]
                            [--log-folder DIR] [--resume] [--eval-episodes 30]
                            [--env-kwargs '{"action": "diagonal-task"}']
