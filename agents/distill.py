@@ -320,9 +320,8 @@ class DAgger:
         log: list[dict[str, Any]] = []
         data_obs, data_labels = [], []
         for k in range(rounds):
-            data_path, model_path = folder / f"round_{k}.npz", folder / f"student_{k}.pt"
-            log_path = folder / f"round_{k}.json"
-            if data_path.exists() and model_path.exists() and log_path.exists():  # resume
+            data_path, model_path, log_path = round_files(folder, k)
+            if round_complete(folder, k):  # resume
                 with np.load(data_path) as saved:
                     data_obs.append(saved["obs"])
                     data_labels.append(saved["labels"])
@@ -511,14 +510,19 @@ def train_dagger(
     }
 
 
+def round_files(folder: Path, k: int) -> tuple[Path, Path, Path]:
+    """Round ``k``'s dataset, student and log (the log is written last)."""
+    return folder / f"round_{k}.npz", folder / f"student_{k}.pt", folder / f"round_{k}.json"
+
+
+def round_complete(folder: Path, k: int) -> bool:
+    return all(path.exists() for path in round_files(folder, k))
+
+
 def completed_rounds(folder: Path) -> list[int]:
-    """The rounds in ``folder`` whose files are all written (a round's log comes last)."""
-    found = []
-    for log_path in sorted(folder.glob("round_*.json")):
-        k = int(log_path.stem.split("_")[1])
-        if (folder / f"round_{k}.npz").exists() and (folder / f"student_{k}.pt").exists():
-            found.append(k)
-    return sorted(found)
+    """The rounds in ``folder`` whose files are all written."""
+    found = (int(p.stem.split("_")[1]) for p in folder.glob("round_*.json"))
+    return sorted(k for k in found if round_complete(folder, k))
 
 
 def write_evaluations(folder: Path, log: list[dict[str, Any]]) -> None:
