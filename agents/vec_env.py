@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 import kmpgym  # noqa: F401  (registers the envs: NativeVecEnv works without a prior import)
+from kmpgym.envs.push_button_vector import NativeThreadVectorEnv
 
 
 def unbatch_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
@@ -38,6 +39,28 @@ def unbatch_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
         else:
             item = value[i]
             out[key] = item.item() if isinstance(item, np.generic) else item
+    return out
+
+
+def plain_info(info: dict[str, Any]) -> dict[str, Any]:
+    """A copy of an env's ``info`` with NumPy scalars as Python ones (as
+    :func:`unbatch_info` gives them)."""
+    return {
+        k: plain_info(v) if isinstance(v, dict) else v.item() if isinstance(v, np.generic) else v
+        for k, v in info.items()
+    }
+
+
+def sb3_info(
+    info: dict[str, Any], final: dict[str, Any] | None, time_limit: bool
+) -> dict[str, Any]:
+    """SB3's ``info`` of one env: where its episode ended (``final``), the finished
+    episode's info with ``terminal_observation`` and ``TimeLimit.truncated``."""
+    if final is None:
+        return plain_info(info)
+    out = plain_info(final["final_info"])
+    out["terminal_observation"] = final["final_obs"]
+    out["TimeLimit.truncated"] = time_limit
     return out
 
 
@@ -84,6 +107,15 @@ class NativeVecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None, "step_async first"
+        if isinstance(self.venv, NativeThreadVectorEnv):  # each env's info as it gave it
+            obs, rewards, terminated, truncated, each, finals = self.venv.step_each(self._actions)
+            sb3_infos = []
+            for i, final in enumerate(finals):
+                time_limit = bool(truncated[i] and not terminated[i])
+                sb3_infos.append(sb3_info(each[i], final, time_limit))
+                if final is not None:
+                    self.reset_infos[i] = plain_info(each[i])
+            return obs, rewards.astype(np.float32), terminated | truncated, sb3_infos
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
         dones = terminated | truncated
         out: list[dict[str, Any]] = []

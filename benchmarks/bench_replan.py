@@ -386,14 +386,25 @@ def summary(env_id: str, decision: dict, vector: dict, training: dict | None) ->
         f"({100 * ratio / vector['limit']:.0f} %) | ≥ 90 % |"
     )
     if training is not None:
-        ceiling = min(training["env alone"], training["learner alone"])
-        print(f"| training, env alone | {training['env alone']:.0f} decisions/s | - |")
-        print(f"| training, learner alone | {training['learner alone']:.0f} updates/s | - |")
+        from bench_training import core_time_ceiling
+
+        env, learner = training["env alone"], training["learner alone"]
+        ceiling = min(env, learner)
+        cores = core_time_ceiling(env, learner)
+        print(
+            f"| training, env alone | {env:.0f} decisions/s ({env * env.cpu:.2f} cores busy) | - |"
+        )
+        print(
+            f"| training, learner alone | {learner:.0f} updates/s "
+            f"({learner * learner.cpu:.2f} cores busy) | - |"
+        )
+        print(f"| training, core-time ceiling (2 cores) | {cores:.0f} decisions/s | - |")
         for name in ("sequential", "overlapped"):
-            share = 100 * training[name] / ceiling
+            rate = training[name]
             print(
-                f"| training, {name} | {training[name]:.0f} decisions/s "
-                f"({share:.0f} % of max(env, learner)) | - |"
+                f"| training, {name} | {rate:.0f} decisions/s ({100 * rate / ceiling:.0f} % "
+                f"of max(env, learner), {100 * rate / cores:.0f} % of the core-time "
+                "ceiling) | - |"
             )
 
 

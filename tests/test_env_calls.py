@@ -93,6 +93,27 @@ def test_wrong_size_and_complex_actions_raise_nan_actions_fail(env_id: str) -> N
     assert terminated and info["failure"].startswith("action:")
 
 
+CLOSED_LOOP_IDS = sorted(i for i in gym.registry if i.startswith("kmpgym/") and "Replan" in i)
+
+
+@pytest.mark.parametrize("env_id", CLOSED_LOOP_IDS)
+@pytest.mark.parametrize("decisions_before", [0, 3])
+def test_refused_action_ends_every_closed_loop_episode_cleanly(
+    env_id: str, decisions_before: int
+) -> None:
+    """A NaN action at any decision ends the episode as a failure with a finite observation
+    (the ids that observe the last segment's samples raised IndexError: the segment never
+    ran)."""
+    env = gym.make(env_id, disable_env_checker=True)
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape, np.float32)
+    for _ in range(decisions_before):
+        env.step(zero)
+    obs, reward, terminated, _, info = env.step(np.full_like(zero, np.nan))
+    assert terminated and info["failure"].startswith("action:") and not info["is_success"]
+    assert np.isfinite(obs).all() and np.isfinite(reward)
+
+
 @pytest.mark.parametrize("env_id", ["kmpgym/PushButtonViaSPD-v0", "kmpgym/PushButtonReplanSPD-v0"])
 def test_reset_options_are_checked(env_id: str) -> None:
     env = gym.make(env_id, disable_env_checker=True)

@@ -202,3 +202,51 @@ def test_async_vector_env_does_not_hang_after_the_core_used_its_thread_pool() ->
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert "ok" in out.stdout
+
+
+@pytest.mark.parametrize("env_id", [ENV_ID, REPLAN_ID, "kmpgym/PushButtonTiltedReplanSPD-v5"])
+def test_sb3_adapter_infos_equal_the_unbatched_gymnasium_infos(env_id: str) -> None:
+    """The adapter takes each env's own info (``step_each``); key for key, value and type
+    they are what splitting Gymnasium's batched infos gives, also out of phase (a NaN
+    action ends one env's episode early)."""
+    from agents.vec_env import NativeVecEnv, sb3_info, unbatch_info
+
+    native = NativeVecEnv(env_id, 2)
+    batched = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    native.seed(5)
+    native.reset()
+    batched.reset(seed=5)
+    rng = np.random.default_rng(1)
+    compared = 0
+    for t in range(26):
+        actions = rng.uniform(-1, 1, (2, *native.action_space.shape)).astype(np.float32)
+        if t == 3:
+            actions[0] = np.nan
+        obs, rewards, dones, infos = native.step(actions)
+        obs_b, rewards_b, term, trunc, info_b = batched.step(actions)
+        np.testing.assert_array_equal(obs, obs_b)
+        np.testing.assert_array_equal(rewards, rewards_b.astype(np.float32))
+        np.testing.assert_array_equal(dones, term | trunc)
+        for i, info in enumerate(infos):
+            if dones[i]:
+                final = {
+                    "final_obs": info_b["final_obs"][i],
+                    "final_info": unbatch_info(info_b["final_info"], i),
+                }
+                expected = sb3_info({}, final, bool(trunc[i] and not term[i]))
+                assert native.reset_infos[i] == unbatch_info(
+                    {k: v for k, v in info_b.items() if "final" not in k}, i
+                )
+            else:
+                expected = unbatch_info(info_b, i)
+            assert info.keys() == expected.keys()
+            for key, value in info.items():
+                if isinstance(value, np.ndarray):
+                    np.testing.assert_array_equal(value, expected[key])
+                else:  # NaN only where the refused action left one
+                    same = value == expected[key] or (value != value and expected[key] != value)
+                    assert same and type(value) is type(expected[key]), key
+                compared += 1
+    assert compared > 500
+    native.close()
+    batched.close()

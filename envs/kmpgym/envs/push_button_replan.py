@@ -526,6 +526,9 @@ class PushButtonReplanSPDEnv(PushButtonEnvBase):
         n = self.segment_samples
         out = np.zeros((n, SEGMENT_SAMPLE_WIDTH))
         vectors, progress = np.zeros((n, 3)), np.zeros(n)
+        if len(force) == 0:  # the segment never ran (its action was refused): nothing sensed
+            self._sensed_segment = (vectors, progress)
+            return out.ravel()
         for j in range(n):
             i = max(0, min(len(force) - 1, round((j + 1) * len(force) / n) - 1))
             vector = force[max(0, i - FORCE_FILTER_STEPS + 1) : i + 1].mean(axis=0)

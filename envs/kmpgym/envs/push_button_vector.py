@@ -163,11 +163,53 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
         self, actions: F32
     ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         with self._single_caller("step"):
-            return self._step(actions)
+            results = self._step_results(actions)
+            rewards, terminated, truncated = self._batch_results(results)
+            infos: dict[str, Any] = {}
+            for i, (_, _, _, _, final_info, info) in enumerate(results):
+                if final_info is not None:
+                    infos = self._add_info(infos, final_info, i)
+                infos = self._add_info(infos, info, i)
+            return self._obs.copy(), rewards, terminated, truncated, infos
 
-    def _step(
+    def step_each(
         self, actions: F32
-    ) -> tuple[F32, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    ) -> tuple[
+        F32,
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        list[dict[str, Any]],
+        list[dict[str, Any] | None],
+    ]:
+        """:meth:`step` with each env's own ``info`` dict instead of Gymnasium's batched one:
+        ``(obs, rewards, terminated, truncated, infos, finals)``, ``infos[i]`` env ``i``'s
+        info (after an autoreset the new episode's), ``finals[i]`` ``{"final_obs": ...,
+        "final_info": ...}`` where its episode ended, else ``None``. The same step as
+        :meth:`step`, without batching the infos into masked arrays that an SB3 adapter
+        would only split again (Python work that runs while the other workers wait)."""
+        with self._single_caller("step"):
+            results = self._step_results(actions)
+            rewards, terminated, truncated = self._batch_results(results)
+            finals = [r[4] for r in results]
+            return self._obs.copy(), rewards, terminated, truncated, [r[5] for r in results], finals
+
+    def _batch_results(
+        self, results: list[StepResult]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Rewards, terminations and truncations of a step's results; the observations into
+        ``self._obs``."""
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        for i, (obs, reward, term, trunc, _, _) in enumerate(results):
+            rewards[i], terminated[i], truncated[i] = reward, term, trunc
+            self._obs[i] = obs
+        self._needs_reset = terminated | truncated
+        return rewards, terminated, truncated
+
+    def _step_results(self, actions: F32) -> list[StepResult]:
+        """Checks the actions and steps every env on the workers: the envs' results."""
         self._check_open()
         if np.iscomplexobj(actions):
             raise ValueError("actions must be real numbers, got a complex array")
@@ -212,20 +254,7 @@ class NativeThreadVectorEnv(VectorEnv[F32, F32, NDArray[Any]]):
                 f"env {i} raised {type(error).__name__} while stepping ({error}); this step's "
                 "results are lost for every env: reset() the vector env"
             ) from error
-        rewards = np.zeros(self.num_envs)
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        infos: dict[str, Any] = {}
-        for i, result in enumerate(results):
-            assert not isinstance(result, BaseException)
-            obs, reward, term, trunc, final_info, info = result
-            rewards[i], terminated[i], truncated[i] = reward, term, trunc
-            if final_info is not None:
-                infos = self._add_info(infos, final_info, i)
-            self._obs[i] = obs
-            infos = self._add_info(infos, info, i)
-        self._needs_reset = terminated | truncated
-        return self._obs.copy(), rewards, terminated, truncated, infos
+        return [r for r in results if not isinstance(r, BaseException)]  # all of them
 
     def _each_env(self, work: Callable[[int], T]) -> list[T]:
         """``work(i)`` for every env, in the envs' order: worker ``w`` takes envs ``w, w +
