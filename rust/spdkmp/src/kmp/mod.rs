@@ -77,6 +77,12 @@ pub struct Kmp {
     prior_alpha: DMatrix<f64>,
     /// The last extension [`Kmp::predict_mean_with`] formed (see [`ExtensionCache`]).
     extension_cache: ExtensionCache,
+    /// Appends formed since the prior (see [`AppendCache`]); shared by copies.
+    append_cache: AppendCache,
+    /// Which state of [`AppendCache`]'s chains `mean_factor` is in: `Some(0)` the prior
+    /// alone, `Some(id)` the state after the cached append `id`, `None` a state no chain
+    /// describes (its appends are then formed without the cache).
+    append_state: Option<u64>,
 }
 
 /// The factor's extension by a set of points depends on their inputs and covariances, not on
@@ -109,6 +115,114 @@ impl ExtensionCache {
 impl Clone for ExtensionCache {
     fn clone(&self) -> Self {
         Self(Mutex::new(self.lock().clone()))
+    }
+}
+
+/// Appends replayed: a closed loop indexed by time adds its points at the same inputs, with
+/// the same covariances, in every episode (only their means differ), and the factor's
+/// extension by them depends on those and on the state it extends, not on the means. Every
+/// append from a known state is named, `(parent state, inputs, covariances, sparse) → child
+/// state`; the second time a key is seen its factor is kept, and from the third on an append
+/// with that key takes the kept factor instead of forming it again: the same factor bit for
+/// bit, so results do not depend on whether it was cached. Keys that never recur (inputs
+/// that move with each episode, as a position-indexed skill's do) cost a small entry and
+/// keep no factor. A bounded list ([`APPEND_CACHE_ENTRIES`], the oldest go first), shared by
+/// copies of a KMP (an `Arc`); the lock is held only to read or change an entry.
+#[derive(Debug, Default, Clone)]
+struct AppendCache(Arc<Mutex<Vec<CachedAppend>>>);
+
+/// Entries [`AppendCache`] keeps: 8 episodes of 11 decisions, with room to spare.
+const APPEND_CACHE_ENTRIES: usize = 96;
+
+#[derive(Debug)]
+struct CachedAppend {
+    parent: u64,
+    inputs: DMatrix<f64>,
+    covariances: Vec<DMatrix<f64>>,
+    sparse: bool,
+    child: u64,
+    /// Kept from the second time the key is seen.
+    factor: Option<Factor>,
+}
+
+/// Names of append states, unique in the process (0 is every prior's own state).
+static NEXT_APPEND_STATE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// What [`AppendCache::look_up`] found for an append.
+enum AppendLookup {
+    /// The key is new: the child state's name to give it.
+    New,
+    /// Seen once: its child state; keep the factor formed now.
+    Seen(u64),
+    /// Its factor and child state.
+    Kept(Box<Factor>, u64),
+}
+
+impl AppendCache {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<CachedAppend>> {
+        // Entries are changed whole: a poisoned list is still valid.
+        self.0
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    fn look_up(
+        &self,
+        parent: u64,
+        factor: &Factor,
+        points: &RefPoints,
+        sparse: bool,
+    ) -> AppendLookup {
+        let list = self.lock();
+        let found = list.iter().find(|c| {
+            c.parent == parent
+                && c.sparse == sparse
+                && c.inputs == points.inputs
+                && c.covariances == points.covariances
+        });
+        match found {
+            None => AppendLookup::New,
+            Some(c) => match &c.factor {
+                // The prior and λ are checked on the factor: a state name is the same
+                // prior's only while its chain is (state 0 is every prior's).
+                Some(f) if Arc::ptr_eq(&f.prior, &factor.prior) && f.lambda == factor.lambda => {
+                    AppendLookup::Kept(Box::new(f.clone()), c.child)
+                }
+                Some(_) => AppendLookup::New,
+                None => AppendLookup::Seen(c.child),
+            },
+        }
+    }
+
+    /// Records the append of `points` to `parent` (new, or seen once: then with its factor).
+    fn record(
+        &self,
+        parent: u64,
+        points: &RefPoints,
+        sparse: bool,
+        seen: Option<u64>,
+        factor: &Factor,
+    ) -> u64 {
+        let mut list = self.lock();
+        if let Some(child) = seen {
+            if let Some(c) = list.iter_mut().find(|c| c.child == child) {
+                c.factor = Some(factor.clone());
+            }
+            return child;
+        }
+        let child = NEXT_APPEND_STATE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if list.len() >= APPEND_CACHE_ENTRIES {
+            list.remove(0);
+        }
+        list.push(CachedAppend {
+            parent,
+            inputs: points.inputs.clone(),
+            covariances: points.covariances.clone(),
+            sparse,
+            child,
+            factor: None,
+        });
+        child
     }
 }
 
@@ -179,6 +293,8 @@ impl Kmp {
                 alpha: DMatrix::zeros(0, 0),
                 prior_alpha: DMatrix::zeros(0, 0),
                 extension_cache: ExtensionCache::default(),
+                append_cache: AppendCache::default(),
+                append_state: None,
                 prior: reference,
             };
             kmp.refactor_prior()?;
@@ -205,6 +321,9 @@ impl Kmp {
             factor.extend(&cross, &added_k, &self.added, n, false)?;
             solve_alpha(&factor, &prior_z, &self.added, n)
         };
+        // A new prior (its own `Arc`): the prior alone is state 0 of its chains; with
+        // points inserted by a refactor, a state no chain describes.
+        self.append_state = self.added.is_empty().then_some(0);
         self.mean_factor = factor;
         self.cov_factor = OnceLock::new();
         self.cov_prior = OnceLock::new();
@@ -311,11 +430,38 @@ impl Kmp {
         all.covariances.extend(points.covariances.iter().cloned());
         check_system_size(self.prior.len() + all.len(), self.output_dim())?;
         let n = self.output_dim();
-        let (cross_prior, new_kmat) = self.extension_blocks(&points);
-        let cross_added = kernel_matrix(self.sigma_f2, self.r, &self.added.inputs, &points.inputs);
-        let mut factor = self.mean_factor.clone();
         let sparse = self.sparse_extension();
-        factor.append(&cross_prior, &cross_added, &new_kmat, &points, n, sparse)?;
+        #[cfg(test)]
+        let cache_on = !tests::APPEND_CACHE_OFF.with(|c| c.get());
+        #[cfg(not(test))]
+        let cache_on = true;
+        let lookup = self.append_state.filter(|_| cache_on).map(|parent| {
+            (
+                parent,
+                self.append_cache
+                    .look_up(parent, &self.mean_factor, &points, sparse),
+            )
+        });
+        let (factor, state) = match lookup {
+            Some((_, AppendLookup::Kept(factor, child))) => (*factor, Some(child)),
+            other => {
+                let (cross_prior, new_kmat) = self.extension_blocks(&points);
+                let cross_added =
+                    kernel_matrix(self.sigma_f2, self.r, &self.added.inputs, &points.inputs);
+                let mut factor = self.mean_factor.clone();
+                factor.append(&cross_prior, &cross_added, &new_kmat, &points, n, sparse)?;
+                let state = other.map(|(parent, found)| {
+                    let seen = match found {
+                        AppendLookup::Seen(child) => Some(child),
+                        _ => None,
+                    };
+                    self.append_cache
+                        .record(parent, &points, sparse, seen, &factor)
+                });
+                (factor, state)
+            }
+        };
+        self.append_state = state;
         self.extended_columns += points.len() * n;
         self.alpha = solve_alpha(&factor, &self.prior_z, &all, n);
         self.mean_factor = factor;
@@ -406,6 +552,7 @@ impl Kmp {
         }
         self.added = RefPoints::empty(self.input_dim(), self.output_dim());
         self.mean_factor.ext = None;
+        self.append_state = Some(0);
         self.cov_factor = OnceLock::new();
         self.alpha = self.prior_alpha.clone();
     }

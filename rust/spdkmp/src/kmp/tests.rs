@@ -11,6 +11,8 @@ thread_local! {
     pub(super) static SPARSE_PRODUCTS: Cell<usize> = const { Cell::new(0) };
     /// Makes `PriorSystem::solve_upper_in_place` use faer's dense solve on this thread.
     pub(super) static FORCE_DENSE_SOLVE: Cell<bool> = const { Cell::new(false) };
+    /// Makes `Kmp::append_points` form every append without the append cache on this thread.
+    pub(super) static APPEND_CACHE_OFF: Cell<bool> = const { Cell::new(false) };
 }
 
 /// A push-button-like prior: 200 points along a 3-D path (approach, then a dwell at the
@@ -454,4 +456,67 @@ fn predictions_leave_out_only_inputs_out_of_reach() {
             "differs by {diff:e} (scale {scale:e})"
         );
     }
+}
+
+/// Factors the append cache keeps.
+fn kept_factors(kmp: &Kmp) -> usize {
+    kmp.append_cache
+        .lock()
+        .iter()
+        .filter(|c| c.factor.is_some())
+        .count()
+}
+
+#[test]
+fn replayed_appends_give_what_fresh_ones_do() {
+    // Episodes that append at the same inputs with other means (a closed loop indexed by
+    // time): from the third on the appends take the kept factors, bitwise what the same
+    // history computes without the cache, also once the history has turned the sparse
+    // product on; a copy shares them. Inputs that move every episode keep no factor.
+    let q = DMatrix::from_fn(97, 1, |i, _| i as f64 / 96.0);
+    let episode = |kmp: &mut Kmp, e: usize, shift: f64| -> Vec<DMatrix<f64>> {
+        kmp.clear_points();
+        (0..5)
+            .map(|d| {
+                let x = 0.1 + 0.15 * d as f64 + shift;
+                let y = [(e + d) as f64 * 0.3 - 1.0, 0.5 + 0.1 * e as f64];
+                kmp.add_points(via(x, y)).unwrap();
+                kmp.predict_mean(&q).unwrap()
+            })
+            .collect()
+    };
+    let history = |shift: f64, cache: bool| -> (Vec<Vec<DMatrix<f64>>>, Kmp) {
+        APPEND_CACHE_OFF.with(|c| c.set(!cache));
+        let mut kmp = Kmp::fit(KmpParams::paper(20.0), reference(60)).unwrap();
+        let mut out: Vec<_> = (0..6)
+            .map(|e| episode(&mut kmp, e, shift * e as f64))
+            .collect();
+        let mut copy = kmp.clone();
+        out.push(episode(&mut copy, 7, 0.0));
+        APPEND_CACHE_OFF.with(|c| c.set(false));
+        (out, kmp)
+    };
+    let (cached, kmp) = history(0.0, true);
+    let (reference_runs, _) = history(0.0, false);
+    assert!(
+        kmp.sparse_extension(),
+        "the history must reach the sparse product"
+    );
+    assert_eq!(cached, reference_runs);
+    assert_eq!(kept_factors(&kmp), 10); // 5 non-sparse and 5 sparse appends
+    let (moving, moving_kmp) = history(0.01, true);
+    assert_eq!(moving[..6], history(0.01, false).0[..6]);
+    assert_eq!(kept_factors(&moving_kmp), 0); // no key recurs (the copy is sparse by then)
+                                              // Another covariance is another key: formed anew, as without the cache.
+    let mut wider = via(0.25, [1.0, 1.0]);
+    wider.covariances[0] *= 10.0;
+    let mut a = kmp.clone();
+    a.clear_points();
+    a.add_points(wider.clone()).unwrap();
+    APPEND_CACHE_OFF.with(|c| c.set(true));
+    let mut b = kmp.clone();
+    b.clear_points();
+    b.add_points(wider).unwrap();
+    APPEND_CACHE_OFF.with(|c| c.set(false));
+    assert_eq!(a.predict_mean(&q).unwrap(), b.predict_mean(&q).unwrap());
 }
