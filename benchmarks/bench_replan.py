@@ -306,6 +306,12 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> dict[s
         venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
         rates[n] = rate(venv, n, calls)
         venv.close()
+    from agents.vec_env import NativeVecEnv  # what training steps: the SB3 adapter
+
+    for n in (1, 2):
+        sb3 = NativeVecEnv(env_id, n)
+        rates[f"sb3 {n}"] = rate(sb3, n, calls)
+        sb3.close()
     dummy = make_vec_env(f"kmpgym:{env_id}", n_envs=2, vec_env_cls=DummyVecEnv)
     rates["dummy"] = rate(dummy, 2, calls)
     dummy.close()
@@ -322,6 +328,11 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> dict[s
         f"{100 * (ratio - 1) / (limit - 1):.0f} % of the gain, {100 * ratio / limit:.0f} % "
         "of the throughput (target ≥ 90 %) |"
     )
+    sb3_ratio = rates["sb3 2"] / rates["sb3 1"]
+    print(
+        f"| SB3 adapter (`NativeVecEnv`), 2 envs vs its 1 | {rates['sb3 2']:.0f} | "
+        f"{sb3_ratio:.2f}× | {100 * sb3_ratio / limit:.0f} % of the throughput |"
+    )
     print(f"| DummyVecEnv, 2 envs | {rates['dummy']:.0f} | {rates['dummy'] / rates[1]:.2f}× | - |")
     one = loops["one"]
     for name in LOOP_ROWS:
@@ -337,7 +348,13 @@ def vector_rates(rng: np.random.Generator, episodes: int, env_id: str) -> dict[s
         "lock-step vector env pays it twice a step, and the slower env's step as the other's "
         "idle time."
     )
-    return {"one env": rates[1], "two envs": rates[2], "limit": limit}
+    return {
+        "one env": rates[1],
+        "two envs": rates[2],
+        "sb3 one env": rates["sb3 1"],
+        "sb3 two envs": rates["sb3 2"],
+        "limit": limit,
+    }
 
 
 def training_rates(env_id: str, decisions: int) -> dict[str, float]:
@@ -384,6 +401,11 @@ def summary(env_id: str, decision: dict, vector: dict, training: dict | None) ->
     print(
         f"| vector env, 2 envs vs 1 (share of the limit {vector['limit']:.2f}×) | {ratio:.2f}× "
         f"({100 * ratio / vector['limit']:.0f} %) | ≥ 90 % |"
+    )
+    sb3 = vector["sb3 two envs"] / vector["sb3 one env"]
+    print(
+        f"| &nbsp;&nbsp;through the SB3 adapter training steps | {sb3:.2f}× "
+        f"({100 * sb3 / vector['limit']:.0f} %) | ≥ 90 % |"
     )
     if training is not None:
         from bench_training import core_time_ceiling
